@@ -1,0 +1,36 @@
+"""The input deck: YAML text -> validated, typed :class:`Deck` (see docs/deck.md)."""
+
+from __future__ import annotations
+
+from mecano_py.deck.parse import load_deck, loads_deck
+from mecano_py.deck.types import (
+    DOF_NAMES,
+    AnalysisDef,
+    BeamDef,
+    Deck,
+    DistributedLoad,
+    GravityLoad,
+    Material,
+    NodalLoad,
+    NodeDef,
+    OutputDef,
+    Section,
+    SupportDef,
+)
+
+__all__ = [
+    "DOF_NAMES",
+    "AnalysisDef",
+    "BeamDef",
+    "Deck",
+    "DistributedLoad",
+    "GravityLoad",
+    "Material",
+    "NodalLoad",
+    "NodeDef",
+    "OutputDef",
+    "Section",
+    "SupportDef",
+    "load_deck",
+    "loads_deck",
+]

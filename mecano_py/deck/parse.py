@@ -1,0 +1,831 @@
+"""YAML text -> validated, typed :class:`~mecano_py.deck.types.Deck`.
+
+The text is composed with ``yaml.SafeLoader`` into a node tree (which keeps line numbers) and
+read here node by node, so every error names the file, the 1-based line, the entity path
+(``beams.arm.from``) and what would be valid. Scalars are constructed with PyYAML's
+``SafeConstructor``; plain scalars such as ``1e7`` or ``1.0e7`` (strings for YAML 1.1) are read
+as numbers. The first error is raised as :class:`~mecano_py.errors.DeckError`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import logging
+import math
+import re
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from yaml.constructor import SafeConstructor
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
+
+from mecano_py.deck.types import (
+    DOF_NAMES,
+    AnalysisDef,
+    BeamDef,
+    Deck,
+    DistributedLoad,
+    GravityLoad,
+    Material,
+    NodalLoad,
+    NodeDef,
+    OutputDef,
+    Section,
+    SupportDef,
+    Vector3,
+)
+from mecano_py.errors import DeckError
+from mecano_py.functions import FunctionError, TimeFunction, format_where, parse_function
+
+__all__ = ["FORMAT_VERSION", "TOP_LEVEL_KEYS", "UNSUPPORTED_KEYS", "load_deck", "loads_deck",
+           "rectangle_torsion_constant"]
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+TOP_LEVEL_KEYS = ("mecano", "title", "materials", "sections", "nodes", "beams", "supports",
+                  "functions", "loads", "analysis", "output")
+#: part of the deck format, not implemented yet: refused so nobody thinks they were applied
+UNSUPPORTED_KEYS = ("rigid_bodies", "masses", "springs", "joints", "motions", "initial")
+
+ARC_RADIUS_RTOL = 1e-4     # |r_from - r_to| <= this * r: decks type coordinates to ~5 digits
+PARALLEL_TOL = 1e-6        # |a x b| <= this |a||b| counts as parallel (or collinear)
+ZERO_LENGTH_TOL = 1e-12    # a beam shorter than this * model size has zero length
+
+_STR_TAG = "tag:yaml.org,2002:str"
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+_FLOAT_RE = re.compile(r"[-+]?(?:\d[\d_]*\.?[\d_]*|\.\d[\d_]*)(?:[eE][-+]?\d+)?\Z")
+
+
+def load_deck(path: str | Path) -> Deck:
+    """Read and validate the deck file at ``path``."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DeckError("deck file not found", file=source) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise DeckError(f"cannot read the deck: {err}", file=source) from None
+    deck = loads_deck(text, source=source)
+    deck.path = source
+    return deck
+
+
+def loads_deck(text: str, *, source: str = "<string>") -> Deck:
+    """Validate the deck given as YAML ``text``; ``source`` names it in error messages."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as err:
+        mark = err.problem_mark or err.context_mark
+        line = mark.line + 1 if mark is not None else None
+        problem = err.problem or str(err)
+        context = ""
+        if err.context:
+            cmark = err.context_mark
+            started = (f" started on line {cmark.line + 1}"
+                       if cmark is not None and mark is not None and cmark.line != mark.line
+                       else "")
+            context = f" ({err.context}{started})"
+        raise DeckError(f"YAML syntax error: {problem}{context}", file=source,
+                        line=line) from None
+    except yaml.YAMLError as err:
+        raise DeckError(f"YAML error: {err}", file=source) from None
+    deck = _Reader(source).deck(root)
+    deck.text = text
+    log.info("deck %s: %d nodes, %d beams, %d loads", source, len(deck.nodes), len(deck.beams),
+             len(deck.loads))
+    return deck
+
+
+# ----------------------------------------------------------------------------------------------
+# section formulas
+# ----------------------------------------------------------------------------------------------
+
+def rectangle_torsion_constant(width: float, height: float) -> float:
+    """Saint-Venant torsion constant of a solid rectangle (series, a >= b the two sides).
+
+    J = (a b^3 / 3) [1 - (192 / pi^5) (b / a) sum_{n odd} tanh(n pi a / (2 b)) / n^5];
+    0.140577 a^4 for a square. The series is summed to n = 19999 (truncation < 1e-17).
+    """
+    a, b = max(width, height), min(width, height)
+    n = np.arange(1, 20000, 2, dtype=float)
+    series = np.sum(np.tanh(n * np.pi * a / (2 * b)) / n**5)
+    return float(a * b**3 / 3 * (1 - 192 / np.pi**5 * (b / a) * series))
+
+
+def _cowper_rectangle(nu: float) -> float:
+    return 10 * (1 + nu) / (12 + 11 * nu)
+
+
+def _cowper_tube(nu: float, m: float) -> float:
+    """Cowper (1966) hollow circle, m = r_i / r_o; m = 0 gives the solid 6(1+nu)/(7+6nu)."""
+    q = (1 + m**2) ** 2
+    return 6 * (1 + nu) * q / ((7 + 6 * nu) * q + (20 + 12 * nu) * m**2)
+
+
+# ----------------------------------------------------------------------------------------------
+# reading node trees
+# ----------------------------------------------------------------------------------------------
+
+def _line(node: Node | None) -> int | None:
+    return None if node is None else node.start_mark.line + 1
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def _listing(names: Sequence[str], limit: int = 12) -> str:
+    names = list(names)
+    if not names:
+        return "(none defined)"
+    if len(names) <= limit:
+        return ", ".join(names)
+    return ", ".join(names[:limit]) + f", … ({len(names)} in all)"
+
+
+def _suggest(key: str, valid: Sequence[str]) -> str:
+    close = difflib.get_close_matches(key, list(valid), n=1)
+    return f" (did you mean `{close[0]}`?)" if close else ""
+
+
+class _Map:
+    """A YAML mapping read with its key and value nodes, for keyed errors."""
+
+    def __init__(self, node: Node, path: str, entries: dict[str, tuple[Node, Node]]) -> None:
+        self.node = node
+        self.path = path
+        self.entries = entries
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.entries
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.entries)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def get(self, key: str) -> Node | None:
+        entry = self.entries.get(key)
+        return None if entry is None else entry[1]
+
+    def key_node(self, key: str) -> Node:
+        return self.entries[key][0]
+
+    def items(self) -> Iterator[tuple[str, Node, Node]]:
+        for key, (knode, vnode) in self.entries.items():
+            yield key, knode, vnode
+
+
+class _Reader:
+    """Reads one deck; ``source`` is the file name used in errors."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.ctor = SafeConstructor()
+        self.materials: dict[str, Material] = {}
+        self.sections: dict[str, Section] = {}
+        self.nodes: dict[str, NodeDef] = {}
+        self.beams: dict[str, BeamDef] = {}
+        self.functions: dict[str, TimeFunction] = {}
+
+    # -- errors --
+    def error(self, message: str, node: Node | None, path: str | None) -> DeckError:
+        return DeckError(message, file=self.source, line=_line(node), path=path or None)
+
+    # -- scalars --
+    def scalar(self, node: Node, path: str) -> Any:
+        if not isinstance(node, ScalarNode):
+            kind = "a list" if isinstance(node, SequenceNode) else "a mapping"
+            raise self.error(f"expected a single value, got {kind}", node, path)
+        if node.tag == _STR_TAG and node.style is None and _FLOAT_RE.match(node.value):
+            return float(node.value.replace("_", ""))
+        try:
+            return self.ctor.construct_object(node)
+        except yaml.YAMLError as err:
+            problem = getattr(err, "problem", None) or str(err)
+            raise self.error(f"cannot read value: {problem}", node, path) from None
+
+    def show(self, node: Node) -> str:
+        if isinstance(node, SequenceNode):
+            return f"a list of {len(node.value)}" if node.value else "an empty list"
+        if isinstance(node, MappingNode):
+            return "a mapping"
+        if node.tag == "tag:yaml.org,2002:null":
+            return "nothing (null)"
+        return f"`{node.value}`"
+
+    def number(self, node: Node, path: str) -> float:
+        value = self.scalar(node, path) if isinstance(node, ScalarNode) else None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(f"expected a number, got {self.show(node)}", node, path)
+        try:
+            out = float(value)
+        except OverflowError:
+            out = math.inf
+        if not math.isfinite(out):
+            raise self.error(f"expected a finite number, got {self.show(node)}", node, path)
+        return out
+
+    def bounded(self, node: Node, path: str, *, gt: float | None = None,
+                ge: float | None = None, lt: float | None = None,
+                le: float | None = None) -> float:
+        v = self.number(node, path)
+        for ok, rule in ((gt is None or v > gt, f"> {gt:g}" if gt is not None else ""),
+                         (ge is None or v >= ge, f">= {ge:g}" if ge is not None else ""),
+                         (lt is None or v < lt, f"< {lt:g}" if lt is not None else ""),
+                         (le is None or v <= le, f"<= {le:g}" if le is not None else "")):
+            if not ok:
+                raise self.error(f"must be {rule}, got {v:g}", node, path)
+        return v
+
+    def integer(self, node: Node, path: str, *, ge: int) -> int:
+        value = self.scalar(node, path) if isinstance(node, ScalarNode) else None
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(f"expected an integer, got {self.show(node)}", node, path)
+        if value < ge:
+            raise self.error(f"must be >= {ge}, got {value}", node, path)
+        return value
+
+    def boolean(self, node: Node, path: str) -> bool:
+        value = self.scalar(node, path)
+        if not isinstance(value, bool):
+            raise self.error(f"expected true or false, got {self.show(node)}", node, path)
+        return value
+
+    def string(self, node: Node, path: str) -> str:
+        value = self.scalar(node, path) if isinstance(node, ScalarNode) else None
+        if not isinstance(value, str):
+            raise self.error(f"expected a string, got {self.show(node)}", node, path)
+        return value
+
+    def choice(self, node: Node, path: str, valid: Sequence[str]) -> str:
+        value = self.scalar(node, path) if isinstance(node, ScalarNode) else None
+        if not isinstance(value, str) or value not in valid:
+            shown = self.show(node)
+            hint = _suggest(value, valid) if isinstance(value, str) else ""
+            raise self.error(f"unknown value {shown}{hint}; valid: {', '.join(valid)}",
+                             node, path)
+        return value
+
+    def ref(self, node: Node, path: str) -> str:
+        """A name used as a reference (node, section, ...): a string or an integer."""
+        value = self.scalar(node, path) if isinstance(node, ScalarNode) else None
+        if isinstance(value, bool) or not isinstance(value, (str, int)):
+            raise self.error(f"expected a name, got {self.show(node)}", node, path)
+        return str(value)
+
+    def vector(self, node: Node, path: str, n: int = 3) -> tuple[float, ...]:
+        if not isinstance(node, SequenceNode):
+            raise self.error(f"expected a list of {n} numbers, got {self.show(node)}", node,
+                             path)
+        if len(node.value) != n:
+            raise self.error(f"expected {n} numbers, got {len(node.value)}", node, path)
+        return tuple(self.number(item, _join(path, i)) for i, item in enumerate(node.value))
+
+    def vec3(self, node: Node, path: str) -> Vector3:
+        x, y, z = self.vector(node, path, 3)
+        return (x, y, z)
+
+    # -- collections --
+    def mapping(self, node: Node | None, path: str, *, what: str = "a mapping") -> _Map:
+        """Read a mapping; duplicate keys are errors; null is an empty mapping."""
+        if node is None or (isinstance(node, ScalarNode)
+                            and node.tag == "tag:yaml.org,2002:null"):
+            return _Map(node, path, {})
+        if not isinstance(node, MappingNode):
+            raise self.error(f"expected {what}, got {self.show(node)}", node, path)
+        entries: dict[str, tuple[Node, Node]] = {}
+        merges: list[Node] = []
+        for knode, vnode in node.value:
+            if knode.tag == _MERGE_TAG:
+                merges.append(vnode)
+                continue
+            key = self.key(knode, path)
+            if key in entries:
+                first = _line(entries[key][0])
+                raise self.error(f"duplicate key `{key}` (first given on line {first})", knode,
+                                 path)
+            entries[key] = (knode, vnode)
+        for mnode in merges:      # YAML merge keys `<<: *anchor`: explicit keys win
+            sources = mnode.value if isinstance(mnode, SequenceNode) else [mnode]
+            for src in sources:
+                for key, knode, vnode in self.mapping(src, path).items():
+                    entries.setdefault(key, (knode, vnode))
+        return _Map(node, path, entries)
+
+    def key(self, knode: Node, path: str) -> str:
+        value = self.scalar(knode, path) if isinstance(knode, ScalarNode) else None
+        if isinstance(value, bool) or not isinstance(value, (str, int)):
+            raise self.error(f"keys must be names, got {self.show(knode)}", knode, path)
+        return str(value)
+
+    def sequence(self, node: Node | None, path: str) -> list[Node]:
+        if node is None or (isinstance(node, ScalarNode)
+                            and node.tag == "tag:yaml.org,2002:null"):
+            return []
+        if not isinstance(node, SequenceNode):
+            raise self.error(f"expected a list, got {self.show(node)}", node, path)
+        return list(node.value)
+
+    def check_keys(self, m: _Map, valid: Sequence[str], *, required: Sequence[str] = (),
+                   what: str = "key") -> None:
+        for key, knode, _ in m.items():
+            if key not in valid:
+                raise self.error(f"unknown {what} `{key}`{_suggest(key, valid)}; valid: "
+                                 f"{', '.join(valid)}", knode, m.path)
+        for key in required:
+            if key not in m:
+                raise self.error(f"missing `{key}`", m.node, m.path)
+
+    def exactly_one(self, m: _Map, options: Sequence[str]) -> str:
+        present = [k for k in options if k in m]
+        if len(present) != 1:
+            if not present:
+                raise self.error(f"expected one of: {', '.join(options)}", m.node, m.path)
+            raise self.error(f"give only one of {', '.join(present)}",
+                             m.key_node(present[1]), m.path)
+        return present[0]
+
+    def name(self, knode: Node, key: str, path: str, *, dotted: bool = True) -> str:
+        if not key.strip():
+            raise self.error("names must not be empty", knode, path)
+        if not dotted and "." in key:
+            raise self.error(f"name `{key}` must not contain `.` (reserved for generated "
+                             "nodes such as `beam.1`)", knode, _join(path, key))
+        return key
+
+    def plain(self, node: Node, path: str) -> Any:
+        """Plain Python data (dicts, lists, scalars) for a subtree, duplicate keys checked."""
+        if isinstance(node, MappingNode):
+            m = self.mapping(node, path)
+            return {k: self.plain(v, _join(path, k)) for k, _, v in m.items()}
+        if isinstance(node, SequenceNode):
+            return [self.plain(v, _join(path, i)) for i, v in enumerate(node.value)]
+        return self.scalar(node, path)
+
+    def locate(self, node: Node, where: Sequence[str | int]) -> Node:
+        """The deepest node along ``where`` (a FunctionError location) that exists."""
+        for part in where:
+            if isinstance(part, int) and isinstance(node, SequenceNode) \
+                    and 0 <= part < len(node.value):
+                node = node.value[part]
+            elif isinstance(part, str) and isinstance(node, MappingNode):
+                found = [v for k, v in node.value
+                         if isinstance(k, ScalarNode) and str(k.value) == part]
+                if not found:
+                    break
+                node = found[0]
+            else:
+                break
+        return node
+
+    def function(self, node: Node, path: str, name: str) -> TimeFunction:
+        spec = self.plain(node, path)
+        try:
+            return parse_function(spec, name=name)
+        except FunctionError as err:
+            where = format_where(err.where)
+            sub = ("" if where.startswith("[") else ".") + where if where else ""
+            raise self.error(err.message, self.locate(node, err.where), path + sub) from None
+
+    # ------------------------------------------------------------------------------------------
+    # the deck
+    # ------------------------------------------------------------------------------------------
+    def deck(self, root: Node | None) -> Deck:
+        if root is None:
+            raise self.error("the deck is empty", None, None)
+        top = self.mapping(root, "", what="a mapping of sections (nodes:, beams:, ...)")
+        for key, knode, _ in top.items():
+            if key in UNSUPPORTED_KEYS:
+                raise self.error(f"`{key}` is not supported yet by this version (remove it; "
+                                 "it would not be applied)", knode, key)
+            if key not in TOP_LEVEL_KEYS:
+                raise self.error(f"unknown key `{key}`{_suggest(key, TOP_LEVEL_KEYS)}; valid: "
+                                 f"{', '.join(TOP_LEVEL_KEYS)}", knode, None)
+        version = FORMAT_VERSION
+        if (vnode := top.get("mecano")) is not None:
+            value = self.scalar(vnode, "mecano")
+            if isinstance(value, bool) or value != FORMAT_VERSION:
+                raise self.error(f"unsupported deck format version {self.show(vnode)}; this "
+                                 f"program reads version {FORMAT_VERSION}", vnode, "mecano")
+            version = int(value)
+        title = ""
+        if (tnode := top.get("title")) is not None:
+            value = self.scalar(tnode, "title")
+            if value is None or isinstance(value, (bool, list, dict)):
+                raise self.error(f"expected a title string, got {self.show(tnode)}", tnode,
+                                 "title")
+            title = str(value)
+        self.read_materials(self.mapping(top.get("materials"), "materials"))
+        self.read_sections(self.mapping(top.get("sections"), "sections"))
+        self.read_nodes(self.mapping(top.get("nodes"), "nodes"))
+        self.read_beams(self.mapping(top.get("beams"), "beams"))
+        supports = self.read_supports(self.mapping(top.get("supports"), "supports"))
+        self.read_functions(self.mapping(top.get("functions"), "functions"))
+        loads = self.read_loads(self.sequence(top.get("loads"), "loads"))
+        analysis = self.read_analysis(self.mapping(top.get("analysis"), "analysis"))
+        output = self.read_output(self.mapping(top.get("output"), "output"))
+        return Deck(title=title, materials=self.materials, sections=self.sections,
+                    nodes=self.nodes, beams=self.beams, supports=supports,
+                    functions=self.functions, loads=loads, analysis=analysis, output=output,
+                    version=version)
+
+    # -- materials --
+    def read_materials(self, top: _Map) -> None:
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "materials")
+            path = _join("materials", name)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, ("E", "nu", "G", "density"), required=("E",))
+            E = self.bounded(m.get("E"), _join(path, "E"), gt=0)
+            nu = 0.0
+            if (n := m.get("nu")) is not None:
+                nu = self.bounded(n, _join(path, "nu"), gt=-1, lt=0.5)
+            if (g := m.get("G")) is not None:
+                G = self.bounded(g, _join(path, "G"), gt=0)
+                nu = E / (2 * G) - 1
+                if not -1 < nu < 0.5:
+                    raise self.error(f"G = {G:g} gives nu = E/(2G) - 1 = {nu:g}, outside "
+                                     "(-1, 0.5); for independent shear stiffness give the "
+                                     "section's `stiffness:` instead", g, _join(path, "G"))
+            else:
+                G = E / (2 * (1 + nu))
+            density = 0.0
+            if (d := m.get("density")) is not None:
+                density = self.bounded(d, _join(path, "density"), ge=0)
+            self.materials[name] = Material(name=name, E=E, G=G, nu=nu, density=density)
+
+    # -- sections --
+    SHAPES = ("rectangle", "circle", "tube")
+    SECTION_KEYS = ("material", "rectangle", "circle", "tube", "shear_factor",
+                    "torsion_constant", "stiffness", "inertia")
+
+    def read_sections(self, top: _Map) -> None:
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "sections")
+            path = _join("sections", name)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, self.SECTION_KEYS)
+            kind = self.exactly_one(m, (*self.SHAPES, "stiffness"))
+            if kind == "stiffness":
+                self.sections[name] = self.resultant_section(name, m)
+            else:
+                self.sections[name] = self.shape_section(name, kind, m)
+
+    def resultant_section(self, name: str, m: _Map) -> Section:
+        for key in ("material", "shear_factor", "torsion_constant"):
+            if key in m:
+                raise self.error(f"`{key}` applies to shape sections (rectangle, circle, tube),"
+                                 " not to `stiffness:`", m.key_node(key), m.path)
+        spath = _join(m.path, "stiffness")
+        s = self.mapping(m.get("stiffness"), spath)
+        keys = ("EA", "GA2", "GA3", "GJ", "EI2", "EI3")
+        self.check_keys(s, keys, required=keys)
+        k = {key: self.bounded(s.get(key), _join(spath, key), gt=0) for key in keys}
+        inertia = {"mass": 0.0, "J2": 0.0, "J3": 0.0}
+        if "inertia" in m:
+            ipath = _join(m.path, "inertia")
+            i = self.mapping(m.get("inertia"), ipath)
+            self.check_keys(i, tuple(inertia))
+            for key, _, v in i.items():
+                inertia[key] = self.bounded(v, _join(ipath, key), ge=0)
+        return Section(name=name, **k, **inertia, shape="resultants", geometry={})
+
+    def shape_section(self, name: str, kind: str, m: _Map) -> Section:
+        if "inertia" in m:
+            raise self.error("`inertia` applies to `stiffness:` sections; shape sections take "
+                             "it from the material's density", m.key_node("inertia"), m.path)
+        if "material" not in m:
+            raise self.error(f"missing `material` (needed by `{kind}`)", m.node, m.path)
+        mat_node = m.get("material")
+        mat_name = self.ref(mat_node, _join(m.path, "material"))
+        if mat_name not in self.materials:
+            raise self.error(f"unknown material `{mat_name}`{_suggest(mat_name, self.materials)};"
+                             f" known: {_listing(list(self.materials))}", mat_node,
+                             _join(m.path, "material"))
+        mat = self.materials[mat_name]
+        gpath = _join(m.path, kind)
+        g = self.mapping(m.get(kind), gpath)
+        if kind == "rectangle":
+            self.check_keys(g, ("width", "height"), required=("width", "height"))
+            w = self.bounded(g.get("width"), _join(gpath, "width"), gt=0)
+            h = self.bounded(g.get("height"), _join(gpath, "height"), gt=0)
+            A = w * h
+            I2 = w * h**3 / 12       # int x3^2 dA, height along axis 3
+            I3 = h * w**3 / 12       # int x2^2 dA, width along axis 2
+            J = rectangle_torsion_constant(w, h)
+            k = _cowper_rectangle(mat.nu)
+        elif kind == "circle":
+            self.check_keys(g, ("diameter", "radius"))
+            which = self.exactly_one(g, ("diameter", "radius"))
+            r = self.bounded(g.get(which), _join(gpath, which), gt=0)
+            r = r / 2 if which == "diameter" else r
+            A = math.pi * r**2
+            I2 = I3 = math.pi * r**4 / 4
+            J = math.pi * r**4 / 2
+            k = _cowper_tube(mat.nu, 0.0)
+        else:
+            ro, ri = self.tube_radii(g, gpath)
+            A = math.pi * (ro**2 - ri**2)
+            I2 = I3 = math.pi * (ro**4 - ri**4) / 4
+            J = I2 + I3
+            k = _cowper_tube(mat.nu, ri / ro)
+        if (node := m.get("torsion_constant")) is not None:
+            J = self.bounded(node, _join(m.path, "torsion_constant"), gt=0)
+        if (node := m.get("shear_factor")) is not None:
+            k = self.bounded(node, _join(m.path, "shear_factor"), gt=0)
+        E, G, rho = mat.E, mat.G, mat.density
+        geometry = {"A": A, "I2": I2, "I3": I3, "J": J, "As2": k * A, "As3": k * A, "k": k}
+        return Section(name=name, EA=E * A, GA2=G * k * A, GA3=G * k * A, GJ=G * J,
+                       EI2=E * I2, EI3=E * I3, mass=rho * A, J2=rho * I2, J3=rho * I3,
+                       shape=kind, geometry=geometry)
+
+    def tube_radii(self, g: _Map, gpath: str) -> tuple[float, float]:
+        outer_keys = ("outer_diameter", "outer_radius")
+        inner_keys = ("inner_diameter", "inner_radius", "thickness")
+        self.check_keys(g, (*outer_keys, *inner_keys))
+        ok = self.exactly_one(g, outer_keys)
+        ik = self.exactly_one(g, inner_keys)
+        ro = self.bounded(g.get(ok), _join(gpath, ok), gt=0)
+        ro = ro / 2 if ok == "outer_diameter" else ro
+        inode = g.get(ik)
+        ipath = _join(gpath, ik)
+        if ik == "thickness":
+            th = self.bounded(inode, ipath, gt=0)
+            if th > ro:
+                raise self.error(f"thickness {th:g} exceeds the outer radius {ro:g}", inode,
+                                 ipath)
+            ri = ro - th
+        else:
+            ri = self.bounded(inode, ipath, ge=0)
+            ri = ri / 2 if ik == "inner_diameter" else ri
+            if ri >= ro:
+                raise self.error(f"inner size must be smaller than the outer one "
+                                 f"(radii {ri:g} >= {ro:g})", inode, ipath)
+        return ro, ri
+
+    # -- nodes --
+    def read_nodes(self, top: _Map) -> None:
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "nodes", dotted=False)
+            x = self.vec3(vnode, _join("nodes", name))
+            self.nodes[name] = NodeDef(name=name, x=x, line=_line(knode))
+
+    def node_ref(self, node: Node, path: str, *, generated: bool) -> str:
+        name = self.ref(node, path)
+        if name in self.nodes:
+            return name
+        beam, dot, index = name.rpartition(".")
+        if generated and dot and beam in self.beams and index.isdigit():
+            n = self.beams[beam].elements
+            if 1 <= int(index) < n:
+                return name
+            inner = f"`{beam}.1` … `{beam}.{n - 1}`" if n > 1 else "none"
+            raise self.error(f"beam `{beam}` has no generated node {index}; its inner nodes "
+                             f"are {inner}", node, path)
+        extra = " (and generated inner nodes `beam.1`, …)" if generated and self.beams else ""
+        raise self.error(f"unknown node `{name}`{_suggest(name, self.nodes)}; known: "
+                         f"{_listing(list(self.nodes))}{extra}", node, path)
+
+    # -- beams --
+    BEAM_KEYS = ("section", "from", "to", "elements", "arc", "orientation", "formulation")
+
+    def read_beams(self, top: _Map) -> None:
+        coords = np.array([n.x for n in self.nodes.values()]) if self.nodes else np.zeros((1, 3))
+        size = float(np.linalg.norm(coords.max(axis=0) - coords.min(axis=0)))
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "beams", dotted=False)
+            path = _join("beams", name)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, self.BEAM_KEYS, required=("section", "from", "to"))
+            snode = m.get("section")
+            section = self.ref(snode, _join(path, "section"))
+            if section not in self.sections:
+                raise self.error(f"unknown section `{section}`{_suggest(section, self.sections)};"
+                                 f" known: {_listing(list(self.sections))}", snode,
+                                 _join(path, "section"))
+            start = self.node_ref(m.get("from"), _join(path, "from"), generated=False)
+            end = self.node_ref(m.get("to"), _join(path, "to"), generated=False)
+            if start == end:
+                raise self.error(f"`from` and `to` are the same node `{start}`", m.get("to"),
+                                 _join(path, "to"))
+            elements = 1
+            if (e := m.get("elements")) is not None:
+                elements = self.integer(e, _join(path, "elements"), ge=1)
+            a = np.array(self.nodes[start].x)
+            b = np.array(self.nodes[end].x)
+            chord = b - a
+            length = float(np.linalg.norm(chord))
+            if length <= ZERO_LENGTH_TOL * size:
+                raise self.error(f"zero-length beam: nodes `{start}` and `{end}` are at the "
+                                 "same place", m.get("to"), _join(path, "to"))
+            arc_center: Vector3 | None = None
+            tangents: list[np.ndarray] = []
+            if "arc" in m:
+                arc_center, tangents = self.read_arc(m, path, a, b, elements)
+            orientation: Vector3 = (0.0, 0.0, 1.0)
+            opath = _join(path, "orientation")
+            onode = m.get("orientation")
+            if onode is not None:
+                orientation = self.vec3(onode, opath)
+            o = np.array(orientation)
+            onorm = float(np.linalg.norm(o))
+            if onorm == 0.0:
+                raise self.error("orientation must not be the zero vector", onode or m.node,
+                                 opath)
+            axes = [("the beam axis", chord / length)]
+            if arc_center is not None:
+                axes += [(f"the axis of element {i + 1}", t) for i, t in enumerate(tangents)]
+            for where, tan in axes:
+                if np.linalg.norm(np.cross(o, tan)) <= PARALLEL_TOL * onorm:
+                    raise self.error(f"orientation {list(orientation)} is parallel to {where}; "
+                                     "give a vector across the beam (it sets section axis 2)",
+                                     onode or m.node, opath)
+            formulation = "objective"
+            if (f := m.get("formulation")) is not None:
+                formulation = self.choice(f, _join(path, "formulation"), ("objective", "paper"))
+            self.beams[name] = BeamDef(name=name, section=section, start=start, end=end,
+                                       elements=elements, arc_center=arc_center,
+                                       orientation=orientation,
+                                       formulation=formulation,  # type: ignore[arg-type]
+                                       line=_line(knode))
+
+    def read_arc(self, m: _Map, path: str, a: np.ndarray, b: np.ndarray,
+                 elements: int) -> tuple[Vector3, list[np.ndarray]]:
+        apath = _join(path, "arc")
+        arc = self.mapping(m.get("arc"), apath)
+        self.check_keys(arc, ("center",), required=("center",))
+        cnode = arc.get("center")
+        cpath = _join(apath, "center")
+        center = self.vec3(cnode, cpath)
+        c = np.array(center)
+        ra_vec, rb_vec = a - c, b - c
+        ra, rb = float(np.linalg.norm(ra_vec)), float(np.linalg.norm(rb_vec))
+        if abs(ra - rb) > ARC_RADIUS_RTOL * max(ra, rb):
+            raise self.error(f"arc center is not equidistant from the end nodes (radii "
+                             f"{ra:.6g} and {rb:.6g})", cnode, cpath)
+        normal = np.cross(ra_vec, rb_vec)
+        if np.linalg.norm(normal) <= PARALLEL_TOL * ra * rb:
+            raise self.error("arc center is collinear with the end nodes: the arc is undefined "
+                             "(split a half circle into two beams)", cnode, cpath)
+        # chord directions of the elements: tangents at the mid-angles of the subdivision
+        theta = math.atan2(float(np.linalg.norm(normal)), float(ra_vec @ rb_vec))
+        e1 = ra_vec / ra
+        e2 = np.cross(normal / np.linalg.norm(normal), e1)
+        phi = (np.arange(elements) + 0.5) * theta / elements
+        tangents = [-math.sin(p) * e1 + math.cos(p) * e2 for p in phi]
+        return center, tangents
+
+    # -- supports --
+    def read_supports(self, top: _Map) -> dict[str, SupportDef]:
+        supports: dict[str, SupportDef] = {}
+        for _, knode, vnode in top.items():
+            node = self.node_ref(knode, "supports", generated=True)
+            path = _join("supports", node)
+            if isinstance(vnode, SequenceNode):
+                dofs: list[str] = []
+                if not vnode.value:
+                    raise self.error("expected at least one dof", vnode, path)
+                for i, item in enumerate(vnode.value):
+                    dof = self.choice(item, _join(path, i), DOF_NAMES)
+                    if dof in dofs:
+                        raise self.error(f"dof `{dof}` given twice", item, _join(path, i))
+                    dofs.append(dof)
+                fixed = tuple(d for d in DOF_NAMES if d in dofs)
+            else:
+                kind = self.choice(vnode, path, ("clamp", "pinned"))
+                fixed = DOF_NAMES if kind == "clamp" else DOF_NAMES[:3]
+            supports[node] = SupportDef(node=node, dofs=fixed, line=_line(knode))
+        return supports
+
+    # -- functions --
+    def read_functions(self, top: _Map) -> None:
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "functions")
+            self.functions[name] = self.function(vnode, _join("functions", name), name)
+
+    def function_ref(self, node: Node, path: str, inline_name: str) -> str | None:
+        if isinstance(node, MappingNode):
+            if inline_name in self.functions:
+                raise self.error(f"a deck function is already named `{inline_name}`; rename it",
+                                 node, path)
+            self.functions[inline_name] = self.function(node, path, inline_name)
+            return inline_name
+        value = self.scalar(node, path)
+        if value is None:
+            return None
+        name = self.ref(node, path)
+        if name not in self.functions:
+            raise self.error(f"unknown function `{name}`{_suggest(name, self.functions)}; "
+                             f"known: {_listing(list(self.functions))}", node, path)
+        return name
+
+    # -- loads --
+    LOAD_KINDS = {
+        "force": ("node", "force", "frame", "function"),
+        "moment": ("node", "moment", "frame", "function"),
+        "distributed_force": ("beam", "distributed_force", "function"),
+        "gravity": ("gravity", "function"),
+    }
+
+    def read_loads(self, items: list[Node]) -> list[NodalLoad | DistributedLoad | GravityLoad]:
+        loads: list[NodalLoad | DistributedLoad | GravityLoad] = []
+        for i, item in enumerate(items):
+            path = _join("loads", i)
+            m = self.mapping(item, path)
+            kind = self.exactly_one(m, tuple(self.LOAD_KINDS))
+            valid = self.LOAD_KINDS[kind]
+            self.check_keys(m, valid, required=valid[:2] if kind != "gravity" else (kind,))
+            vector = self.vec3(m.get(kind), _join(path, kind))
+            function = None
+            if (fnode := m.get("function")) is not None:
+                function = self.function_ref(fnode, _join(path, "function"), path)
+            line = _line(item)
+            if kind in ("force", "moment"):
+                node = self.node_ref(m.get("node"), _join(path, "node"), generated=True)
+                frame = "global"
+                if (fr := m.get("frame")) is not None:
+                    frame = self.choice(fr, _join(path, "frame"), ("global", "body"))
+                loads.append(NodalLoad(node=node, kind=kind, vector=vector,  # type: ignore[arg-type]
+                                       frame=frame, function=function,  # type: ignore[arg-type]
+                                       line=line))
+            elif kind == "distributed_force":
+                bnode = m.get("beam")
+                beam = self.ref(bnode, _join(path, "beam"))
+                if beam not in self.beams:
+                    raise self.error(f"unknown beam `{beam}`{_suggest(beam, self.beams)}; known: "
+                                     f"{_listing(list(self.beams))}", bnode, _join(path, "beam"))
+                loads.append(DistributedLoad(beam=beam, vector=vector, function=function,
+                                             line=line))
+            else:
+                loads.append(GravityLoad(vector=vector, function=function, line=line))
+        return loads
+
+    # -- analysis, output --
+    ANALYSIS_KEYS = ("type", "steps", "times", "end", "tolerance", "max_iterations",
+                     "max_cuts", "line_search")
+    DYNAMIC_KEYS = ("step", "integrator")
+
+    def read_analysis(self, m: _Map) -> AnalysisDef:
+        for key in self.DYNAMIC_KEYS:
+            if key in m:
+                raise self.error(f"`{key}` (dynamic analysis) is not supported yet by this "
+                                 "version", m.key_node(key), "analysis")
+        self.check_keys(m, self.ANALYSIS_KEYS)
+        p = "analysis"
+        if (tnode := m.get("type")) is not None:
+            value = self.scalar(tnode, _join(p, "type"))
+            if value == "dynamic":
+                raise self.error("`dynamic` analysis is not supported yet by this version",
+                                 tnode, _join(p, "type"))
+            self.choice(tnode, _join(p, "type"), ("static",))
+        kw: dict[str, Any] = {}
+        if (n := m.get("steps")) is not None:
+            kw["steps"] = self.integer(n, _join(p, "steps"), ge=1)
+        if (n := m.get("end")) is not None:
+            kw["end"] = self.bounded(n, _join(p, "end"), gt=0)
+        if (n := m.get("times")) is not None:
+            tpath = _join(p, "times")
+            nodes = self.sequence(n, tpath)
+            if not nodes:
+                raise self.error("expected at least one time", n, tpath)
+            times: list[float] = []
+            for i, tn in enumerate(nodes):
+                t = self.bounded(tn, _join(tpath, i), gt=0)
+                if times and t <= times[-1]:
+                    raise self.error(f"times must increase: {t:g} after {times[-1]:g}", tn,
+                                     _join(tpath, i))
+                times.append(t)
+            if "steps" in kw and kw["steps"] != len(times):
+                raise self.error(f"`steps: {kw['steps']}` disagrees with the {len(times)} "
+                                 "`times`; give one of them", m.get("steps"), _join(p, "steps"))
+            if "end" in kw and kw["end"] != times[-1]:
+                raise self.error(f"`end: {kw['end']:g}` disagrees with the last time "
+                                 f"{times[-1]:g}; give one of them", m.get("end"),
+                                 _join(p, "end"))
+            kw.update(times=tuple(times), steps=len(times), end=times[-1])
+        if (n := m.get("tolerance")) is not None:
+            kw["tolerance"] = self.bounded(n, _join(p, "tolerance"), gt=0, le=1e-2)
+        if (n := m.get("max_iterations")) is not None:
+            kw["max_iterations"] = self.integer(n, _join(p, "max_iterations"), ge=1)
+        if (n := m.get("max_cuts")) is not None:
+            kw["max_cuts"] = self.integer(n, _join(p, "max_cuts"), ge=0)
+        if (n := m.get("line_search")) is not None:
+            kw["line_search"] = self.boolean(n, _join(p, "line_search"))
+        return AnalysisDef(**kw)
+
+    def read_output(self, m: _Map) -> OutputDef:
+        self.check_keys(m, ("file",))
+        if (n := m.get("file")) is not None:
+            value = self.string(n, "output.file")
+            if not value.strip():
+                raise self.error("expected a file name", n, "output.file")
+            return OutputDef(file=value)
+        return OutputDef()

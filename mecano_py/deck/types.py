@@ -1,0 +1,154 @@
+"""Typed, validated deck: what the YAML says, checked, with nothing computed from it.
+
+The parser (:mod:`mecano_py.deck.parse`) fills these; :mod:`mecano_py.model` turns them into
+arrays. Units are the user's; every vector is in the global frame unless a field says
+otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
+
+if TYPE_CHECKING:
+    from mecano_py.functions import TimeFunction
+
+Vector3 = tuple[float, float, float]
+
+DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+@dataclass(frozen=True)
+class Material:
+    name: str
+    E: float              # Young's modulus
+    G: float              # shear modulus (from nu when not given: E / (2 (1 + nu)))
+    nu: float
+    density: float        # mass per unit volume (0 = massless)
+
+
+@dataclass(frozen=True)
+class Section:
+    """Resultant properties of a cross-section, in the section's material axes 1 (beam axis), 2, 3.
+
+    ``shape`` records where they came from ("rectangle", "circle", "tube" or "resultants")
+    and ``geometry`` the derived values (A, I2, I3, J, As2, As3) when they came from a shape.
+    """
+
+    name: str
+    EA: float
+    GA2: float
+    GA3: float
+    GJ: float
+    EI2: float
+    EI3: float
+    mass: float = 0.0     # mass per unit length
+    J2: float = 0.0       # rotational inertia per unit length about axis 2 (rho I2)
+    J3: float = 0.0       # ... about axis 3 (rho I3); about axis 1: J2 + J3
+    shape: str = "resultants"
+    geometry: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def stiffness(self) -> tuple[float, float, float, float, float, float]:
+        """(EA, GA2, GA3, GJ, EI2, EI3): conjugate to (Gamma_1..3, K_1..3)."""
+        return (self.EA, self.GA2, self.GA3, self.GJ, self.EI2, self.EI3)
+
+
+@dataclass(frozen=True)
+class NodeDef:
+    name: str
+    x: Vector3
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class BeamDef:
+    name: str
+    section: str          # name of a Section
+    start: str            # node name (`from` in the deck)
+    end: str              # node name (`to` in the deck)
+    elements: int = 1
+    arc_center: Vector3 | None = None   # nodes placed on the circular arc about this point
+    orientation: Vector3 = (0.0, 0.0, 1.0)   # made normal to the beam axis -> section axis 2
+    formulation: Literal["objective", "paper"] = "objective"
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class SupportDef:
+    node: str
+    dofs: tuple[str, ...]  # subset of DOF_NAMES; "clamp" = all six
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class NodalLoad:
+    """Force or moment at a node, times ``function(t)``.
+
+    frame "global": fixed direction (dead load); "body": follows the node's rotation
+    (follower load, components in the node's body frame).
+    """
+
+    node: str
+    kind: Literal["force", "moment"]
+    vector: Vector3
+    frame: Literal["global", "body"] = "global"
+    function: str | None = None     # name of a deck function; None = the default ramp f(t) = t
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class DistributedLoad:
+    """Uniform force per unit length on every element of a beam, global frame, dead."""
+
+    beam: str
+    vector: Vector3
+    function: str | None = None
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class GravityLoad:
+    """Acceleration of gravity, global frame; acts on every mass (beams with density, point masses)."""
+
+    vector: Vector3
+    function: str | None = None     # None: constant 1 (gravity is not ramped unless asked)
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class AnalysisDef:
+    type: Literal["static"] = "static"
+    steps: int = 1                   # equal increments over [0, end]
+    times: tuple[float, ...] | None = None   # explicit increment ends (load levels); overrides steps
+    end: float = 1.0                 # final time (= load factor for the default ramp)
+    tolerance: float = 1.0e-8        # relative residual tolerance (see docs/theory.md)
+    max_iterations: int = 25         # Newton iterations per increment before a cut
+    max_cuts: int = 10               # successive halvings of one increment before giving up
+    line_search: bool = True         # energy line search (kept full steps when they do well)
+    retraction: Literal["se3", "additive"] = "se3"   # how Newton corrections move the nodes
+    predictor: bool = False          # secant extrapolation of the previous increment
+
+
+@dataclass(frozen=True)
+class OutputDef:
+    file: str | None = None          # relative to the deck's folder; None = deck name with .h5
+
+
+@dataclass
+class Deck:
+    """A whole validated deck. ``path`` is None for decks given as text."""
+
+    title: str
+    materials: dict[str, Material]
+    sections: dict[str, Section]
+    nodes: dict[str, NodeDef]
+    beams: dict[str, BeamDef]
+    supports: dict[str, SupportDef]
+    functions: dict[str, TimeFunction]
+    loads: list[NodalLoad | DistributedLoad | GravityLoad]
+    analysis: AnalysisDef
+    output: OutputDef
+    text: str = ""
+    path: str | None = None
+    version: int = 1

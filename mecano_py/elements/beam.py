@@ -1,0 +1,260 @@
+"""Geometrically exact 2-node beam, one Gauss point (reduced integration), whole groups at once.
+
+Frames and unknowns
+- Each node carries a position ``x`` (global) and a rotation ``R_node`` (body to global; the
+  body frame is the global frame at t = 0). Virtual rotations are material spins ``dtheta``
+  (``dR = R hat(dtheta)``, node body frame); the Newton update is ``R <- R exp(hat(dtheta))``.
+- The element's section triad at end I is ``R_I = R_node,I Lambda_I`` with a constant
+  offset ``Lambda_I`` (columns: section axes 1 = beam axis, 2, 3 in the node's body frame
+  at t = 0). Element-end spins are ``Lambda_I^T dtheta_node``.
+- Strains at the Gauss point, material (section) frame: ``Gamma = R_gp^T x' - E1``,
+  ``K`` = curvature (paper section 5); both minus their reference values ``strain0``.
+  Resultants ``N = diag(EA, GA2, GA3) Gamma``, ``M = diag(GJ, EI2, EI3) K``.
+
+Two interpolations of the rotation field (THEORY.md):
+- ``objective`` (Crisfield & Jelenic 1999, one point): ``phi = log(R_1^T R_2)``,
+  ``R_gp = R_1 exp(hat(phi/2))``, ``K = phi / L``. Objective and path independent, no history.
+- ``paper`` (Cardona & Geradin 1988, section 6 (iii)): nodal increments
+  ``Psi_I = log(R_ref,I^T R_I)`` from the last converged state, interpolated linearly,
+  ``R_gp = R_gp,ref exp(hat(Psi))``, ``K = exp(Psi)^T K_ref + T(Psi) Psi'``; the Gauss point
+  rotation and curvature are history, updated at each converged step.
+
+Residual and tangent are the exact derivatives (with respect to positions and material
+spins at the nodes) of the internal virtual work ``L (dGamma . N + dK . M)``: material part
+``L B^T C B`` plus the geometric part, derived by the chain rule below; the Hessian of the
+curvature update of the paper's formulation is taken by complex step (exact to round-off).
+Blocks are ordered ``(x_1, theta_1, x_2, theta_2)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mecano_py import rotations as so3
+
+E1 = np.array([1.0, 0.0, 0.0])
+FORMULATIONS = ("objective", "paper")
+
+
+@dataclass(frozen=True)
+class BeamGroup:
+    """All beam elements of one formulation, as arrays with the element index first."""
+
+    nodes: np.ndarray        # (m, 2) int: node indices of ends 1 and 2
+    length: np.ndarray       # (m,) reference length L
+    offset: np.ndarray       # (m, 2, 3, 3) Lambda_I: section triad at end I in the node body frame
+    stiffness: np.ndarray    # (m, 6) (EA, GA2, GA3, GJ, EI2, EI3)
+    strain0: np.ndarray      # (m, 6) reference strains (Gamma_0, K_0), subtracted
+    formulation: str = "objective"
+
+    def __post_init__(self) -> None:
+        m = self.nodes.shape[0]
+        for name, arr, shape in [("nodes", self.nodes, (m, 2)), ("length", self.length, (m,)),
+                                 ("offset", self.offset, (m, 2, 3, 3)),
+                                 ("stiffness", self.stiffness, (m, 6)),
+                                 ("strain0", self.strain0, (m, 6))]:
+            if arr.shape != shape:
+                raise ValueError(f"expected {shape} for `{name}`, got {arr.shape}")
+        if self.formulation not in FORMULATIONS:
+            raise ValueError(f"unknown beam formulation `{self.formulation}`; "
+                             f"valid: {', '.join(FORMULATIONS)}")
+
+    @property
+    def size(self) -> int:
+        return int(self.nodes.shape[0])
+
+
+@dataclass
+class BeamHistory:
+    """Converged-step data of the paper's formulation (unused by the objective one).
+
+    ``rotation_gp`` (m, 3, 3) Gauss-point triad, ``curvature`` (m, 3) total curvature there,
+    ``node_rotation`` (m, 2, 3, 3) element-end triads at the last converged step.
+    """
+
+    rotation_gp: np.ndarray
+    curvature: np.ndarray
+    end_rotation: np.ndarray
+
+    def copy(self) -> BeamHistory:
+        return BeamHistory(self.rotation_gp.copy(), self.curvature.copy(), self.end_rotation.copy())
+
+
+@dataclass
+class BeamResult:
+    """Kernel output for a group. Forces conjugate to (dx_1, dtheta_1, dx_2, dtheta_2), node frames."""
+
+    force: np.ndarray        # (m, 12) internal virtual-work coefficients
+    tangent: np.ndarray      # (m, 12, 12) d force / d (x, theta)
+    strain: np.ndarray       # (m, 6) (Gamma, K) minus reference, section frame
+    resultant: np.ndarray    # (m, 6) (N, M), section frame
+    energy: np.ndarray       # (m,) strain energy
+    rotation_gp: np.ndarray  # (m, 3, 3) Gauss-point triad
+    curvature: np.ndarray    # (m, 3) total curvature (for the paper's history update)
+
+
+def end_triads(group: BeamGroup, node_rotation: np.ndarray) -> np.ndarray:
+    """Section triads at both ends, (m, 2, 3, 3), from node rotations (n, 3, 3)."""
+    return np.einsum("meij,mejk->meik", node_rotation[group.nodes], group.offset)
+
+
+def initial_history(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray) -> BeamHistory:
+    """History of the paper's formulation at the reference state (objective interpolation there)."""
+    ends = end_triads(group, node_rotation)
+    phi = so3.log(np.einsum("mji,mjk->mik", ends[:, 0], ends[:, 1]))
+    r_gp = ends[:, 0] @ so3.exp(0.5 * phi)
+    return BeamHistory(r_gp, phi / group.length[:, None], ends.copy())
+
+
+def _eye_blocks(m: int, col: int) -> np.ndarray:
+    """(m, 3, 12) selector of the 3 columns starting at ``col``."""
+    out = np.zeros((m, 3, 12))
+    out[:, :, col:col + 3] = np.eye(3)
+    return out
+
+
+def _t(a: np.ndarray) -> np.ndarray:
+    return np.swapaxes(a, -1, -2)
+
+
+def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("...ij,...j->...i", a, v)
+
+
+def beam_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
+                history: BeamHistory | None = None, *, with_tangent: bool = True) -> BeamResult:
+    """Internal forces, tangent, strains and resultants of every element of ``group``.
+
+    ``x`` (n, 3) node positions, ``node_rotation`` (n, 3, 3) node rotations (global frame).
+    ``history`` is required by the paper's formulation.
+    """
+    m = group.size
+    L = group.length
+    ends = end_triads(group, node_rotation)
+    r1, r2 = ends[:, 0], ends[:, 1]
+    d = x[group.nodes[:, 1]] - x[group.nodes[:, 0]]
+    jd = _eye_blocks(m, 6) - _eye_blocks(m, 0)          # d(x2 - x1)
+    jt1, jt2 = _eye_blocks(m, 3), _eye_blocks(m, 9)     # element-end spins
+    c_n, c_m = group.stiffness[:, :3], group.stiffness[:, 3:]
+
+    if group.formulation == "objective":
+        q = np.einsum("mji,mjk->mik", r1, r2)            # R1^T R2
+        phi = so3.log(q)
+        ti = so3.tangent_inv(phi)
+        h = so3.exp(0.5 * phi)
+        r_gp = r1 @ h
+        js = jt2 - _t(q) @ jt1                           # right spin of Q
+        jphi = ti @ js
+        jgp = _t(h) @ jt1 + 0.5 * so3.tangent(0.5 * phi) @ jphi
+        kappa = phi / L[:, None]
+        jk = jphi / L[:, None, None]
+    else:
+        if history is None:
+            raise ValueError("the paper's beam formulation needs its converged-step history")
+        ref = history.end_rotation
+        psi1 = so3.log(np.einsum("mji,mjk->mik", ref[:, 0], r1))
+        psi2 = so3.log(np.einsum("mji,mjk->mik", ref[:, 1], r2))
+        ti1, ti2 = so3.tangent_inv(psi1), so3.tangent_inv(psi2)
+        jpsi1, jpsi2 = ti1 @ jt1, ti2 @ jt2
+        psi = 0.5 * (psi1 + psi2)
+        dpsi = (psi2 - psi1) / L[:, None]
+        jpsi = 0.5 * (jpsi1 + jpsi2)
+        jdpsi = (jpsi2 - jpsi1) / L[:, None, None]
+        t_psi = so3.tangent(psi)
+        r_gp = history.rotation_gp @ so3.exp(psi)
+        jgp = t_psi @ jpsi
+        k_ref = history.curvature
+        kappa = _mv(_t(so3.exp(psi)), k_ref) + _mv(t_psi, dpsi)
+        a_k = (so3.derivative_applied("exp", psi, k_ref, transpose=True)
+               + so3.derivative_applied("tangent", psi, dpsi))
+        jk = a_k @ jpsi + t_psi @ jdpsi
+
+    gamma = np.einsum("mji,mj->mi", r_gp, d) / L[:, None]          # R_gp^T x'
+    jg = _t(r_gp) @ jd / L[:, None, None] + so3.hat(gamma) @ jgp
+    strain = np.concatenate([gamma - E1, kappa], axis=1) - group.strain0
+    resultant = group.stiffness * strain
+    n_res, m_res = resultant[:, :3], resultant[:, 3:]
+    b = np.concatenate([jg, jk], axis=1)                              # (m, 6, 12)
+    force = L[:, None] * np.einsum("mki,mk->mi", b, resultant)
+    energy = 0.5 * L * np.einsum("mk,mk->m", strain, resultant)
+    curvature = kappa
+    if not with_tangent:
+        return _to_nodes(group, force, None, strain, resultant, energy, r_gp, curvature)
+
+    material = np.einsum("mki,mk,mkj->mij", b, group.stiffness, b)
+    del c_n, c_m
+    p = np.cross(n_res, gamma)                                       # N x gamma
+    dp = so3.hat(n_res) @ jg                                         # N fixed
+    geo = np.zeros((m, 12, 12))
+    # translation rows: R_gp N / L at end 2, minus at end 1
+    d_rn = -(r_gp @ so3.hat(n_res) @ jgp) / L[:, None, None]
+    geo[:, 6:9] += d_rn
+    geo[:, 0:3] -= d_rn
+
+    if group.formulation == "objective":
+        half = 0.5 * phi
+        t_half = so3.tangent(half)
+        mu = m_res / L[:, None] + 0.5 * _mv(_t(t_half), p)
+        dmu = 0.5 * (_t(t_half) @ dp
+                     + so3.derivative_applied("tangent", half, p, transpose=True) @ (0.5 * jphi))
+        w = _mv(_t(ti), mu)
+        dw = _t(ti) @ dmu + so3.derivative_applied("tangent_inv", phi, mu, transpose=True) @ jphi
+        hp_d = h @ dp + so3.derivative_applied("exp", half, p) @ (0.5 * jphi)
+        geo[:, 9:12] += dw
+        geo[:, 3:6] += -q @ dw + q @ so3.hat(w) @ js + hp_d
+    else:
+        g_psi = _mv(_t(t_psi), p) + _mv(_t(a_k), m_res)
+        g_dpsi = _mv(_t(t_psi), m_res)
+        d_tm = so3.derivative_applied("tangent", psi, m_res, transpose=True)   # d(T^T M)/dPsi
+        hess = _curvature_hessian(psi, k_ref, dpsi, m_res)
+        dg_psi = (_t(t_psi) @ dp + so3.derivative_applied("tangent", psi, p, transpose=True) @ jpsi
+                  + hess @ jpsi + _t(d_tm) @ jdpsi)
+        dg_dpsi = d_tm @ jpsi
+        il = 1.0 / L[:, None]
+        g1, g2 = 0.5 * g_psi - g_dpsi * il, 0.5 * g_psi + g_dpsi * il
+        dg1 = 0.5 * dg_psi - dg_dpsi * il[:, :, None]
+        dg2 = 0.5 * dg_psi + dg_dpsi * il[:, :, None]
+        geo[:, 3:6] += (_t(ti1) @ dg1
+                        + so3.derivative_applied("tangent_inv", psi1, g1, transpose=True) @ jpsi1)
+        geo[:, 9:12] += (_t(ti2) @ dg2
+                         + so3.derivative_applied("tangent_inv", psi2, g2, transpose=True) @ jpsi2)
+    tangent = L[:, None, None] * (material + geo)
+    return _to_nodes(group, force, tangent, strain, resultant, energy, r_gp, curvature)
+
+
+def _curvature_hessian(psi: np.ndarray, k_ref: np.ndarray, dpsi: np.ndarray,
+                       moment: np.ndarray) -> np.ndarray:
+    """d/dPsi of A_K(Psi)^T M (A_K = dK/dPsi at fixed Psi'), by complex step: exact to round-off."""
+    step = 1e-30
+    out = np.empty(psi.shape + (3,))
+    for k in range(3):
+        z = psi.astype(complex)
+        z[:, k] += 1j * step
+        a_k = (so3.derivative_applied("exp", z, k_ref, transpose=True)
+               + so3.derivative_applied("tangent", z, dpsi))
+        out[:, :, k] = np.einsum("mji,mj->mi", a_k, moment).imag / step
+    return out
+
+
+def _to_nodes(group: BeamGroup, force: np.ndarray, tangent: np.ndarray | None,
+              strain: np.ndarray, resultant: np.ndarray, energy: np.ndarray,
+              r_gp: np.ndarray, curvature: np.ndarray) -> BeamResult:
+    """Rotate spin rows/columns from element-end frames to node body frames (Lambda)."""
+    m = group.size
+    p = np.zeros((m, 12, 12))
+    p[:, 0:3, 0:3] = np.eye(3)
+    p[:, 6:9, 6:9] = np.eye(3)
+    p[:, 3:6, 3:6] = group.offset[:, 0]
+    p[:, 9:12, 9:12] = group.offset[:, 1]
+    force_n = np.einsum("mij,mj->mi", p, force)
+    tangent_n = None if tangent is None else p @ tangent @ _t(p)
+    return BeamResult(force_n, tangent_n, strain, resultant, energy, r_gp, curvature)
+
+
+def advance_history(group: BeamGroup, result: BeamResult, node_rotation: np.ndarray
+                    ) -> BeamHistory:
+    """History at a newly converged state (the paper's formulation)."""
+    return BeamHistory(result.rotation_gp.copy(), result.curvature.copy(),
+                       end_triads(group, node_rotation))

@@ -1,0 +1,234 @@
+"""Deck -> Model: node table, dof numbering, element groups as arrays, loads as arrays.
+
+The model is immutable once built; the solvers advance a separate state. Every node has
+six dofs: three translations (global frame) and three material spins (node body frame,
+which is the global frame at t = 0), in that order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mecano_py.deck.types import DOF_NAMES, Deck, DistributedLoad, GravityLoad, NodalLoad
+from mecano_py.elements.beam import FORMULATIONS, BeamGroup
+from mecano_py.errors import ModelError
+from mecano_py.functions import DEFAULT_RAMP, ConstantFunction, TimeFunction
+
+
+@dataclass(frozen=True)
+class NodalLoads:
+    """Point loads, one row each: force or moment, dead (global) or follower (body frame)."""
+
+    node: np.ndarray          # (k,) node index
+    vector: np.ndarray        # (k, 3) amplitude, global or body components
+    is_moment: np.ndarray     # (k,) bool
+    is_follower: np.ndarray   # (k,) bool
+    function: np.ndarray      # (k,) index into Model.functions
+
+    @property
+    def size(self) -> int:
+        return int(self.node.shape[0])
+
+
+@dataclass(frozen=True)
+class BeamInfo:
+    name: str
+    first_element: int
+    element_count: int
+    node_indices: tuple[int, ...]   # from `from` to `to`, generated nodes in between
+
+
+@dataclass(frozen=True)
+class Model:
+    title: str
+    node_names: tuple[str, ...]
+    x0: np.ndarray                      # (n, 3) reference positions
+    fixed: np.ndarray                   # (n, 6) bool: dof removed by a support
+    groups: tuple[tuple[BeamGroup, np.ndarray], ...]   # group, global element indices
+    element_nodes: np.ndarray           # (m, 2)
+    element_beam: np.ndarray            # (m,) index into beams
+    element_length: np.ndarray          # (m,)
+    element_stiffness: np.ndarray       # (m, 6)
+    beams: tuple[BeamInfo, ...]
+    loads: NodalLoads
+    functions: tuple[TimeFunction, ...]
+    length_scale: float                 # size of the model, scales moments and rotations in norms
+    node_index: dict[str, int] = field(repr=False, default_factory=dict)
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.node_names)
+
+    @property
+    def n_elements(self) -> int:
+        return int(self.element_nodes.shape[0])
+
+    @property
+    def n_dofs(self) -> int:
+        return 6 * self.n_nodes
+
+    @property
+    def n_free(self) -> int:
+        return int((~self.fixed).sum())
+
+    @property
+    def supported_nodes(self) -> np.ndarray:
+        return np.flatnonzero(self.fixed.any(axis=1))
+
+    def summary(self) -> dict[str, int]:
+        return {"nodes": self.n_nodes, "beams": len(self.beams), "elements": self.n_elements,
+                "supports": int(self.supported_nodes.size), "loads": self.loads.size,
+                "dofs": self.n_dofs, "free dofs": self.n_free}
+
+
+def _frame(axis: np.ndarray, orientation: np.ndarray) -> np.ndarray | None:
+    """Section triad (columns e1 along the axis, e2 from ``orientation``, e3 = e1 x e2)."""
+    e1 = axis / np.linalg.norm(axis)
+    o = orientation - (orientation @ e1) * e1
+    no = np.linalg.norm(o)
+    if no <= 1e-6 * np.linalg.norm(orientation):
+        return None
+    e2 = o / no
+    return np.column_stack([e1, e2, np.cross(e1, e2)])
+
+
+def _beam_points(a: np.ndarray, b: np.ndarray, n: int, center: np.ndarray | None) -> np.ndarray:
+    """n + 1 points from a to b: on the straight line, or on the shorter arc about ``center``."""
+    s = np.linspace(0.0, 1.0, n + 1)
+    if center is None:
+        return a + s[:, None] * (b - a)
+    ra, rb = a - center, b - center
+    radius = np.linalg.norm(ra)
+    normal = np.cross(ra, rb)
+    normal /= np.linalg.norm(normal)
+    angle = np.arctan2(np.linalg.norm(np.cross(ra, rb)), ra @ rb)
+    u = ra / radius
+    v = np.cross(normal, u)
+    return center + radius * (np.cos(s * angle)[:, None] * u + np.sin(s * angle)[:, None] * v)
+
+
+def build_model(deck: Deck) -> Model:
+    """Nodes (declared, then generated beam nodes), beam elements, supports and loads as arrays."""
+    names = list(deck.nodes)
+    coords = [np.array(deck.nodes[k].x, dtype=float) for k in names]
+    index = {k: i for i, k in enumerate(names)}
+    size = _model_size(coords)
+
+    elem_nodes: list[tuple[int, int]] = []
+    elem_beam: list[int] = []
+    elem_frames: list[np.ndarray] = []
+    elem_len: list[float] = []
+    elem_stiff: list[tuple[float, ...]] = []
+    elem_form: list[str] = []
+    beams: list[BeamInfo] = []
+    for b_i, (bname, bdef) in enumerate(deck.beams.items()):
+        a, b = index[bdef.start], index[bdef.end]
+        center = None if bdef.arc_center is None else np.array(bdef.arc_center, dtype=float)
+        pts = _beam_points(coords[a], coords[b], bdef.elements, center)
+        chain = [a]
+        for k in range(1, bdef.elements):
+            gname = f"{bname}.{k}"
+            index[gname] = len(names)
+            names.append(gname)
+            coords.append(pts[k])
+            chain.append(index[gname])
+        chain.append(b)
+        section = deck.sections[bdef.section]
+        first = len(elem_nodes)
+        orient = np.array(bdef.orientation, dtype=float)
+        for k in range(bdef.elements):
+            i, j = chain[k], chain[k + 1]
+            chord = coords[j] - coords[i]
+            length = float(np.linalg.norm(chord))
+            if length <= 1e-12 * size:
+                raise ModelError(f"beam `{bname}`: element {k + 1} has zero length")
+            frame = _frame(chord, orient)
+            if frame is None:
+                raise ModelError(f"beam `{bname}`: orientation {list(bdef.orientation)} is "
+                                 f"parallel to element {k + 1}; choose a vector normal to the beam")
+            elem_nodes.append((i, j))
+            elem_beam.append(b_i)
+            elem_frames.append(frame)
+            elem_len.append(length)
+            elem_stiff.append(section.stiffness)
+            elem_form.append(bdef.formulation)
+        beams.append(BeamInfo(bname, first, bdef.elements, tuple(chain)))
+
+    n = len(names)
+    x0 = np.array(coords, dtype=float).reshape(n, 3)
+    m = len(elem_nodes)
+    e_nodes = np.array(elem_nodes, dtype=np.int64).reshape(m, 2)
+    e_len = np.array(elem_len, dtype=float)
+    e_stiff = np.array(elem_stiff, dtype=float).reshape(m, 6)
+    frames = np.array(elem_frames, dtype=float).reshape(m, 3, 3)
+    offsets = np.repeat(frames[:, None], 2, axis=1)     # node body frame = global at t = 0
+    forms = np.array(elem_form)
+    groups = []
+    for form in FORMULATIONS:
+        sel = np.flatnonzero(forms == form)
+        if sel.size:
+            groups.append((BeamGroup(e_nodes[sel], e_len[sel], offsets[sel], e_stiff[sel],
+                                     np.zeros((sel.size, 6)), form), sel))
+
+    fixed = np.zeros((n, 6), dtype=bool)
+    for sname, sdef in deck.supports.items():
+        for dof in sdef.dofs:
+            fixed[index[sname], DOF_NAMES.index(dof)] = True
+
+    functions: list[TimeFunction] = [DEFAULT_RAMP, ConstantFunction(1.0, name="unit")]  # 0: f = t, 1: f = 1 (gravity)
+    fn_index = {name: len(functions) + i for i, name in enumerate(deck.functions)}
+    functions.extend(deck.functions.values())
+    rows: list[tuple[int, np.ndarray, bool, bool, int]] = []
+    for load in deck.loads:
+        if isinstance(load, NodalLoad):
+            f = 0 if load.function is None else fn_index[load.function]
+            rows.append((index[load.node], np.array(load.vector, dtype=float),
+                         load.kind == "moment", load.frame == "body", f))
+        elif isinstance(load, (DistributedLoad, GravityLoad)):
+            if isinstance(load, DistributedLoad):
+                f = 0 if load.function is None else fn_index[load.function]
+                targets = [bi for bi, b in enumerate(beams) if b.name == load.beam]
+                per_length = {bi: np.array(load.vector, dtype=float) for bi in targets}
+            else:
+                f = 1 if load.function is None else fn_index[load.function]
+                per_length = {}
+                for bi, b in enumerate(beams):
+                    mass = deck.sections[deck.beams[b.name].section].mass
+                    if mass > 0:
+                        per_length[bi] = mass * np.array(load.vector, dtype=float)
+            for bi, q in per_length.items():
+                sel = np.arange(beams[bi].first_element,
+                                beams[bi].first_element + beams[bi].element_count)
+                # uniform load on a 2-node element: half of q L to each node (consistent)
+                for e in sel:
+                    for node in e_nodes[e]:
+                        rows.append((int(node), 0.5 * e_len[e] * q, False, False, f))
+    loads = NodalLoads(
+        node=np.array([r[0] for r in rows], dtype=np.int64),
+        vector=np.array([r[1] for r in rows], dtype=float).reshape(len(rows), 3),
+        is_moment=np.array([r[2] for r in rows], dtype=bool),
+        is_follower=np.array([r[3] for r in rows], dtype=bool),
+        function=np.array([r[4] for r in rows], dtype=np.int64),
+    )
+    if not fixed.any():
+        raise ModelError("the model has no support: a static analysis needs at least one "
+                         "supported node (e.g. `supports: {root: clamp}`)")
+    unused = sorted(set(range(n)) - set(e_nodes.ravel().tolist()))
+    if unused:
+        raise ModelError("nodes connected to no element: "
+                         + ", ".join(f"`{names[i]}`" for i in unused[:10]))
+    return Model(title=deck.title, node_names=tuple(names), x0=x0, fixed=fixed,
+                 groups=tuple(groups), element_nodes=e_nodes,
+                 element_beam=np.array(elem_beam, dtype=np.int64), element_length=e_len,
+                 element_stiffness=e_stiff, beams=tuple(beams), loads=loads,
+                 functions=tuple(functions), length_scale=size, node_index=index)
+
+
+def _model_size(coords: list[np.ndarray]) -> float:
+    if not coords:
+        return 1.0
+    pts = np.array(coords)
+    span = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    return span if span > 0 else 1.0

@@ -1,0 +1,301 @@
+"""SO(3) toolkit, vectorised over leading array axes.
+
+Conventions (paper section 2, THEORY.md):
+- ``psi`` is a rotational vector (axis times angle, rad); ``R = exp(hat(psi))``.
+- Quaternions are unit, scalar first ``(w, x, y, z)``, body-to-global like ``R``.
+- ``tangent(psi)`` is ``T(psi)``: material angular velocity ``Omega = T(psi) psi_dot``,
+  so a material spin ``dtheta`` of ``R(psi)`` relates to ``dpsi`` by ``dtheta = T dpsi``.
+
+Every map is written as ``c0 I + c1(theta) hat(psi) + c2(theta) hat(psi)^2`` with scalar
+coefficient functions of ``theta^2``; near zero they switch to their Taylor series (used
+for ``theta < 1``, where the closed forms lose digits to cancellation), so nothing divides
+by a small angle. The coefficient functions accept complex arguments, which lets
+second derivatives be taken by complex step where a closed form would be unwieldy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Taylor coefficients in x = theta^2 of the coefficient functions (generated with sympy):
+#   a = sin t / t, b = (1 - cos t)/t^2, c = (t - sin t)/t^3, d = (1 - (t/2) cot(t/2))/t^2,
+#   and "<f>p" = f'(t) / t, the factor that appears in d f / d psi = f'(t)/t * psi.
+_SERIES = {
+    "a": (1.0, -0.16666666666666666, 0.008333333333333333, -0.0001984126984126984,
+          2.7557319223985893e-06, -2.505210838544172e-08, 1.6059043836821613e-10,
+          -7.647163731819816e-13, 2.8114572543455206e-15, -8.22063524662433e-18,
+          1.9572941063391263e-20, -3.868170170630684e-23),
+    "ap": (-0.3333333333333333, 0.03333333333333333, -0.0011904761904761906,
+           2.2045855379188714e-05, -2.505210838544172e-07, 1.9270852604185937e-09,
+           -1.0706029224547743e-11, 4.498331606952833e-14, -1.4797143443923793e-16,
+           3.9145882126782523e-19, -8.509974375387505e-22, 1.5472680682522736e-24),
+    "b": (0.5, -0.041666666666666664, 0.001388888888888889, -2.48015873015873e-05,
+          2.755731922398589e-07, -2.08767569878681e-09, 1.1470745597729725e-11,
+          -4.779477332387385e-14, 1.5619206968586225e-16, -4.110317623312165e-19,
+          8.896791392450574e-22, -1.6117375710961184e-24),
+    "bp": (-0.08333333333333333, 0.005555555555555556, -0.00014880952380952382,
+           2.204585537918871e-06, -2.08767569878681e-08, 1.376489471727567e-10,
+           -6.691268265342339e-13, 2.499073114973796e-15, -7.398571721961897e-18,
+           1.7793582784901146e-20, -3.54582265641146e-23, 5.951031031739514e-26),
+    "c": (0.16666666666666666, -0.008333333333333333, 0.0001984126984126984,
+          -2.7557319223985893e-06, 2.505210838544172e-08, -1.6059043836821613e-10,
+          7.647163731819816e-13, -2.8114572543455206e-15, 8.22063524662433e-18,
+          -1.9572941063391263e-20, 3.868170170630684e-23, -6.446950284384474e-26),
+    "cp": (-0.016666666666666666, 0.0007936507936507937, -1.6534391534391536e-05,
+           2.0041686708353376e-07, -1.6059043836821615e-09, 9.17659647818378e-12,
+           -3.936040156083729e-14, 1.3153016394598927e-16, -3.523129391410427e-19,
+           7.736340341261368e-22, -1.4183290625645841e-24, 2.204085567310931e-27),
+    "d": (0.08333333333333333, 0.001388888888888889, 3.306878306878307e-05,
+          8.267195767195768e-07, 2.08767569878681e-08, 5.284190138687493e-10,
+          1.3382536530684679e-11, 3.3896802963225827e-13, 8.586062056277845e-15,
+          2.174868698558062e-16, 5.5090028283602295e-18, 1.3954464685812522e-19),
+    "dp": (0.002777777777777778, 0.00013227513227513228, 4.96031746031746e-06,
+           1.670140559029448e-07, 5.2841901386874934e-09, 1.6059043836821613e-10,
+           4.745552414851616e-12, 1.3737699290044552e-13, 3.914763657404511e-15,
+           1.1018005656720459e-16, 3.069982230878755e-18, 8.483296895110721e-20),
+}
+
+_SERIES_BELOW = 1.0   # theta^2 below which the series is used (12 terms: error < 1e-18)
+
+
+def _closed(name: str, t: np.ndarray) -> np.ndarray:
+    s, c = np.sin(t), np.cos(t)
+    if name == "a":
+        return s / t
+    if name == "ap":
+        return (t * c - s) / t**3
+    if name == "b":
+        return (1.0 - c) / t**2
+    if name == "bp":
+        return (t * s - 2.0 * (1.0 - c)) / t**4
+    if name == "c":
+        return (t - s) / t**3
+    if name == "cp":
+        return ((1.0 - c) * t - 3.0 * (t - s)) / t**5
+    half_cot = 0.5 * t / np.tan(0.5 * t)  # (t/2) cot(t/2)
+    if name == "d":
+        return (1.0 - half_cot) / t**2
+    if name == "dp":
+        # d/dt [(1 - h)/t^2] / t with h = (t/2) cot(t/2), h' = (h - h^2 - t^2/4)/t
+        dh = (half_cot - half_cot**2 - 0.25 * t**2) / t
+        return (-dh * t - 2.0 * (1.0 - half_cot)) / t**4
+    raise KeyError(name)
+
+
+def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
+    """Coefficient function ``name`` (see ``_SERIES``) of ``theta2 = psi . psi``; complex-safe."""
+    theta2 = np.asarray(theta2)
+    small = np.real(theta2) < _SERIES_BELOW
+    coeffs = _SERIES[name]
+    series = np.zeros_like(theta2, dtype=np.result_type(theta2, float))
+    for cf in reversed(coeffs):
+        series = series * theta2 + cf
+    if np.all(small):
+        return series
+    safe = np.where(small, 4.0, theta2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        closed = _closed(name, np.sqrt(safe))
+    return np.where(small, series, closed)
+
+
+# --------------------------------------------------------------------------- skew matrices
+
+def hat(v: np.ndarray) -> np.ndarray:
+    """Skew matrix of ``v`` (..., 3) -> (..., 3, 3), ``hat(v) w = v x w``."""
+    v = np.asarray(v)
+    out = np.zeros(v.shape + (3,), dtype=v.dtype)
+    out[..., 0, 1] = -v[..., 2]
+    out[..., 0, 2] = v[..., 1]
+    out[..., 1, 0] = v[..., 2]
+    out[..., 1, 2] = -v[..., 0]
+    out[..., 2, 0] = -v[..., 1]
+    out[..., 2, 1] = v[..., 0]
+    return out
+
+
+def vee(m: np.ndarray) -> np.ndarray:
+    """Axial vector of the skew part of ``m`` (..., 3, 3) -> (..., 3)."""
+    m = np.asarray(m)
+    return 0.5 * np.stack([m[..., 2, 1] - m[..., 1, 2],
+                           m[..., 0, 2] - m[..., 2, 0],
+                           m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+
+
+def _check3(v: np.ndarray, name: str) -> np.ndarray:
+    v = np.asarray(v)
+    if v.shape[-1:] != (3,):
+        raise ValueError(f"expected (..., 3) for `{name}`, got {v.shape}")
+    return v
+
+
+def _family(psi: np.ndarray, c1: np.ndarray, c2: np.ndarray, c0: float = 1.0) -> np.ndarray:
+    h = hat(psi)
+    eye = np.broadcast_to(np.eye(3), h.shape)
+    return c0 * eye + c1[..., None, None] * h + c2[..., None, None] * (h @ h)
+
+
+# --------------------------------------------------------------------------- the maps
+
+def exp(psi: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``exp(hat(psi))`` (Rodrigues), (..., 3) -> (..., 3, 3)."""
+    psi = _check3(psi, "psi")
+    t2 = np.einsum("...i,...i->...", psi, psi)
+    return _family(psi, coefficient("a", t2), coefficient("b", t2))
+
+
+def tangent(psi: np.ndarray) -> np.ndarray:
+    """``T(psi) = I - b hat(psi) + c hat(psi)^2``: material spin per unit change of psi."""
+    psi = _check3(psi, "psi")
+    t2 = np.einsum("...i,...i->...", psi, psi)
+    return _family(psi, -coefficient("b", t2), coefficient("c", t2))
+
+
+def tangent_inv(psi: np.ndarray) -> np.ndarray:
+    """``T(psi)^-1 = I + hat(psi)/2 + d hat(psi)^2``; singular at |psi| = 2 pi, 4 pi, ..."""
+    psi = _check3(psi, "psi")
+    t2 = np.einsum("...i,...i->...", psi, psi)
+    return _family(psi, 0.5 * np.ones_like(t2), coefficient("d", t2))
+
+
+_MAP_COEFFS = {
+    "exp": ("a", "b", 1.0),       # c1 = a, c2 = b
+    "tangent": ("b", "c", -1.0),  # c1 = -b, c2 = c
+    "tangent_inv": (None, "d", 1.0),
+}
+
+
+def derivative_applied(kind: str, psi: np.ndarray, v: np.ndarray, transpose: bool = False
+                       ) -> np.ndarray:
+    """Jacobian ``d (F(psi) v) / d psi`` (..., 3, 3) for F = exp, tangent or tangent_inv.
+
+    With ``transpose`` the map is ``F(psi)^T`` (c1 changes sign). For
+    ``F = I c0 + c1 hat(psi) + c2 hat(psi)^2``:
+    ``D = -c1 hat(v) + c2 (psi v^T + (psi.v) I - 2 v psi^T)
+         + (psi x v) (c1'/t) psi^T + (psi x (psi x v)) (c2'/t) psi^T``.
+    """
+    psi = _check3(psi, "psi")
+    v = _check3(v, "v")
+    c1name, c2name, sign = _MAP_COEFFS[kind]
+    if transpose:
+        sign = -sign
+    t2 = np.einsum("...i,...i->...", psi, psi)
+    if c1name is None:
+        c1 = sign * 0.5 * np.ones_like(t2)
+        c1p = np.zeros_like(t2)
+    else:
+        c1 = sign * coefficient(c1name, t2)
+        c1p = sign * coefficient(c1name + "p", t2)
+    c2 = coefficient(c2name, t2)
+    c2p = coefficient(c2name + "p", t2)
+    pv = np.einsum("...i,...i->...", psi, v)
+    pxv = np.cross(psi, v)
+    pxpxv = np.cross(psi, pxv)
+    eye = np.eye(3)
+    outer = np.einsum
+    d = (-c1[..., None, None] * hat(v)
+         + c2[..., None, None] * (outer("...i,...j->...ij", psi, v) + pv[..., None, None] * eye
+                                  - 2.0 * outer("...i,...j->...ij", v, psi))
+         + c1p[..., None, None] * outer("...i,...j->...ij", pxv, psi)
+         + c2p[..., None, None] * outer("...i,...j->...ij", pxpxv, psi))
+    return d
+
+
+# --------------------------------------------------------------------------- quaternions
+
+def quat_from_rotvec(psi: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of ``exp(hat(psi))``."""
+    psi = _check3(psi, "psi")
+    t2 = np.einsum("...i,...i->...", psi, psi)
+    # sin(t/2)/t from the series of a: sin(t/2)/(t/2) = a(t^2/4)
+    half_sinc = 0.5 * coefficient("a", 0.25 * t2)
+    w = np.cos(0.5 * np.sqrt(t2))
+    return np.concatenate([w[..., None], half_sinc[..., None] * psi], axis=-1)
+
+
+def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
+    """Logarithm: rotational vector with |psi| <= pi of the quaternion ``q`` (either sign)."""
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f"expected (..., 4) for `q`, got {q.shape}")
+    sign = np.where(q[..., 0] < 0.0, -1.0, 1.0)
+    w = sign * q[..., 0]
+    v = sign[..., None] * q[..., 1:]
+    s = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(s, w)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(s > 1e-8, angle / np.where(s > 1e-8, s, 1.0),
+                          2.0 / np.where(w > 0, w, 1.0) * (1.0 - s**2 / (3.0 * w**2 + 1e-300)))
+    return factor[..., None] * v
+
+
+def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product ``p q`` (rotation q first, then p), (..., 4)."""
+    p = np.asarray(p)
+    q = np.asarray(q)
+    pw, pv = p[..., :1], p[..., 1:]
+    qw, qv = q[..., :1], q[..., 1:]
+    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
+    v = pw * qv + qw * pv + np.cross(pv, qv)
+    return np.concatenate([w, v], axis=-1)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q)
+    return np.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (..., 3, 3) of unit quaternions (..., 4)."""
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f"expected (..., 4) for `q`, got {q.shape}")
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - w * z)
+    out[..., 0, 2] = 2 * (x * z + w * y)
+    out[..., 1, 0] = 2 * (x * y + w * z)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - w * x)
+    out[..., 2, 0] = 2 * (x * z - w * y)
+    out[..., 2, 1] = 2 * (y * z + w * x)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def matrix_to_quat(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w >= 0) of rotation matrices (..., 3, 3), Shepperd's stable branch choice."""
+    r = np.asarray(r, dtype=float)
+    if r.shape[-2:] != (3, 3):
+        raise ValueError(f"expected (..., 3, 3) for `r`, got {r.shape}")
+    tr = np.trace(r, axis1=-2, axis2=-1)
+    diag = np.stack([r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
+    choice = np.argmax(np.concatenate([tr[..., None], diag], axis=-1), axis=-1)
+    # four candidate formulas, each accurate where its pivot is largest
+    cands = []
+    s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
+    cands.append(np.stack([0.25 * s, (r[..., 2, 1] - r[..., 1, 2]) / s,
+                           (r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 1, 0] - r[..., 0, 1]) / s], -1))
+    s = np.sqrt(np.maximum(1.0 + 2 * r[..., 0, 0] - tr, 1e-300)) * 2.0
+    cands.append(np.stack([(r[..., 2, 1] - r[..., 1, 2]) / s, 0.25 * s,
+                           (r[..., 0, 1] + r[..., 1, 0]) / s, (r[..., 0, 2] + r[..., 2, 0]) / s], -1))
+    s = np.sqrt(np.maximum(1.0 + 2 * r[..., 1, 1] - tr, 1e-300)) * 2.0
+    cands.append(np.stack([(r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 0, 1] + r[..., 1, 0]) / s,
+                           0.25 * s, (r[..., 1, 2] + r[..., 2, 1]) / s], -1))
+    s = np.sqrt(np.maximum(1.0 + 2 * r[..., 2, 2] - tr, 1e-300)) * 2.0
+    cands.append(np.stack([(r[..., 1, 0] - r[..., 0, 1]) / s, (r[..., 0, 2] + r[..., 2, 0]) / s,
+                           (r[..., 1, 2] + r[..., 2, 1]) / s, 0.25 * s], -1))
+    cands = np.stack(cands, axis=-2)
+    q = np.take_along_axis(cands, choice[..., None, None], axis=-2)[..., 0, :]
+    q = np.where(q[..., :1] < 0, -q, q)
+    return quat_normalize(q)
+
+
+def log(r: np.ndarray) -> np.ndarray:
+    """Rotational vector (|psi| <= pi) of rotation matrices (..., 3, 3)."""
+    return rotvec_from_quat(matrix_to_quat(r))

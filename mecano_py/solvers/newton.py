@@ -1,0 +1,149 @@
+"""The shared Newton loop: scaled convergence tests, line search, sparse LU.
+
+Convergence (documented in docs/theory.md): with forces weighted 1 and moments weighted
+1 / L (L the model size, so both are forces), an iterate is converged when
+
+    ||r_free|| <= tolerance * max(||f_ext||, ||f_int||)     (scaled residual)
+and the last correction satisfies
+    max(|dx| / L, |dtheta|) <= sqrt(tolerance)           (scaled increment),
+
+which, Newton converging quadratically, puts the remaining error near ``tolerance``. The
+reference includes the internal forces on supported dofs (the reactions), so a pure end
+moment or a self-equilibrated load has a meaningful scale.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+
+LINE_SEARCH_ETA = 0.5   # accepted |g(alpha)| / |g(0)| in the energy line search
+
+
+@dataclass(frozen=True)
+class NewtonSettings:
+    tolerance: float = 1e-8
+    max_iterations: int = 25
+    line_search: bool = True
+    max_backtracks: int = 8
+
+    @property
+    def increment_tolerance(self) -> float:
+        return math.sqrt(self.tolerance)
+
+
+@dataclass
+class NewtonReport:
+    converged: bool
+    iterations: int
+    residual: float          # final scaled residual ratio
+    increment: float         # final scaled correction norm
+    residuals: list[float] = field(default_factory=list)
+    factorizations: int = 0
+    reason: str = ""
+
+
+def _weights(model) -> tuple[np.ndarray, np.ndarray]:
+    """Row weights of residuals and increments over all dofs (forces/moments, lengths/angles)."""
+    lc = model.length_scale
+    r_w = np.tile(np.array([1.0, 1.0, 1.0, 1.0 / lc, 1.0 / lc, 1.0 / lc]), model.n_nodes)
+    d_w = np.tile(np.array([1.0 / lc, 1.0 / lc, 1.0 / lc, 1.0, 1.0, 1.0]), model.n_nodes)
+    return r_w, d_w
+
+
+def newton_solve(system, state, t: float, settings: NewtonSettings):
+    """Solve r(state, t) = 0 from ``state``; returns (state, evaluation, NewtonReport)."""
+    model = system.model
+    free = system.pattern.free
+    r_w, d_w = _weights(model)
+    r_w_free = r_w[free]
+    ev = system.evaluate(state, t)
+    report = NewtonReport(False, 0, math.inf, math.inf)
+    last_inc = 0.0
+    for it in range(settings.max_iterations + 1):
+        ref = max(np.linalg.norm(r_w * ev.external), np.linalg.norm(r_w * ev.internal))
+        res = np.linalg.norm(r_w_free * ev.residual[free])
+        if not np.isfinite(res):
+            report.reason = "residual is not finite"
+            break
+        ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
+        report.residuals.append(ratio)
+        report.iterations, report.residual, report.increment = it, ratio, last_inc
+        if ratio <= settings.tolerance and (it == 0 or last_inc <= settings.increment_tolerance):
+            report.converged = True
+            return state, ev, report
+        if it == settings.max_iterations:
+            report.reason = f"no convergence in {it} iterations"
+            break
+        try:
+            lu = spla.splu(ev.tangent.tocsc())
+        except RuntimeError as exc:
+            report.reason = f"singular tangent ({exc}): a mechanism, or a load it cannot carry"
+            break
+        report.factorizations += 1
+        dq_free = lu.solve(-ev.residual[free])
+        if not np.all(np.isfinite(dq_free)):
+            report.reason = "the linear solve gave non-finite values (singular tangent)"
+            break
+        dq = np.zeros(system.pattern.n_dofs)
+        dq[free] = dq_free
+        alpha, trial, trial_ev = _line_search(system, state, t, dq, ev, settings)
+        state, ev = trial, trial_ev
+        last_inc = float(np.max(np.abs(alpha * dq * d_w))) if dq.size else 0.0
+    return state, ev, report
+
+
+def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
+    """Energy line search along R exp(alpha dtheta), x + alpha dx (Crisfield 1991, section 9.3).
+
+    ``g(alpha) = dq . r(alpha)`` is the exact derivative of the potential energy along that
+    path (the material spin of the path is constant), so the full step is kept unless it
+    overshoots the energy minimum badly (|g(1)| > eta |g(0)| with g(1) > 0); then the root
+    of g is bracketed and found by the Illinois variant of regula falsi. Non-finite trial
+    states are halved.
+    """
+    trial = state.moved(dq)
+    trial_ev = system.evaluate(trial, t)
+    if not settings.line_search:
+        return 1.0, trial, trial_ev
+    g0 = float(dq @ ev.residual)
+    alpha = 1.0
+    k = 0
+    while not np.all(np.isfinite(trial_ev.residual)) and k < settings.max_backtracks:
+        alpha *= 0.5
+        k += 1
+        trial = state.moved(alpha * dq)
+        trial_ev = system.evaluate(trial, t)
+    g1 = float(dq @ trial_ev.residual)
+    if g0 >= 0 or not np.isfinite(g1) or g1 <= 0 or abs(g1) <= LINE_SEARCH_ETA * abs(g0):
+        return alpha, trial, trial_ev
+    lo, g_lo, hi, g_hi = 0.0, g0, alpha, g1
+    side = 0
+    for _ in range(settings.max_backtracks):
+        a = lo - g_lo * (hi - lo) / (g_hi - g_lo)
+        a = min(max(a, lo + 0.05 * (hi - lo)), hi - 0.05 * (hi - lo))
+        cand = state.moved(a * dq)
+        cand_ev = system.evaluate(cand, t, with_tangent=False)
+        g = float(dq @ cand_ev.residual)
+        if not np.isfinite(g):
+            hi, g_hi = a, g_hi
+            continue
+        alpha = a
+        if abs(g) <= LINE_SEARCH_ETA * abs(g0):
+            break
+        if g > 0:
+            hi, g_hi = a, g
+            if side == 1:
+                g_lo *= 0.5
+            side = 1
+        else:
+            lo, g_lo = a, g
+            if side == -1:
+                g_hi *= 0.5
+            side = -1
+    trial = state.moved(alpha * dq)
+    return alpha, trial, system.evaluate(trial, t)

@@ -1,0 +1,105 @@
+"""Incremental static analysis: load levels from the time functions, Newton per increment,
+automatic halving of an increment that fails, every converged increment reported at once."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from mecano_py.elements.beam import advance_history
+from mecano_py.errors import ConvergenceError
+from mecano_py.solvers.newton import NewtonReport, NewtonSettings, newton_solve
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class StaticSettings:
+    times: tuple[float, ...]          # ends of the requested increments, increasing
+    newton: NewtonSettings = NewtonSettings()
+    max_cuts: int = 10
+    predictor: bool = True            # secant extrapolation of the last increment
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one converged (or finally failed) increment reports."""
+
+    index: int
+    time: float
+    step_size: float
+    iterations: int
+    residual: float
+    increment: float
+    converged: bool
+    cuts: int
+    residuals: tuple[float, ...] = ()
+
+
+StepSink = Callable[[object, object, StepRecord], None]
+
+
+def solve_static(system, state, settings: StaticSettings, on_step: StepSink | None = None):
+    """Advance ``state`` through the load levels ``settings.times``.
+
+    ``on_step(state, evaluation, record)`` is called after every converged increment, in
+    order, before the next one starts. Raises ConvergenceError naming the load level
+    reached after ``max_cuts`` successive halvings of an increment fail.
+    """
+    model = system.model
+    t = state.time
+    index = 0
+    total_iterations = 0
+    previous = None                   # the state before the last converged increment
+    for target in settings.times:
+        h = target - t
+        cuts = 0
+        while t < target - 1e-14 * max(1.0, abs(target)):
+            t_next = min(t + h, target)
+            if target - t_next < 1e-12 * max(1.0, abs(target)):
+                t_next = target
+            start = state
+            if settings.predictor and previous is not None and previous.time < state.time:
+                start = state.extrapolated(previous, (t_next - t) / (state.time - previous.time))
+            new_state, ev, report = newton_solve(system, start, t_next, settings.newton)
+            total_iterations += report.iterations
+            if not report.converged:
+                cuts += 1
+                if cuts > settings.max_cuts:
+                    raise ConvergenceError(
+                        f"static analysis stopped at load level {t:.6g}: the increment to "
+                        f"{t_next:.6g} did not converge after {settings.max_cuts} cuts "
+                        f"({report.reason}; scaled residual {report.residual:.3g})", level=t)
+                log.info("increment to %.6g failed (%s); halving", t_next, report.reason)
+                h = 0.5 * (t_next - t)
+                continue
+            new_state.time = t_next
+            new_state.histories = [
+                None if hist is None else advance_history(g, res, new_state.rotation_matrices())
+                for (g, _), hist, res in zip(model.groups, new_state.histories,
+                                             _group_results(ev, new_state))]
+            index += 1
+            record = StepRecord(index, t_next, t_next - t, report.iterations, report.residual,
+                                report.increment, True, cuts, tuple(report.residuals))
+            previous, state, t = state, new_state, t_next
+            if on_step is not None:
+                on_step(state, ev, record)
+    return state, total_iterations
+
+
+def _group_results(ev, state):
+    return ev.group_results if ev.group_results else [None] * len(state.histories)
+
+
+def report_failure(report: NewtonReport) -> str:
+    return f"{report.reason}; scaled residual {report.residual:.3g}"
+
+
+def load_levels(steps: int, end: float, times: tuple[float, ...] | None) -> tuple[float, ...]:
+    """Increment ends: the explicit ``times``, or ``steps`` equal increments up to ``end``."""
+    if times:
+        return tuple(float(x) for x in times)
+    return tuple(float(x) for x in np.linspace(0.0, end, steps + 1)[1:])

@@ -1,0 +1,85 @@
+"""Solution state: what the solvers advance and the output reads. The model never changes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mecano_py import rotations as so3
+from mecano_py.elements.beam import BeamHistory, initial_history
+
+
+@dataclass
+class State:
+    """Positions ``x`` (n, 3) global; rotations ``q`` (n, 4) unit quaternions body-to-global.
+
+    The quaternion sign is carried continuously (never canonicalised), so a node turned by
+    2 pi has q = -1 and one turned by 4 pi has q = +1. ``histories`` holds the converged-step
+    data of each beam group that needs it (the paper's formulation), else None.
+    """
+
+    time: float
+    x: np.ndarray
+    q: np.ndarray
+    histories: list[BeamHistory | None] = field(default_factory=list)
+
+    def copy(self) -> State:
+        return State(self.time, self.x.copy(), self.q.copy(),
+                     [None if h is None else h.copy() for h in self.histories])
+
+    def rotation_matrices(self) -> np.ndarray:
+        return so3.quat_to_matrix(self.q)
+
+    def moved(self, dq: np.ndarray, retraction: str = "se3") -> State:
+        """New state after a full-dof increment ``dq`` (6 n,) of (dx global, dtheta material).
+
+        Rotations: ``R <- R exp(hat(dtheta))``. Positions, ``retraction="se3"``:
+        ``x <- x + R T(dtheta)^T R^T dx``, the exponential of SE(3): an increment field that
+        is a rigid twist becomes exactly that rigid motion, so the Newton iterates carry no
+        spurious stretch from rotated elements (first order equal to ``x + dx``, so Newton
+        stays quadratic); ``"additive"``: ``x <- x + dx``.
+        """
+        d = dq.reshape(-1, 6)
+        dtheta = d[:, 3:]
+        if retraction == "se3":
+            rot = self.rotation_matrices()
+            local = np.einsum("nji,nj->ni", rot, d[:, :3])
+            dx = np.einsum("nij,nj->ni", rot, np.einsum("nji,nj->ni", so3.tangent(dtheta), local))
+        elif retraction == "additive":
+            dx = d[:, :3]
+        else:
+            raise ValueError(f"unknown retraction `{retraction}`; valid: se3, additive")
+        q = so3.quat_normalize(so3.quat_multiply(self.q, so3.quat_from_rotvec(dtheta)))
+        return State(self.time, self.x + dx, q, self.histories)
+
+    def extrapolated(self, previous: State, factor: float) -> State:
+        """Secant predictor: continue the motion from ``previous`` to ``self`` by ``factor``.
+
+        x + factor (x - x_prev); R exp(factor log(R_prev^T R)) (material increment).
+        """
+        dq = so3.quat_multiply(so3.quat_conjugate(previous.q), self.q)
+        step = so3.rotvec_from_quat(dq)
+        q = so3.quat_normalize(so3.quat_multiply(self.q, so3.quat_from_rotvec(factor * step)))
+        return State(self.time, self.x + factor * (self.x - previous.x), q, self.histories)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything needed to restore this state exactly (restart)."""
+        out = {"time": np.array(self.time), "x": self.x, "q": self.q}
+        for i, h in enumerate(self.histories):
+            if h is not None:
+                out[f"history{i}/rotation_gp"] = h.rotation_gp
+                out[f"history{i}/curvature"] = h.curvature
+                out[f"history{i}/end_rotation"] = h.end_rotation
+        return out
+
+
+def initial_state(model) -> State:
+    """Reference configuration: nodes at x0 with identity rotations, histories initialised."""
+    n = model.n_nodes
+    q = np.zeros((n, 4))
+    q[:, 0] = 1.0
+    rot = so3.quat_to_matrix(q)
+    hist = [initial_history(g, model.x0, rot) if g.formulation == "paper" else None
+            for g, _ in model.groups]
+    return State(0.0, model.x0.copy(), q, hist)
