@@ -100,13 +100,17 @@ def _beam_points(a: np.ndarray, b: np.ndarray, n: int, center: np.ndarray | None
     if center is None:
         return a + s[:, None] * (b - a)
     ra, rb = a - center, b - center
-    radius = np.linalg.norm(ra)
+    # the deck checks the two radii agree to 1e-4; interpolate between them
+    radius = np.linalg.norm(ra) + s * (np.linalg.norm(rb) - np.linalg.norm(ra))
     normal = np.cross(ra, rb)
     normal /= np.linalg.norm(normal)
     angle = np.arctan2(np.linalg.norm(np.cross(ra, rb)), ra @ rb)
-    u = ra / radius
+    u = ra / np.linalg.norm(ra)
     v = np.cross(normal, u)
-    return center + radius * (np.cos(s * angle)[:, None] * u + np.sin(s * angle)[:, None] * v)
+    pts = center + radius[:, None] * (np.cos(s * angle)[:, None] * u
+                                      + np.sin(s * angle)[:, None] * v)
+    pts[0], pts[-1] = a, b
+    return pts
 
 
 def build_model(deck: Deck) -> Model:

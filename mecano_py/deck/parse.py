@@ -740,6 +740,8 @@ class _Reader:
         for i, item in enumerate(items):
             path = _join("loads", i)
             m = self.mapping(item, path)
+            self.check_keys(m, tuple(dict.fromkeys(k for v in self.LOAD_KINDS.values()
+                                                   for k in v)))
             kind = self.exactly_one(m, tuple(self.LOAD_KINDS))
             valid = self.LOAD_KINDS[kind]
             self.check_keys(m, valid, required=valid[:2] if kind != "gravity" else (kind,))
@@ -770,7 +772,7 @@ class _Reader:
 
     # -- analysis, output --
     ANALYSIS_KEYS = ("type", "steps", "times", "end", "tolerance", "max_iterations",
-                     "max_cuts", "line_search")
+                     "max_cuts", "line_search", "retraction", "predictor", "max_rotation_step")
     DYNAMIC_KEYS = ("step", "integrator")
 
     def read_analysis(self, m: _Map) -> AnalysisDef:
@@ -819,6 +821,12 @@ class _Reader:
             kw["max_cuts"] = self.integer(n, _join(p, "max_cuts"), ge=0)
         if (n := m.get("line_search")) is not None:
             kw["line_search"] = self.boolean(n, _join(p, "line_search"))
+        if (n := m.get("retraction")) is not None:
+            kw["retraction"] = self.choice(n, _join(p, "retraction"), ("se3", "additive"))
+        if (n := m.get("predictor")) is not None:
+            kw["predictor"] = self.boolean(n, _join(p, "predictor"))
+        if (n := m.get("max_rotation_step")) is not None:
+            kw["max_rotation_step"] = self.bounded(n, _join(p, "max_rotation_step"), gt=0)
         return AnalysisDef(**kw)
 
     def read_output(self, m: _Map) -> OutputDef:

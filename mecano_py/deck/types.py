@@ -109,7 +109,7 @@ class DistributedLoad:
 
 @dataclass(frozen=True)
 class GravityLoad:
-    """Acceleration of gravity, global frame; acts on every mass (beams with density, point masses)."""
+    """Acceleration of gravity, global frame; acts on every mass (beams with density)."""
 
     vector: Vector3
     function: str | None = None     # None: constant 1 (gravity is not ramped unless asked)
@@ -120,14 +120,15 @@ class GravityLoad:
 class AnalysisDef:
     type: Literal["static"] = "static"
     steps: int = 1                   # equal increments over [0, end]
-    times: tuple[float, ...] | None = None   # explicit increment ends (load levels); overrides steps
+    times: tuple[float, ...] | None = None   # explicit increment ends; overrides steps
     end: float = 1.0                 # final time (= load factor for the default ramp)
     tolerance: float = 1.0e-8        # relative residual tolerance (see docs/theory.md)
     max_iterations: int = 25         # Newton iterations per increment before a cut
     max_cuts: int = 10               # successive halvings of one increment before giving up
     line_search: bool = True         # energy line search (kept full steps when they do well)
-    retraction: Literal["se3", "additive"] = "se3"   # how Newton corrections move the nodes
+    retraction: Literal["se3", "additive"] = "se3"   # how Newton corrections move nodes
     predictor: bool = False          # secant extrapolation of the previous increment
+    max_rotation_step: float = 0.25  # rad: larger Newton corrections are scaled down
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse.linalg as spla
 
-
 LINE_SEARCH_ETA = 0.5   # accepted |g(alpha)| / |g(0)| in the energy line search
 
 
@@ -30,6 +29,8 @@ class NewtonSettings:
     max_iterations: int = 25
     line_search: bool = True
     max_backtracks: int = 8
+    retraction: str = "se3"      # see State.moved
+    max_rotation_step: float = 0.25  # rad: a correction turning a node more is scaled down
 
     @property
     def increment_tolerance(self) -> float:
@@ -91,6 +92,11 @@ def newton_solve(system, state, t: float, settings: NewtonSettings):
             break
         dq = np.zeros(system.pattern.n_dofs)
         dq[free] = dq_free
+        # trust region on rotations: far from the solution a Newton correction can turn
+        # nodes by radians and send the iterates astray; scaling it keeps its direction
+        turn = float(np.max(np.abs(dq.reshape(-1, 6)[:, 3:]))) if dq.size else 0.0
+        if turn > settings.max_rotation_step:
+            dq *= settings.max_rotation_step / turn
         alpha, trial, trial_ev = _line_search(system, state, t, dq, ev, settings)
         state, ev = trial, trial_ev
         last_inc = float(np.max(np.abs(alpha * dq * d_w))) if dq.size else 0.0
@@ -106,7 +112,7 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
     of g is bracketed and found by the Illinois variant of regula falsi. Non-finite trial
     states are halved.
     """
-    trial = state.moved(dq)
+    trial = state.moved(dq, settings.retraction)
     trial_ev = system.evaluate(trial, t)
     if not settings.line_search:
         return 1.0, trial, trial_ev
@@ -116,7 +122,7 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
     while not np.all(np.isfinite(trial_ev.residual)) and k < settings.max_backtracks:
         alpha *= 0.5
         k += 1
-        trial = state.moved(alpha * dq)
+        trial = state.moved(alpha * dq, settings.retraction)
         trial_ev = system.evaluate(trial, t)
     g1 = float(dq @ trial_ev.residual)
     if g0 >= 0 or not np.isfinite(g1) or g1 <= 0 or abs(g1) <= LINE_SEARCH_ETA * abs(g0):
@@ -126,7 +132,7 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
     for _ in range(settings.max_backtracks):
         a = lo - g_lo * (hi - lo) / (g_hi - g_lo)
         a = min(max(a, lo + 0.05 * (hi - lo)), hi - 0.05 * (hi - lo))
-        cand = state.moved(a * dq)
+        cand = state.moved(a * dq, settings.retraction)
         cand_ev = system.evaluate(cand, t, with_tangent=False)
         g = float(dq @ cand_ev.residual)
         if not np.isfinite(g):
@@ -145,5 +151,5 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
             if side == -1:
                 g_hi *= 0.5
             side = -1
-    trial = state.moved(alpha * dq)
+    trial = state.moved(alpha * dq, settings.retraction)
     return alpha, trial, system.evaluate(trial, t)

@@ -11,7 +11,7 @@ import numpy as np
 
 from mecano_py.elements.beam import advance_history
 from mecano_py.errors import ConvergenceError
-from mecano_py.solvers.newton import NewtonReport, NewtonSettings, newton_solve
+from mecano_py.solvers.newton import NewtonSettings, newton_solve
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +36,8 @@ class StepRecord:
     increment: float
     converged: bool
     cuts: int
-    residuals: tuple[float, ...] = ()
+    residuals: tuple[float, ...] = ()   # scaled residual ratio after each iteration
+    attempt_iterations: int = 0         # iterations spent on this step, failed attempts included
 
 
 StepSink = Callable[[object, object, StepRecord], None]
@@ -57,6 +58,7 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
     for target in settings.times:
         h = target - t
         cuts = 0
+        spent = 0
         while t < target - 1e-14 * max(1.0, abs(target)):
             t_next = min(t + h, target)
             if target - t_next < 1e-12 * max(1.0, abs(target)):
@@ -66,6 +68,7 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                 start = state.extrapolated(previous, (t_next - t) / (state.time - previous.time))
             new_state, ev, report = newton_solve(system, start, t_next, settings.newton)
             total_iterations += report.iterations
+            spent += report.iterations
             if not report.converged:
                 cuts += 1
                 if cuts > settings.max_cuts:
@@ -83,7 +86,8 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                                              _group_results(ev, new_state))]
             index += 1
             record = StepRecord(index, t_next, t_next - t, report.iterations, report.residual,
-                                report.increment, True, cuts, tuple(report.residuals))
+                                report.increment, True, cuts, tuple(report.residuals), spent)
+            spent = 0
             previous, state, t = state, new_state, t_next
             if on_step is not None:
                 on_step(state, ev, record)
@@ -92,10 +96,6 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
 
 def _group_results(ev, state):
     return ev.group_results if ev.group_results else [None] * len(state.histories)
-
-
-def report_failure(report: NewtonReport) -> str:
-    return f"{report.reason}; scaled residual {report.residual:.3g}"
 
 
 def load_levels(steps: int, end: float, times: tuple[float, ...] | None) -> tuple[float, ...]:

@@ -403,8 +403,11 @@ ERROR_CASES = {
         SMALL.replace("force: [0, 0, -10]}", "force: [0, 0, -10], frame: body, beam: arm}  #<"),
         "loads[0]", "unknown key `beam`; valid: node, force, frame, function"),
     "load with no kind": (
-        SMALL.replace("force: [0, 0, -10]}", "forces: [0, 0, -10]}  #<"),
+        SMALL.replace("{node: tip, force: [0, 0, -10]}", "{node: tip, frame: body}  #<"),
         "loads[0]", "expected one of: force, moment, distributed_force, gravity"),
+    "misspelt load kind": (
+        SMALL.replace("force: [0, 0, -10]}", "forces: [0, 0, -10]}  #<"),
+        "loads[0]", "unknown key `forces` (did you mean `force`?)"),
     "unknown beam in a load": (
         SMALL + "  - {beam: leg, distributed_force: [0, 0, -1]}  #<\n",
         "loads[1].beam", "unknown beam `leg`; known: arm"),
@@ -460,3 +463,19 @@ def test_text_source_name_is_used() -> None:
     with pytest.raises(DeckError) as info:
         loads_deck("nodes: {a: [0, 0]}\n", source="inline")
     assert str(info.value) == "inline:1: nodes.a: expected 3 numbers, got 2"
+
+
+def test_docs_examples_are_valid() -> None:
+    docs = Path(__file__).resolve().parents[2] / "docs" / "deck.md"
+    if not docs.exists():
+        pytest.skip("docs/deck.md not found")
+    blocks = docs.read_text(encoding="utf-8").split("```yaml\n")[1:]
+    blocks = [b.split("```")[0] for b in blocks]
+    full = loads_deck(blocks[-1], source="docs/deck.md")
+    assert full.beams["bend"].elements == 8 and full.sections["unit-square"].geometry["A"] == 1
+    functions = next(b for b in blocks if b.startswith("functions:"))
+    deck = loads_deck(functions)
+    assert set(deck.functions) == {"ramp", "lin", "two", "spin", "spinup"}
+    supports = next(b for b in blocks if b.startswith("supports:"))
+    deck = loads_deck("nodes: {root: [0, 0, 0], pin: [1, 0, 0], slider: [2, 0, 0]}\n" + supports)
+    assert deck.supports["slider"].dofs == ("y", "z", "rx")

@@ -1,0 +1,150 @@
+"""The Python API that scripts use: load a deck, build the model, solve, read results.
+
+>>> from mecano_py import api
+>>> result = api.run("inputs/bend45.yaml", output="out.h5", progress=None)
+>>> result.status, result.output
+('completed', PosixPath('out.h5'))
+
+Nothing here prints; progress goes to the optional ``progress(record)`` callback and to
+``logging``. Runs are independent objects, safe to call many times in one process.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from mecano_py.deck import Deck, load_deck, loads_deck
+from mecano_py.errors import ConvergenceError, OptionError
+from mecano_py.model import Model, build_model
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Deck", "Model", "RunResult", "build_model", "load_deck", "loads_deck",
+           "output_path", "run", "solve"]
+
+
+@dataclass
+class RunResult:
+    """How a run ended, where its results are, and the state it reached."""
+
+    status: str                     # completed | diverged | interrupted | failed
+    message: str
+    output: Path | None
+    steps: int                      # stored steps, the initial state included
+    iterations: int                 # Newton iterations over the run
+    wall_time: float                # seconds
+    model: Model
+    state: object = None            # final converged State
+    records: list = field(default_factory=list)   # StepRecord of every converged increment
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+
+def output_path(deck: Deck, override: str | Path | None = None) -> Path:
+    """``override``, else ``output.file`` relative to the deck's folder, else the deck's name .h5."""
+    if override is not None:
+        return Path(override)
+    folder = Path(deck.path).parent if deck.path else Path.cwd()
+    if deck.output.file:
+        p = Path(deck.output.file)
+        return p if p.is_absolute() else folder / p
+    stem = Path(deck.path).stem if deck.path else "mecano"
+    return folder / f"{stem}.h5"
+
+
+def _static_settings(deck: Deck):
+    from mecano_py.solvers.newton import NewtonSettings
+    from mecano_py.solvers.static import StaticSettings, load_levels
+
+    a = deck.analysis
+    newton = NewtonSettings(tolerance=a.tolerance, max_iterations=a.max_iterations,
+                            line_search=a.line_search, retraction=a.retraction,
+                            max_rotation_step=a.max_rotation_step)
+    return StaticSettings(times=load_levels(a.steps, a.end, a.times), newton=newton,
+                          max_cuts=a.max_cuts, predictor=a.predictor)
+
+
+def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
+          progress: Callable[[object], None] | None = None) -> RunResult:
+    """Run the deck's analysis on ``model``; write every converged step to ``output`` if given.
+
+    The file's status is set last: ``completed``, ``diverged`` (ConvergenceError: the
+    message names the load level reached), ``interrupted`` (KeyboardInterrupt, re-raised)
+    or ``failed`` (any other exception, re-raised).
+    """
+    from mecano_py.assembly import System
+    from mecano_py.output import ResultWriter
+    from mecano_py.recording import StepRecorder, model_arrays, step_fields
+    from mecano_py.solvers.static import StepRecord, solve_static
+    from mecano_py.state import initial_state
+
+    settings = _static_settings(deck)
+    system = System(model)
+    state = initial_state(model)
+    recorder = StepRecorder(model)
+    writer = None
+    start = time.perf_counter()
+    if output is not None:
+        out = Path(output)
+        if not out.parent.exists():
+            raise OptionError(f"output folder {out.parent} does not exist")
+        attrs = {"title": deck.title, "deck": deck.text, "deck_file": str(deck.path or ""),
+                 "analysis": json.dumps(asdict(deck.analysis))}
+        writer = ResultWriter(out, attrs=attrs, model=model_arrays(model),
+                              fields=step_fields(model))
+    records: list = []
+    iterations = 0
+    final = state
+
+    def store(st, ev, record) -> None:
+        nonlocal iterations, final
+        iterations += record.attempt_iterations
+        final = st
+        records.append(record)
+        if writer is not None:
+            writer.append(recorder.row(st, ev, record))
+        else:
+            recorder.row(st, ev, record)
+        if progress is not None:
+            progress(record)
+        log.info("t = %.6g: %d iterations, residual %.2e", record.time, record.iterations,
+                 record.residual)
+
+    status, message = "completed", ""
+    try:
+        ev0 = system.evaluate(state, state.time)
+        store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
+        solve_static(system, state, settings, store)
+    except ConvergenceError as exc:
+        status, message = "diverged", str(exc)
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted by the user"
+        if writer is not None:
+            writer.close(status, message)
+        raise
+    except BaseException as exc:
+        if writer is not None:
+            writer.close("failed", f"{type(exc).__name__}: {exc}")
+        raise
+    if writer is not None:
+        writer.close(status, message)
+    return RunResult(status=status, message=message,
+                     output=None if output is None else Path(output), steps=len(records),
+                     iterations=iterations, wall_time=time.perf_counter() - start,
+                     model=model, state=final, records=records)
+
+
+def run(deck_path: str | Path, *, output: str | Path | None = None,
+        progress: Callable[[object], None] | None = None, write: bool = True) -> RunResult:
+    """Load, build, solve: the whole of ``mecano run``. ``write=False`` keeps results in memory."""
+    deck = load_deck(deck_path)
+    model = build_model(deck)
+    target = output_path(deck, output) if write else None
+    return solve(model, deck, output=target, progress=progress)

@@ -1,0 +1,90 @@
+"""What a run stores: model description and per-step arrays for the generic HDF5 writer.
+
+This is the one place that knows both the model/state and the output layout of
+docs/output.md; the writer itself knows nothing of elements.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mecano_py import rotations as so3
+from mecano_py.deck.types import DOF_NAMES
+
+
+def model_arrays(model) -> dict[str, np.ndarray | list[str]]:
+    """Static description under /model: enough to draw the structure without the deck."""
+    sup = model.supported_nodes
+    return {
+        "nodes/name": list(model.node_names),
+        "nodes/x0": model.x0,
+        "beams/name": [b.name for b in model.beams],
+        "beams/first_element": np.array([b.first_element for b in model.beams], dtype=np.int64),
+        "beams/element_count": np.array([b.element_count for b in model.beams], dtype=np.int64),
+        "elements/nodes": model.element_nodes,
+        "elements/beam": model.element_beam,
+        "elements/length": model.element_length,
+        "elements/stiffness": model.element_stiffness,
+        "supports/node": sup.astype(np.int64),
+        "supports/fixed": model.fixed[sup],
+        "supports/dof_names": list(DOF_NAMES),
+    }
+
+
+def step_fields(model) -> dict[str, tuple[tuple[int, ...], str]]:
+    n, m, k = model.n_nodes, model.n_elements, int(model.supported_nodes.size)
+    return {
+        "steps/time": ((), "f8"),
+        "steps/step_size": ((), "f8"),
+        "steps/iterations": ((), "i4"),
+        "steps/residual": ((), "f8"),
+        "steps/increment": ((), "f8"),
+        "steps/converged": ((), "bool"),
+        "steps/cuts": ((), "i4"),
+        "nodes/position": ((n, 3), "f8"),
+        "nodes/rotation": ((n, 4), "f8"),
+        "elements/strain": ((m, 6), "f8"),
+        "elements/resultant": ((m, 6), "f8"),
+        "supports/reaction": ((k, 6), "f8"),
+        "energy/strain": ((), "f8"),
+        "energy/external_work": ((), "f8"),
+    }
+
+
+class StepRecorder:
+    """Turns (state, evaluation, step record) into one row of every field; tracks the work of loads."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+        self._previous = None
+        self.external_work = 0.0
+
+    def row(self, state, evaluation, record) -> dict[str, np.ndarray | float | int | bool]:
+        model = self.model
+        ext = evaluation.external.reshape(-1, 6)
+        if self._previous is not None:
+            prev_state, prev_ext = self._previous
+            dx = state.x - prev_state.x
+            dtheta = so3.rotvec_from_quat(
+                so3.quat_multiply(so3.quat_conjugate(prev_state.q), state.q))
+            du = np.concatenate([dx, dtheta], axis=1)
+            # trapezoidal rule over the increment (exact for loads linear in the motion)
+            self.external_work += float(0.5 * np.sum((ext + prev_ext) * du))
+        self._previous = (state.copy(), ext.copy())
+        sup = model.supported_nodes
+        return {
+            "steps/time": record.time,
+            "steps/step_size": record.step_size,
+            "steps/iterations": record.iterations,
+            "steps/residual": record.residual,
+            "steps/increment": record.increment,
+            "steps/converged": record.converged,
+            "steps/cuts": record.cuts,
+            "nodes/position": state.x,
+            "nodes/rotation": state.q,
+            "elements/strain": evaluation.strain,
+            "elements/resultant": evaluation.resultant,
+            "supports/reaction": evaluation.residual.reshape(-1, 6)[sup],
+            "energy/strain": float(evaluation.energy.sum()),
+            "energy/external_work": self.external_work,
+        }
