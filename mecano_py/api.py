@@ -48,7 +48,7 @@ class RunResult:
 
 
 def output_path(deck: Deck, override: str | Path | None = None) -> Path:
-    """``override``, else ``output.file`` relative to the deck's folder, else the deck's name .h5."""
+    """``override``, else ``output.file`` relative to the deck folder, else DECK.h5 beside it."""
     if override is not None:
         return Path(override)
     folder = Path(deck.path).parent if deck.path else Path.cwd()

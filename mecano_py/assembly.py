@@ -105,7 +105,7 @@ class System:
         resultant = np.zeros((m, 6))
         energy = np.zeros(m)
         results = []
-        for (group, sel), hist in zip(model.groups, state.histories):
+        for (group, sel), hist in zip(model.groups, state.histories, strict=True):
             res = beam_forces(group, state.x, rot, hist, with_tangent=with_tangent)
             e_force[sel] = res.force
             if with_tangent:

@@ -92,7 +92,8 @@ def check(deck: Path) -> None:
 
 @main.command()
 @click.argument("result", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--node", "nodes", multiple=True, help="Print this node's final position (repeatable).")
+@click.option("--node", "nodes", multiple=True,
+              help="Print this node's final position (repeatable).")
 def inspect(result: Path, nodes: tuple[str, ...]) -> None:
     """Print what a result file holds: title, status, steps, model size, datasets."""
     from mecano_py.output import summarize

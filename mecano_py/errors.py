@@ -16,7 +16,8 @@ class MecanoError(Exception):
 class DeckError(MecanoError):
     """Bad input deck: carries the file, the line and the entity path (``beams.arm.section``).
 
-    ``str(err)`` is one line: ``deck.yaml:12: beams.arm.section: unknown section `sq`; valid: a, b``.
+    ``str(err)`` is one line, e.g.
+    ``deck.yaml:12: beams.arm.section: unknown section `sq`; valid: a, b``.
     """
 
     exit_code = 2

@@ -114,7 +114,18 @@ def _beam_points(a: np.ndarray, b: np.ndarray, n: int, center: np.ndarray | None
 
 
 def build_model(deck: Deck) -> Model:
-    """Nodes (declared, then generated beam nodes), beam elements, supports and loads as arrays."""
+    """Nodes (declared, then generated beam nodes), beam elements, supports and loads as arrays.
+
+    Raises ModelError, prefixed with the deck's file, for a deck that parses but cannot
+    make a model (an orientation parallel to an arc element, no support, a loose node).
+    """
+    try:
+        return _build(deck)
+    except ModelError as exc:
+        raise ModelError(f"{deck.path or '<deck>'}: {exc}") from None
+
+
+def _build(deck: Deck) -> Model:
     names = list(deck.nodes)
     coords = [np.array(deck.nodes[k].x, dtype=float) for k in names]
     index = {k: i for i, k in enumerate(names)}
@@ -181,7 +192,8 @@ def build_model(deck: Deck) -> Model:
         for dof in sdef.dofs:
             fixed[index[sname], DOF_NAMES.index(dof)] = True
 
-    functions: list[TimeFunction] = [DEFAULT_RAMP, ConstantFunction(1.0, name="unit")]  # 0: f = t, 1: f = 1 (gravity)
+    # function 0: f = t (loads naming none), 1: f = 1 (gravity naming none)
+    functions: list[TimeFunction] = [DEFAULT_RAMP, ConstantFunction(1.0, name="unit")]
     fn_index = {name: len(functions) + i for i, name in enumerate(deck.functions)}
     functions.extend(deck.functions.values())
     rows: list[tuple[int, np.ndarray, bool, bool, int]] = []

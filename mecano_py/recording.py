@@ -52,7 +52,7 @@ def step_fields(model) -> dict[str, tuple[tuple[int, ...], str]]:
 
 
 class StepRecorder:
-    """Turns (state, evaluation, step record) into one row of every field; tracks the work of loads."""
+    """Turns (state, evaluation, record) into one row of every field; sums the work of loads."""
 
     def __init__(self, model) -> None:
         self.model = model
@@ -84,7 +84,7 @@ class StepRecorder:
             "nodes/rotation": state.q,
             "elements/strain": evaluation.strain,
             "elements/resultant": evaluation.resultant,
-            "supports/reaction": evaluation.residual.reshape(-1, 6)[sup],
+            "supports/reaction": evaluation.residual.reshape(-1, 6)[sup] * model.fixed[sup],
             "energy/strain": float(evaluation.energy.sum()),
             "energy/external_work": self.external_work,
         }

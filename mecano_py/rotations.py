@@ -269,7 +269,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w >= 0) of rotation matrices (..., 3, 3), Shepperd's stable branch choice."""
+    """Unit quaternion (w >= 0) of rotation matrices (..., 3, 3), Shepperd's branch choice."""
     r = np.asarray(r, dtype=float)
     if r.shape[-2:] != (3, 3):
         raise ValueError(f"expected (..., 3, 3) for `r`, got {r.shape}")
@@ -280,10 +280,12 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
     cands = []
     s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
     cands.append(np.stack([0.25 * s, (r[..., 2, 1] - r[..., 1, 2]) / s,
-                           (r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 1, 0] - r[..., 0, 1]) / s], -1))
+                           (r[..., 0, 2] - r[..., 2, 0]) / s,
+                           (r[..., 1, 0] - r[..., 0, 1]) / s], -1))
     s = np.sqrt(np.maximum(1.0 + 2 * r[..., 0, 0] - tr, 1e-300)) * 2.0
     cands.append(np.stack([(r[..., 2, 1] - r[..., 1, 2]) / s, 0.25 * s,
-                           (r[..., 0, 1] + r[..., 1, 0]) / s, (r[..., 0, 2] + r[..., 2, 0]) / s], -1))
+                           (r[..., 0, 1] + r[..., 1, 0]) / s,
+                           (r[..., 0, 2] + r[..., 2, 0]) / s], -1))
     s = np.sqrt(np.maximum(1.0 + 2 * r[..., 1, 1] - tr, 1e-300)) * 2.0
     cands.append(np.stack([(r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 0, 1] + r[..., 1, 0]) / s,
                            0.25 * s, (r[..., 1, 2] + r[..., 2, 1]) / s], -1))

@@ -84,7 +84,7 @@ class BeamHistory:
 
 @dataclass
 class BeamResult:
-    """Kernel output for a group. Forces conjugate to (dx_1, dtheta_1, dx_2, dtheta_2), node frames."""
+    """Group output; forces conjugate to (dx_1, dtheta_1, dx_2, dtheta_2), node frames."""
 
     force: np.ndarray        # (m, 12) internal virtual-work coefficients
     tangent: np.ndarray      # (m, 12, 12) d force / d (x, theta)

@@ -83,7 +83,7 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
             new_state.histories = [
                 None if hist is None else advance_history(g, res, new_state.rotation_matrices())
                 for (g, _), hist, res in zip(model.groups, new_state.histories,
-                                             _group_results(ev, new_state))]
+                                             ev.group_results, strict=True)]
             index += 1
             record = StepRecord(index, t_next, t_next - t, report.iterations, report.residual,
                                 report.increment, True, cuts, tuple(report.residuals), spent)
@@ -92,10 +92,6 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
             if on_step is not None:
                 on_step(state, ev, record)
     return state, total_iterations
-
-
-def _group_results(ev, state):
-    return ev.group_results if ev.group_results else [None] * len(state.histories)
 
 
 def load_levels(steps: int, end: float, times: tuple[float, ...] | None) -> tuple[float, ...]:
