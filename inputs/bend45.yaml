@@ -3,8 +3,8 @@ title: Cantilever 45-degree bend (Cardona & Geradin 1988, section 8.2)
 # Arc of radius 100 in the horizontal x-y plane, clamped at the origin with its tangent
 # along +y, centre (100, 0, 0): the frame of the paper's Table I. Unit square section,
 # E = 1e7, nu = 0, 8 straight elements, tip force 600 along +z in 6 equal increments.
-# Section: A = 1, I2 = I3 = 1/12, J = 0.1406 (Saint-Venant, square), shear areas 5/6
-# (Cowper, nu = 0).
+# Section: A = 1, I2 = I3 = 1/12, J = 0.1406 (Saint-Venant, square), shear areas = A
+# (shear factor 1, as in the Exudyn peer model; Cowper's 5/6 moves the tip by < 1e-3).
 
 materials:
   steel: {E: 1.0e7, nu: 0.0}
@@ -13,6 +13,7 @@ sections:
   unit-square:
     material: steel
     rectangle: {width: 1.0, height: 1.0}
+    shear_factor: 1.0
 
 nodes:
   root: [0, 0, 0]

@@ -48,15 +48,24 @@ class RunResult:
 
 
 def output_path(deck: Deck, override: str | Path | None = None) -> Path:
-    """``override``, else ``output.file`` relative to the deck folder, else DECK.h5 beside it."""
-    if override is not None:
-        return Path(override)
+    """``override``, else ``output.file`` relative to the deck folder, else DECK.h5 beside it.
+
+    Raises OptionError when the target is the deck itself or its folder does not exist.
+    """
     folder = Path(deck.path).parent if deck.path else Path.cwd()
-    if deck.output.file:
+    if override is not None:
+        target = Path(override)
+    elif deck.output.file:
         p = Path(deck.output.file)
-        return p if p.is_absolute() else folder / p
-    stem = Path(deck.path).stem if deck.path else "mecano"
-    return folder / f"{stem}.h5"
+        target = p if p.is_absolute() else folder / p
+    else:
+        stem = Path(deck.path).stem if deck.path else "mecano"
+        target = folder / f"{stem}.h5"
+    if deck.path and target.resolve() == Path(deck.path).resolve():
+        raise OptionError(f"output file {target} is the deck itself; choose another name")
+    if not target.parent.exists():
+        raise OptionError(f"output folder {target.parent} does not exist")
+    return target
 
 
 def _static_settings(deck: Deck):

@@ -57,8 +57,13 @@ def run(deck: Path, output: Path | None, quiet: bool) -> None:
     except MecanoError as exc:
         _fail(exc)
     except KeyboardInterrupt:
-        click.echo("interrupted: the converged steps are in the output file", err=True)
+        click.echo("interrupted: every converged step is in the output file (if it was "
+                   "created), with status `interrupted`", err=True)
         sys.exit(EXIT_INTERRUPTED)
+    except Exception as exc:  # a defect, not bad input: say so on one line, status `failed`
+        click.echo(f"error: internal failure ({type(exc).__name__}: {exc}); the output file "
+                   "has status `failed`", err=True)
+        sys.exit(EXIT_FAILED)
     if result.status != "completed":
         click.echo(f"{result.status}: {result.message}", err=True)
         click.echo(f"{result.steps} steps stored in {result.output}", err=True)

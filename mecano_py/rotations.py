@@ -8,8 +8,8 @@ Conventions (paper section 2, THEORY.md):
 
 Every map is written as ``c0 I + c1(theta) hat(psi) + c2(theta) hat(psi)^2`` with scalar
 coefficient functions of ``theta^2``; near zero they switch to their Taylor series (used
-for ``theta < 1``, where the closed forms lose digits to cancellation), so nothing divides
-by a small angle. The coefficient functions accept complex arguments, which lets
+for ``theta < 2`` or ``theta < 1``, where the closed forms lose digits to cancellation), so
+nothing divides by a small angle. The coefficient functions accept complex arguments, which lets
 second derivatives be taken by complex step where a closed form would be unwieldy.
 """
 
@@ -55,7 +55,12 @@ _SERIES = {
            1.1018005656720459e-16, 3.069982230878755e-18, 8.483296895110721e-20),
 }
 
-_SERIES_BELOW = 1.0   # theta^2 below which the series is used (12 terms: error < 1e-18)
+# theta^2 below which the series is used. The a, b, c families' terms fall like
+# x^k / (2k+5)!, so 12 terms reach 1e-18 up to x = 4, where the closed forms of their
+# derivative coefficients still lose ~200 eps / x^2; d's series has radius (2 pi)^2 and
+# stops at x = 1 (closed form good to ~1e-13 there).
+_SERIES_BELOW = {"a": 4.0, "ap": 4.0, "b": 4.0, "bp": 4.0, "c": 4.0, "cp": 4.0,
+                 "d": 1.0, "dp": 1.0}
 
 
 def _closed(name: str, t: np.ndarray) -> np.ndarray:
@@ -85,14 +90,14 @@ def _closed(name: str, t: np.ndarray) -> np.ndarray:
 def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
     """Coefficient function ``name`` (see ``_SERIES``) of ``theta2 = psi . psi``; complex-safe."""
     theta2 = np.asarray(theta2)
-    small = np.real(theta2) < _SERIES_BELOW
+    small = np.real(theta2) < _SERIES_BELOW[name]
     coeffs = _SERIES[name]
     series = np.zeros_like(theta2, dtype=np.result_type(theta2, float))
     for cf in reversed(coeffs):
         series = series * theta2 + cf
     if np.all(small):
         return series
-    safe = np.where(small, 4.0, theta2)
+    safe = np.where(small, 16.0, theta2)
     with np.errstate(divide="ignore", invalid="ignore"):
         closed = _closed(name, np.sqrt(safe))
     return np.where(small, series, closed)

@@ -21,6 +21,16 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 LINE_SEARCH_ETA = 0.5   # accepted |g(alpha)| / |g(0)| in the energy line search
+ROUNDOFF_FACTOR = 4.0    # residual round-off floor, in units of eps |diag K| |x|
+STAGNATION_WINDOW = 8    # iterations without halving the best residual -> give up early
+
+
+def _stagnated(residuals: list[float]) -> bool:
+    """True when the last STAGNATION_WINDOW ratios never halved the best one before them."""
+    if len(residuals) <= 2 * STAGNATION_WINDOW:
+        return False
+    best_before = min(residuals[:-STAGNATION_WINDOW])
+    return min(residuals[-STAGNATION_WINDOW:]) > 0.5 * best_before
 
 
 @dataclass(frozen=True)
@@ -46,6 +56,7 @@ class NewtonReport:
     residuals: list[float] = field(default_factory=list)
     factorizations: int = 0
     reason: str = ""
+    reference: float = 0.0   # force scale the residual was divided by
 
 
 def _weights(model) -> tuple[np.ndarray, np.ndarray]:
@@ -56,8 +67,13 @@ def _weights(model) -> tuple[np.ndarray, np.ndarray]:
     return r_w, d_w
 
 
-def newton_solve(system, state, t: float, settings: NewtonSettings):
-    """Solve r(state, t) = 0 from ``state``; returns (state, evaluation, NewtonReport)."""
+def newton_solve(system, state, t: float, settings: NewtonSettings, reference: float = 0.0):
+    """Solve r(state, t) = 0 from ``state``; returns (state, evaluation, NewtonReport).
+
+    ``reference`` is a floor for the force scale of the residual test: the largest scale
+    met earlier in the analysis, so that unloading to zero (where the solution carries no
+    force at all) is judged against the loads the structure has carried, not round-off.
+    """
     model = system.model
     free = system.pattern.free
     r_w, d_w = _weights(model)
@@ -65,20 +81,33 @@ def newton_solve(system, state, t: float, settings: NewtonSettings):
     ev = system.evaluate(state, t)
     report = NewtonReport(False, 0, math.inf, math.inf)
     last_inc = 0.0
+    turn_limit = math.inf
+    d_scale = np.where(np.arange(system.pattern.n_dofs) % 6 < 3, model.length_scale, 1.0)
     for it in range(settings.max_iterations + 1):
-        ref = max(np.linalg.norm(r_w * ev.external), np.linalg.norm(r_w * ev.internal))
+        ref = max(np.linalg.norm(r_w * ev.external), np.linalg.norm(r_w * ev.internal),
+                  reference)
+        report.reference = ref
         res = np.linalg.norm(r_w_free * ev.residual[free])
         if not np.isfinite(res):
             report.reason = "residual is not finite"
             break
+        # round-off floor: the forces that a relative error eps in the coordinates makes
+        # through the tangent's diagonal (stiff axial members: EA |x| / L_e); no tolerance
+        # below it can be met, so it is never asked for
+        floor = ROUNDOFF_FACTOR * np.finfo(float).eps * np.linalg.norm(
+            r_w_free * np.abs(ev.tangent.diagonal()) * d_scale[free])
         ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
         report.residuals.append(ratio)
         report.iterations, report.residual, report.increment = it, ratio, last_inc
-        if ratio <= settings.tolerance and (it == 0 or last_inc <= settings.increment_tolerance):
+        if (ratio <= settings.tolerance or res <= floor) and (
+                it == 0 or last_inc <= settings.increment_tolerance):
             report.converged = True
             return state, ev, report
         if it == settings.max_iterations:
             report.reason = f"no convergence in {it} iterations"
+            break
+        if _stagnated(report.residuals):
+            report.reason = f"no progress in the last {STAGNATION_WINDOW} iterations"
             break
         try:
             lu = spla.splu(ev.tangent.tocsc())
@@ -93,10 +122,14 @@ def newton_solve(system, state, t: float, settings: NewtonSettings):
         dq = np.zeros(system.pattern.n_dofs)
         dq[free] = dq_free
         # trust region on rotations: far from the solution a Newton correction can turn
-        # nodes by radians and send the iterates astray; scaling it keeps its direction
+        # nodes by radians and send the iterates astray. The first correction (the linear
+        # response to the increment of load) is taken whole and limits the later ones to
+        # its own turn, never below max_rotation_step. Scaling keeps the direction.
         turn = float(np.max(np.abs(dq.reshape(-1, 6)[:, 3:]))) if dq.size else 0.0
-        if turn > settings.max_rotation_step:
-            dq *= settings.max_rotation_step / turn
+        if it == 0:
+            turn_limit = max(settings.max_rotation_step, turn)
+        elif turn > turn_limit:
+            dq *= turn_limit / turn
         alpha, trial, trial_ev = _line_search(system, state, t, dq, ev, settings)
         state, ev = trial, trial_ev
         last_inc = float(np.max(np.abs(alpha * dq * d_w))) if dq.size else 0.0

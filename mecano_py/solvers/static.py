@@ -55,6 +55,7 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
     index = 0
     total_iterations = 0
     previous = None                   # the state before the last converged increment
+    force_scale = 0.0                 # largest residual reference of the converged steps
     for target in settings.times:
         h = target - t
         cuts = 0
@@ -66,7 +67,8 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
             start = state
             if settings.predictor and previous is not None and previous.time < state.time:
                 start = state.extrapolated(previous, (t_next - t) / (state.time - previous.time))
-            new_state, ev, report = newton_solve(system, start, t_next, settings.newton)
+            new_state, ev, report = newton_solve(system, start, t_next, settings.newton,
+                                                 reference=force_scale)
             total_iterations += report.iterations
             spent += report.iterations
             if not report.converged:
@@ -74,12 +76,13 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                 if cuts > settings.max_cuts:
                     raise ConvergenceError(
                         f"static analysis stopped at load level {t:.6g}: the increment to "
-                        f"{t_next:.6g} did not converge after {settings.max_cuts} cuts "
+                        f"{t_next:.6g} did not converge, even halved {settings.max_cuts} times "
                         f"({report.reason}; scaled residual {report.residual:.3g})", level=t)
                 log.info("increment to %.6g failed (%s); halving", t_next, report.reason)
                 h = 0.5 * (t_next - t)
                 continue
             new_state.time = t_next
+            force_scale = max(force_scale, report.reference)
             new_state.histories = [
                 None if hist is None else advance_history(g, res, new_state.rotation_matrices())
                 for (g, _), hist, res in zip(model.groups, new_state.histories,

@@ -1,0 +1,98 @@
+"""`mecano check` (validate, write nothing) and `mecano inspect` (read a result file)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def result_file(tmp_path_factory, mecano, bend45):
+    out = tmp_path_factory.mktemp("inspect") / "bend45.h5"
+    result = mecano("run", bend45, "-o", out, "-q")
+    assert result.exit_code == 0, result.stderr
+    return out
+
+
+def test_check_prints_the_model_and_writes_nothing(mecano, bend45, tmp_path, monkeypatch):
+    deck = tmp_path / "bend45.yaml"
+    shutil.copy(bend45, deck)
+    monkeypatch.chdir(tmp_path)
+    result = mecano("check", deck)
+    assert result.exit_code == 0, result.stderr
+    out = result.stdout
+    assert re.search(r"^\s*nodes\s+9$", out, re.M), out
+    assert re.search(r"^\s*elements\s+8$", out, re.M), out
+    assert re.search(r"^\s*dofs\s+54$", out, re.M), out  # 9 nodes x 6
+    assert re.search(r"^\s*free dofs\s+48$", out, re.M), out  # the clamped root removed
+    assert "valid" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bend45.yaml"]
+
+
+def test_check_bad_deck(mecano, bend45, tmp_path):
+    deck = tmp_path / "bad.yaml"
+    deck.write_text(bend45.read_text(encoding="utf-8").replace("to: tip", "to: B7"),
+                    encoding="utf-8")
+    result = mecano("check", deck)
+    assert result.exit_code == 2
+    assert "B7" in result.stderr
+    assert result.stdout == ""
+
+
+def test_inspect_node(mecano, result_file):
+    result = mecano("inspect", result_file, "--node", "tip")
+    assert result.exit_code == 0, result.stderr
+    out = result.stdout
+    assert "Cantilever 45-degree bend" in out
+    assert re.search(r"^status:\s+completed$", out, re.M), out
+    assert re.search(r"^steps:\s+7 stored", out, re.M), out
+    match = re.search(r"final position: \(([^)]*)\)", out)
+    assert match, out
+    printed = [float(v) for v in match.group(1).split(",")]
+    with h5py.File(result_file, "r") as f:
+        tip = list(f["model/nodes/name"].asstr()[()]).index("tip")
+        stored = f["nodes/position"][-1, tip]
+    np.testing.assert_allclose(printed, stored, rtol=1e-5, atol=1e-5)
+
+
+def test_inspect_without_node_lists_datasets(mecano, result_file):
+    result = mecano("inspect", result_file)
+    assert result.exit_code == 0, result.stderr
+    for path in ("/nodes/position", "/nodes/rotation", "/steps/time", "/elements/resultant"):
+        assert path in result.stdout
+    assert "final position" not in result.stdout
+
+
+def test_inspect_not_hdf5(mecano, bend45):
+    result = mecano("inspect", bend45)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "HDF5" in lines[0], result.stderr
+
+
+def test_inspect_missing_file(mecano, tmp_path):
+    result = mecano("inspect", tmp_path / "gone.h5")
+    assert result.exit_code == 2
+    assert "gone.h5" in result.stderr
+
+
+def test_inspect_hdf5_but_not_a_result(mecano, tmp_path):
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = np.arange(3)
+    result = mecano("inspect", other)
+    assert result.exit_code == 2
+    assert "not a mecano_py result" in result.stderr
+
+
+def test_inspect_unknown_node(mecano, result_file):
+    result = mecano("inspect", result_file, "--node", "tipp")
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "`tipp`" in lines[0]
+    assert "tip" in lines[0].replace("`tipp`", "")

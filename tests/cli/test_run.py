@@ -1,0 +1,169 @@
+"""`mecano run`: progress lines, the result file's contents, and where the file goes."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+import mecano_py
+
+STEP_LINE = re.compile(r"^\s*step\s+(\d+)\s+t =\s*(\S+)\s+iterations\s+(\d+)\s+residual\s+(\S+)")
+NODE_NAMES = {"root", "tip", *(f"bend.{k}" for k in range(1, 8))}
+
+
+@pytest.fixture(scope="module")
+def bend45_run(tmp_path_factory, mecano, bend45):
+    """One run of the main job with -o; (invocation, output path)."""
+    out = tmp_path_factory.mktemp("run") / "out.h5"
+    result = mecano("run", bend45, "-o", out)
+    return result, out
+
+
+def without_output_file(deck_text: str) -> str:
+    """The deck text with its `output:` section removed."""
+    kept, found, _ = deck_text.partition("\noutput:")
+    assert found, "the deck has an `output:` section"
+    return kept + "\n"
+
+
+def test_run_exits_0_and_prints_one_line_per_increment(bend45_run):
+    result, out = bend45_run
+    assert result.exit_code == 0, result.stderr
+    assert result.stderr == ""
+    steps = [STEP_LINE.match(line) for line in result.stdout.splitlines()]
+    steps = [m for m in steps if m]
+    assert [int(m.group(1)) for m in steps] == [1, 2, 3, 4, 5, 6]
+    assert sum("step " in line for line in result.stdout.splitlines()) == 6
+    with h5py.File(out, "r") as f:
+        np.testing.assert_allclose([float(m.group(2)) for m in steps], f["steps/time"][1:],
+                                   rtol=1e-5)
+        assert [int(m.group(3)) for m in steps] == list(f["steps/iterations"][1:])
+        residuals = [float(m.group(4)) for m in steps]
+        np.testing.assert_allclose(residuals, f["steps/residual"][1:], rtol=1e-2)
+    assert "completed" in result.stdout.splitlines()[-1]
+    assert str(out) in result.stdout
+
+
+def test_quiet_prints_nothing(mecano, bend45, tmp_path):
+    out = tmp_path / "quiet.h5"
+    result = mecano("run", bend45, "-o", out, "-q")
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout == ""
+    assert result.stderr == ""
+    assert out.is_file()
+
+
+def test_result_file_contents(bend45_run, bend45):
+    _, out = bend45_run
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "completed"
+        assert f.attrs["message"] == ""
+        assert f.attrs["program"] == "mecano_py"
+        assert f.attrs["deck"] == bend45.read_text(encoding="utf-8")
+        assert f.attrs["title"].startswith("Cantilever 45-degree bend")
+        assert f.attrs["steps"] == 7
+
+        time = f["steps/time"][:]
+        assert time.shape == (7,)
+        assert time[0] == 0.0
+        np.testing.assert_allclose(time, np.linspace(0.0, 1.0, 7), rtol=0, atol=1e-12)
+        iterations = f["steps/iterations"][:]
+        assert iterations.shape == (7,)
+        assert iterations[0] == 0 and np.all(iterations[1:] >= 1)
+        assert f["steps/converged"][:].all()
+
+        names = list(f["model/nodes/name"].asstr()[()])
+        assert len(names) == 9
+        assert set(names) == NODE_NAMES
+        x0 = f["model/nodes/x0"][:]
+        assert x0.shape == (9, 3)
+        np.testing.assert_allclose(x0[names.index("root")], [0, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(x0[names.index("tip")],
+                                   [29.289321881345245, 70.71067811865476, 0], rtol=1e-12)
+
+        position = f["nodes/position"][:]
+        assert position.shape == (7, 9, 3)
+        np.testing.assert_allclose(position[0], x0, atol=1e-12)
+        rotation = f["nodes/rotation"][:]
+        assert rotation.shape == (7, 9, 4)
+        np.testing.assert_allclose(np.linalg.norm(rotation, axis=-1), 1.0, atol=1e-10)
+        np.testing.assert_allclose(rotation[0], np.tile([1.0, 0, 0, 0], (9, 1)), atol=1e-12)
+        # the load is along +z: the tip ends well above the plane of the arc
+        assert position[-1, names.index("tip"), 2] > 40.0
+
+        assert f["elements/resultant"].shape == (7, 8, 6)
+
+
+def test_default_output_is_deck_name_beside_the_deck(mecano, bend45, tmp_path, monkeypatch):
+    deck = tmp_path / "decks" / "arc.yaml"
+    deck.parent.mkdir()
+    deck.write_text(without_output_file(bend45.read_text(encoding="utf-8")), encoding="utf-8")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    result = mecano("run", deck, "-q")
+    assert result.exit_code == 0, result.stderr
+    assert (deck.parent / "arc.h5").is_file()
+    assert list(elsewhere.iterdir()) == []
+    with h5py.File(deck.parent / "arc.h5", "r") as f:
+        assert f.attrs["status"] == "completed"
+
+
+def test_relative_output_file_is_resolved_against_the_deck_folder(mecano, bend45, tmp_path,
+                                                                  monkeypatch):
+    deck = tmp_path / "decks" / "job.yaml"
+    (deck.parent / "results").mkdir(parents=True)
+    text = without_output_file(bend45.read_text(encoding="utf-8"))
+    deck.write_text(text + "output:\n  file: results/answer.h5\n", encoding="utf-8")
+    elsewhere = tmp_path / "elsewhere"
+    (elsewhere / "results").mkdir(parents=True)
+    monkeypatch.chdir(elsewhere)
+    result = mecano("run", deck, "-q")
+    assert result.exit_code == 0, result.stderr
+    assert (deck.parent / "results" / "answer.h5").is_file()
+    assert list((elsewhere / "results").iterdir()) == []
+    assert not (deck.parent / "job.h5").exists()
+
+
+def test_dash_o_overrides_the_deck(mecano, bend45, tmp_path, monkeypatch):
+    deck = tmp_path / "decks" / "bend45.yaml"
+    deck.parent.mkdir()
+    shutil.copy(bend45, deck)  # has `output: {file: bend45.h5}`
+    monkeypatch.chdir(tmp_path)
+    result = mecano("run", deck, "-o", "mine.h5", "-q")
+    assert result.exit_code == 0, result.stderr
+    assert (tmp_path / "mine.h5").is_file()  # a relative -o is relative to the cwd
+    assert not (deck.parent / "bend45.h5").exists()
+    assert not (deck.parent / "mine.h5").exists()
+
+
+def _entry_point() -> list[str]:
+    """The installed `mecano` script next to this Python, else `python -m mecano_py.cli`."""
+    script = Path(sys.executable).parent / "mecano"
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, "-m", "mecano_py.cli"]
+
+
+def test_real_process(bend45, tmp_path):
+    deck = tmp_path / "bend45.yaml"
+    shutil.copy(bend45, deck)
+    env = dict(os.environ)
+    # the package these tests import must also be the one the fallback `python -m` finds
+    package_root = str(Path(mecano_py.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
+    done = subprocess.run([*_entry_point(), "run", "bend45.yaml"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert sum(bool(STEP_LINE.match(line)) for line in done.stdout.splitlines()) == 6
+    with h5py.File(tmp_path / "bend45.h5", "r") as f:
+        assert f.attrs["status"] == "completed"
+        assert f["nodes/position"].shape == (7, 9, 3)
