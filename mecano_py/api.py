@@ -25,7 +25,7 @@ from mecano_py.model import Model, build_model
 log = logging.getLogger(__name__)
 
 __all__ = ["Deck", "Model", "RunResult", "build_model", "load_deck", "loads_deck",
-           "output_path", "run", "solve"]
+           "output_path", "run", "solve", "static_settings"]
 
 
 @dataclass
@@ -68,7 +68,8 @@ def output_path(deck: Deck, override: str | Path | None = None) -> Path:
     return target
 
 
-def _static_settings(deck: Deck):
+def static_settings(deck: Deck):
+    """The solver settings of a static deck (load levels, Newton knobs)."""
     from mecano_py.solvers.newton import NewtonSettings
     from mecano_py.solvers.static import StaticSettings, load_levels
 
@@ -94,7 +95,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     from mecano_py.solvers.static import StepRecord, solve_static
     from mecano_py.state import initial_state
 
-    settings = _static_settings(deck)
+    settings = static_settings(deck)
     system = System(model)
     state = initial_state(model)
     recorder = StepRecorder(model)

@@ -90,8 +90,9 @@ def check(deck: Path) -> None:
     for key in ("nodes", "beams", "elements", "supports", "loads", "dofs", "free dofs"):
         click.echo(f"  {key:<10} {s[key]}")
     a = d.analysis
-    click.echo(f"  analysis   {a.type}, {len(api._static_settings(d).times)} increments to "
-               f"t = {api._static_settings(d).times[-1]:g}, tolerance {a.tolerance:g}")
+    times = api.static_settings(d).times
+    click.echo(f"  analysis   {a.type}, {len(times)} increments to t = {times[-1]:g}, "
+               f"tolerance {a.tolerance:g}")
     click.echo(f"  output     {api.output_path(d)}")
 
 

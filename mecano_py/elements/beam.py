@@ -137,7 +137,6 @@ def beam_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
     d = x[group.nodes[:, 1]] - x[group.nodes[:, 0]]
     jd = _eye_blocks(m, 6) - _eye_blocks(m, 0)          # d(x2 - x1)
     jt1, jt2 = _eye_blocks(m, 3), _eye_blocks(m, 9)     # element-end spins
-    c_n, c_m = group.stiffness[:, :3], group.stiffness[:, 3:]
 
     if group.formulation == "objective":
         q = np.einsum("mji,mjk->mik", r1, r2)            # R1^T R2
@@ -184,7 +183,6 @@ def beam_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
         return _to_nodes(group, force, None, strain, resultant, energy, r_gp, curvature)
 
     material = np.einsum("mki,mk,mkj->mij", b, group.stiffness, b)
-    del c_n, c_m
     p = np.cross(n_res, gamma)                                       # N x gamma
     dp = so3.hat(n_res) @ jg                                         # N fixed
     geo = np.zeros((m, 12, 12))
