@@ -24,26 +24,53 @@ class Pattern:
         free_index[self.free] = np.arange(self.n_free)
         self.free_index = free_index
 
-        # element blocks: dofs (m, 12)
-        edofs = (6 * element_nodes[:, :, None] + np.arange(6)).reshape(-1, 12)
-        e_rows = np.repeat(edofs, 12, axis=1).ravel()
-        e_cols = np.tile(edofs, (1, 12)).ravel()
-        ndofs = (6 * np.arange(n_nodes)[:, None] + np.arange(6))
-        n_rows = np.repeat(ndofs, 6, axis=1).ravel()
-        n_cols = np.tile(ndofs, (1, 6)).ravel()
-        rows = free_index[np.concatenate([e_rows, n_rows])]
-        cols = free_index[np.concatenate([e_cols, n_cols])]
-        keep = (rows >= 0) & (cols >= 0)
-        self._keep = keep
-        key = rows[keep] * max(self.n_free, 1) + cols[keep]
-        uniq, slot = np.unique(key, return_inverse=True)
-        self._slot = slot
-        self._nnz = int(uniq.size)
-        r = uniq // max(self.n_free, 1)
-        self.indices = (uniq % max(self.n_free, 1)).astype(np.int32)
-        self.indptr = np.searchsorted(r, np.arange(self.n_free + 1)).astype(np.int32)
-        self._n_elem_entries = element_nodes.shape[0] * 144
-        self.element_dofs = edofs
+        # The pattern is built at node level, where it is small (a few node pairs per
+        # element), then expanded to dofs arithmetically: no sort of the m * 144 entries.
+        nodes_free = free_flat.reshape(n_nodes, 6)
+        n_free_of_node = nodes_free.sum(axis=1)
+        local_free = np.where(nodes_free, np.cumsum(nodes_free, axis=1) - 1, -1)   # (n, 6)
+        m = element_nodes.shape[0]
+        diag = np.arange(n_nodes)
+        pair_row = np.concatenate([element_nodes[:, [0, 0, 1, 1]].ravel(), diag])
+        pair_col = np.concatenate([element_nodes[:, [0, 1, 0, 1]].ravel(), diag])
+        pairs = np.unique(pair_row.astype(np.int64) * n_nodes + pair_col)  # by row, then col
+        p_row, p_col = pairs // n_nodes, pairs % n_nodes
+        width = n_free_of_node[p_col]
+        first_pair = np.searchsorted(p_row, diag)
+        before = np.cumsum(width) - width
+        offset = before - before[first_pair[p_row]]      # columns before the pair in its row
+        row_width = np.bincount(p_row, weights=width, minlength=n_nodes).astype(np.int64)
+
+        row_node = self.free // 6
+        row_nnz = row_width[row_node]
+        self.indptr = np.concatenate([[0], np.cumsum(row_nnz)]).astype(np.int64)
+        cols_of_pairs = free_index[6 * p_col[:, None] + np.arange(6)]        # (P, 6)
+        col_list = cols_of_pairs[cols_of_pairs >= 0]     # each node row's columns, in order
+        list_start = np.concatenate([[0], np.cumsum(row_width)])[:-1]
+        within = np.arange(self.indptr[-1]) - np.repeat(self.indptr[:-1], row_nnz)
+        self.indices = col_list[np.repeat(list_start[row_node], row_nnz) + within]
+        self._nnz = int(self.indptr[-1])
+        if self._nnz < 2**31:
+            self.indptr = self.indptr.astype(np.int32)
+            self.indices = self.indices.astype(np.int32)
+
+        def slots(row_nodes: np.ndarray, col_nodes: np.ndarray) -> np.ndarray:
+            """CSR positions of the 6 x 6 blocks (row node, col node), -1 at fixed dofs."""
+            pair = np.searchsorted(pairs, row_nodes.astype(np.int64) * n_nodes + col_nodes)
+            rows = free_index[6 * row_nodes[:, None] + np.arange(6)]          # (k, 6)
+            start = np.where(rows >= 0, np.asarray(self.indptr)[np.maximum(rows, 0)], -1)
+            cols = local_free[col_nodes]                                     # (k, 6)
+            pos = start[:, :, None] + offset[pair][:, None, None] + cols[:, None, :]
+            return np.where((rows[:, :, None] >= 0) & (cols[:, None, :] >= 0), pos, -1)
+
+        # element blocks (m, 12, 12) = (m, I, a, J, b) with I, J the element's two ends
+        e_i = np.repeat(element_nodes, 2, axis=1).ravel()          # (m, I, J) -> node I
+        e_j = np.tile(element_nodes, (1, 2)).ravel()               # (m, I, J) -> node J
+        e_slots = slots(e_i, e_j).reshape(m, 2, 2, 6, 6).transpose(0, 1, 3, 2, 4)
+        all_slots = np.concatenate([e_slots.ravel(), slots(diag, diag).ravel()])
+        self._keep = all_slots >= 0
+        self._slot = all_slots[self._keep]
+        self.element_dofs = (6 * element_nodes[:, :, None] + np.arange(6)).reshape(-1, 12)
 
     def matrix(self, element_blocks: np.ndarray, node_blocks: np.ndarray) -> sp.csr_matrix:
         """CSR matrix over free dofs from (m, 12, 12) element and (n, 6, 6) nodal blocks."""

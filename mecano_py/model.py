@@ -83,15 +83,17 @@ class Model:
                 "dofs": self.n_dofs, "free dofs": self.n_free}
 
 
-def _frame(axis: np.ndarray, orientation: np.ndarray) -> np.ndarray | None:
-    """Section triad (columns e1 along the axis, e2 from ``orientation``, e3 = e1 x e2)."""
-    e1 = axis / np.linalg.norm(axis)
-    o = orientation - (orientation @ e1) * e1
-    no = np.linalg.norm(o)
-    if no <= 1e-6 * np.linalg.norm(orientation):
-        return None
-    e2 = o / no
-    return np.column_stack([e1, e2, np.cross(e1, e2)])
+def _frames(axes: np.ndarray, orientation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Section triads (k, 3, 3), columns e1 along each axis, e2 from ``orientation``, e3 = e1 x e2.
+
+    Also returns the indices of the axes that ``orientation`` is parallel to.
+    """
+    e1 = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    o = orientation - (e1 @ orientation)[:, None] * e1
+    no = np.linalg.norm(o, axis=1)
+    parallel = no <= 1e-6 * np.linalg.norm(orientation)
+    e2 = o / np.where(parallel, 1.0, no)[:, None]
+    return np.stack([e1, e2, np.cross(e1, e2)], axis=-1), np.flatnonzero(parallel)
 
 
 def _beam_points(a: np.ndarray, b: np.ndarray, n: int, center: np.ndarray | None) -> np.ndarray:
@@ -127,59 +129,56 @@ def build_model(deck: Deck) -> Model:
 
 def _build(deck: Deck) -> Model:
     names = list(deck.nodes)
-    coords = [np.array(deck.nodes[k].x, dtype=float) for k in names]
+    declared = [np.array(deck.nodes[k].x, dtype=float) for k in names]
     index = {k: i for i, k in enumerate(names)}
-    size = _model_size(coords)
+    size = _model_size(declared)
+    coords: list[np.ndarray] = [np.array(declared, dtype=float).reshape(-1, 3)]
 
-    elem_nodes: list[tuple[int, int]] = []
-    elem_beam: list[int] = []
-    elem_frames: list[np.ndarray] = []
-    elem_len: list[float] = []
-    elem_stiff: list[tuple[float, ...]] = []
-    elem_form: list[str] = []
+    # per beam, arrays of its elements (generated nodes numbered from `from` to `to`)
+    e_nodes_l, e_beam_l, frames_l, e_len_l, e_stiff_l, e_form_l = [], [], [], [], [], []
     beams: list[BeamInfo] = []
+    first = 0
     for b_i, (bname, bdef) in enumerate(deck.beams.items()):
         a, b = index[bdef.start], index[bdef.end]
+        k = bdef.elements
         center = None if bdef.arc_center is None else np.array(bdef.arc_center, dtype=float)
-        pts = _beam_points(coords[a], coords[b], bdef.elements, center)
-        chain = [a]
-        for k in range(1, bdef.elements):
-            gname = f"{bname}.{k}"
-            index[gname] = len(names)
-            names.append(gname)
-            coords.append(pts[k])
-            chain.append(index[gname])
-        chain.append(b)
-        section = deck.sections[bdef.section]
-        first = len(elem_nodes)
-        orient = np.array(bdef.orientation, dtype=float)
-        for k in range(bdef.elements):
-            i, j = chain[k], chain[k + 1]
-            chord = coords[j] - coords[i]
-            length = float(np.linalg.norm(chord))
-            if length <= 1e-12 * size:
-                raise ModelError(f"beam `{bname}`: element {k + 1} has zero length")
-            frame = _frame(chord, orient)
-            if frame is None:
-                raise ModelError(f"beam `{bname}`: orientation {list(bdef.orientation)} is "
-                                 f"parallel to element {k + 1}; choose a vector normal to the beam")
-            elem_nodes.append((i, j))
-            elem_beam.append(b_i)
-            elem_frames.append(frame)
-            elem_len.append(length)
-            elem_stiff.append(section.stiffness)
-            elem_form.append(bdef.formulation)
-        beams.append(BeamInfo(bname, first, bdef.elements, tuple(chain)))
+        pts = _beam_points(declared[a], declared[b], k, center)
+        start = len(names)
+        inner = [f"{bname}.{j}" for j in range(1, k)]
+        names.extend(inner)
+        index.update(zip(inner, range(start, start + k - 1), strict=True))
+        coords.append(pts[1:-1])
+        chain = np.concatenate([[a], np.arange(start, start + k - 1), [b]]).astype(np.int64)
+        chord = np.diff(pts, axis=0)
+        length = np.linalg.norm(chord, axis=1)
+        short = np.flatnonzero(length <= 1e-12 * size)
+        if short.size:
+            raise ModelError(f"beam `{bname}`: element {short[0] + 1} has zero length")
+        frames, parallel = _frames(chord, np.array(bdef.orientation, dtype=float))
+        if parallel.size:
+            raise ModelError(f"beam `{bname}`: orientation {list(bdef.orientation)} is "
+                             f"parallel to element {parallel[0] + 1}; choose a vector normal "
+                             "to the beam")
+        e_nodes_l.append(np.column_stack([chain[:-1], chain[1:]]))
+        e_beam_l.append(np.full(k, b_i, dtype=np.int64))
+        frames_l.append(frames)
+        e_len_l.append(length)
+        e_stiff_l.append(np.tile(deck.sections[bdef.section].stiffness, (k, 1)))
+        e_form_l.append(np.full(k, bdef.formulation))
+        beams.append(BeamInfo(bname, first, k, tuple(chain.tolist())))
+        first += k
+
+    def stacked(parts: list[np.ndarray], shape: tuple[int, ...], dtype=float) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros(shape, dtype=dtype)
 
     n = len(names)
-    x0 = np.array(coords, dtype=float).reshape(n, 3)
-    m = len(elem_nodes)
-    e_nodes = np.array(elem_nodes, dtype=np.int64).reshape(m, 2)
-    e_len = np.array(elem_len, dtype=float)
-    e_stiff = np.array(elem_stiff, dtype=float).reshape(m, 6)
-    frames = np.array(elem_frames, dtype=float).reshape(m, 3, 3)
+    x0 = np.concatenate(coords).reshape(n, 3)
+    e_nodes = stacked(e_nodes_l, (0, 2), np.int64)
+    e_len = stacked(e_len_l, (0,))
+    e_stiff = stacked(e_stiff_l, (0, 6))
+    frames = stacked(frames_l, (0, 3, 3))
     offsets = np.repeat(frames[:, None], 2, axis=1)     # node body frame = global at t = 0
-    forms = np.array(elem_form)
+    forms = stacked(e_form_l, (0,), str)
     groups = []
     for form in FORMULATIONS:
         sel = np.flatnonzero(forms == form)
@@ -196,48 +195,50 @@ def _build(deck: Deck) -> Model:
     functions: list[TimeFunction] = [DEFAULT_RAMP, ConstantFunction(1.0, name="unit")]
     fn_index = {name: len(functions) + i for i, name in enumerate(deck.functions)}
     functions.extend(deck.functions.values())
-    rows: list[tuple[int, np.ndarray, bool, bool, int]] = []
+    # load rows as arrays: node, vector (k, 3), is_moment, is_follower, function
+    parts: list[tuple[np.ndarray, np.ndarray, bool, bool, int]] = []
     for load in deck.loads:
         if isinstance(load, NodalLoad):
             f = 0 if load.function is None else fn_index[load.function]
-            rows.append((index[load.node], np.array(load.vector, dtype=float),
-                         load.kind == "moment", load.frame == "body", f))
-        elif isinstance(load, (DistributedLoad, GravityLoad)):
-            if isinstance(load, DistributedLoad):
-                f = 0 if load.function is None else fn_index[load.function]
-                targets = [bi for bi, b in enumerate(beams) if b.name == load.beam]
-                per_length = {bi: np.array(load.vector, dtype=float) for bi in targets}
-            else:
-                f = 1 if load.function is None else fn_index[load.function]
-                per_length = {}
-                for bi, b in enumerate(beams):
-                    mass = deck.sections[deck.beams[b.name].section].mass
-                    if mass > 0:
-                        per_length[bi] = mass * np.array(load.vector, dtype=float)
-            for bi, q in per_length.items():
-                sel = np.arange(beams[bi].first_element,
-                                beams[bi].first_element + beams[bi].element_count)
-                # uniform load on a 2-node element: half of q L to each node (consistent)
-                for e in sel:
-                    for node in e_nodes[e]:
-                        rows.append((int(node), 0.5 * e_len[e] * q, False, False, f))
+            parts.append((np.array([index[load.node]]), np.array([load.vector], dtype=float),
+                          load.kind == "moment", load.frame == "body", f))
+            continue
+        if isinstance(load, DistributedLoad):
+            f = 0 if load.function is None else fn_index[load.function]
+            per_length = {bi: np.array(load.vector, dtype=float)
+                          for bi, b in enumerate(beams) if b.name == load.beam}
+        elif isinstance(load, GravityLoad):
+            f = 1 if load.function is None else fn_index[load.function]
+            per_length = {}
+            for bi, b in enumerate(beams):
+                mass = deck.sections[deck.beams[b.name].section].mass
+                if mass > 0:
+                    per_length[bi] = mass * np.array(load.vector, dtype=float)
+        for bi, q in per_length.items():
+            sel = slice(beams[bi].first_element, beams[bi].first_element + beams[bi].element_count)
+            # uniform load on a 2-node element: half of q L to each node (consistent)
+            half = 0.5 * e_len[sel][:, None] * q                      # (k, 3)
+            parts.append((e_nodes[sel].ravel(), np.repeat(half, 2, axis=0), False, False, f))
+    count = [p[0].size for p in parts]
     loads = NodalLoads(
-        node=np.array([r[0] for r in rows], dtype=np.int64),
-        vector=np.array([r[1] for r in rows], dtype=float).reshape(len(rows), 3),
-        is_moment=np.array([r[2] for r in rows], dtype=bool),
-        is_follower=np.array([r[3] for r in rows], dtype=bool),
-        function=np.array([r[4] for r in rows], dtype=np.int64),
+        node=stacked([p[0] for p in parts], (0,), np.int64).astype(np.int64),
+        vector=stacked([p[1] for p in parts], (0, 3)),
+        is_moment=np.repeat([p[2] for p in parts], count).astype(bool),
+        is_follower=np.repeat([p[3] for p in parts], count).astype(bool),
+        function=np.repeat([p[4] for p in parts], count).astype(np.int64),
     )
     if not fixed.any():
         raise ModelError("the model has no support: a static analysis needs at least one "
                          "supported node (e.g. `supports: {root: clamp}`)")
-    unused = sorted(set(range(n)) - set(e_nodes.ravel().tolist()))
-    if unused:
+    connected = np.zeros(n, dtype=bool)
+    connected[e_nodes.ravel()] = True
+    unused = np.flatnonzero(~connected)
+    if unused.size:
         raise ModelError("nodes connected to no element: "
                          + ", ".join(f"`{names[i]}`" for i in unused[:10]))
     return Model(title=deck.title, node_names=tuple(names), x0=x0, fixed=fixed,
                  groups=tuple(groups), element_nodes=e_nodes,
-                 element_beam=np.array(elem_beam, dtype=np.int64), element_length=e_len,
+                 element_beam=stacked(e_beam_l, (0,), np.int64), element_length=e_len,
                  element_stiffness=e_stiff, beams=tuple(beams), loads=loads,
                  functions=tuple(functions), length_scale=size, node_index=index)
 

@@ -164,6 +164,19 @@ SYSTEM_LOADS = """\
 """
 
 
+def _central_differences(system, state, t, h, quantity):
+    """Columns d quantity / d q_j over the free dofs: dx additive, dtheta material spins."""
+    n = system.model.n_dofs
+    cols = []
+    for dof in system.pattern.free:
+        e = np.zeros(n)
+        e[dof] = h
+        plus = quantity(system.evaluate(state.moved(e, "additive"), t, with_tangent=False))
+        minus = quantity(system.evaluate(state.moved(-e, "additive"), t, with_tangent=False))
+        cols.append((plus - minus) / (2 * h))
+    return np.column_stack(cols)
+
+
 @pytest.mark.parametrize("form", FORMS)
 def test_system_tangent_matches_fd_of_residual(form):
     system = _system(form, SYSTEM_LOADS)
@@ -182,13 +195,7 @@ def test_system_tangent_matches_fd_of_residual(form):
     k = ev.tangent.toarray()
     # positions are O(10), forces O(1e7): h = 1e-6 as for the kernel (same error budget)
     h = 1e-6
-    fd = np.zeros_like(k)
-    for j, dof in enumerate(free):
-        e = np.zeros(model.n_dofs)
-        e[dof] = h
-        rp = system.evaluate(state.moved(e, "additive"), t, with_tangent=False).residual[free]
-        rm = system.evaluate(state.moved(-e, "additive"), t, with_tangent=False).residual[free]
-        fd[:, j] = (rp - rm) / (2 * h)
+    fd = _central_differences(system, state, t, h, lambda ev: ev.residual[free])
     assert np.abs(k - fd).max() <= 1e-7 * np.abs(fd).max()
 
 
@@ -207,13 +214,8 @@ def test_load_stiffness_matches_fd():
         np.concatenate([r.tangent for r in ev.group_results]),
         np.zeros((model.n_nodes, 6, 6))).toarray()
     h = 1e-6
-    fd = np.zeros_like(k_load)
-    for j, dof in enumerate(free):
-        e = np.zeros(model.n_dofs)
-        e[dof] = h
-        ep = system.evaluate(state.moved(e, "additive"), t, with_tangent=False).external[free]
-        em = system.evaluate(state.moved(-e, "additive"), t, with_tangent=False).external[free]
-        fd[:, j] = -(ep - em) / (2 * h)          # residual = internal - external
+    # residual = internal - external
+    fd = -_central_differences(system, state, t, h, lambda ev: ev.external[free])
     assert np.abs(fd).max() > 100.0               # the loads do have a stiffness here
     # loads are O(500): round-off 500 eps / h ~ 1e-7 absolute, truncation ~ 500 h^2
     assert np.abs(k_load - fd).max() <= 1e-6

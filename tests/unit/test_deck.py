@@ -467,8 +467,6 @@ def test_text_source_name_is_used() -> None:
 
 def test_docs_examples_are_valid() -> None:
     docs = Path(__file__).resolve().parents[2] / "docs" / "deck.md"
-    if not docs.exists():
-        pytest.skip("docs/deck.md not found")
     blocks = docs.read_text(encoding="utf-8").split("```yaml\n")[1:]
     blocks = [b.split("```")[0] for b in blocks]
     full = loads_deck(blocks[-1], source="docs/deck.md")

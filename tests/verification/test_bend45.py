@@ -22,10 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from mecano_py import api
-from mecano_py.deck import loads_deck
-from mecano_py.output import open_result
+from solved import SolvedDeck
 
 DECK = Path(__file__).resolve().parents[2] / "inputs" / "bend45.yaml"
 TIP0 = np.array([29.289321881345245, 70.71067811865476, 0.0])
@@ -50,18 +47,12 @@ def deck_text(formulation: str, times: str | None = None) -> str:
     return text
 
 
-class Run:
-    """A solved deck: the RunResult plus the tip's stored history (times, positions)."""
+class Run(SolvedDeck):
+    """The bend solved to a file; the tip read back at given loads."""
 
-    def __init__(self, text: str, out: Path) -> None:
-        deck = loads_deck(text)
-        model = api.build_model(deck)
-        self.result = api.solve(model, deck, output=out)
-        assert self.result.status == "completed", self.result.message
-        with open_result(out) as res:
-            self.times = np.asarray(res.times)
-            self.tip = np.asarray(res.node("tip").position)
-        self.increments = len(self.result.records) - 1       # records[0] is the initial state
+    @property
+    def increments(self) -> int:
+        return len(self.result.records) - 1       # records[0] is the initial state
 
     def tip_at(self, load: float) -> np.ndarray:
         t = load / 600.0

@@ -27,10 +27,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
-
-from mecano_py import api
-from mecano_py.deck import loads_deck
-from mecano_py.output import open_result
+from solved import SolvedDeck
 
 DECK = Path(__file__).resolve().parents[2] / "inputs" / "cantilever_tip_load.yaml"
 L = 10.0
@@ -82,15 +79,7 @@ def test_reference_small_load_is_linear():
     assert u == pytest.approx(k**2 / 15, rel=1e-3)
 
 
-class Run:
-    def __init__(self, text: str, out: Path) -> None:
-        deck = loads_deck(text)
-        model = api.build_model(deck)
-        self.result = api.solve(model, deck, output=out)
-        assert self.result.status == "completed", self.result.message
-        with open_result(out) as res:
-            self.times = np.asarray(res.times)
-            self.tip = np.asarray(res.node("tip").position)
+class Run(SolvedDeck):
 
     def tip_at_k(self, k: float) -> tuple[float, float]:
         t = k * EI / (P_FINAL * L**2)

@@ -31,10 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from mecano_py import api
-from mecano_py.deck import loads_deck
-from mecano_py.output import open_result
+from solved import SolvedDeck
 
 DECK = Path(__file__).resolve().parents[2] / "inputs" / "rollup.yaml"
 L = 10.0
@@ -50,18 +47,18 @@ def deck_text(formulation: str) -> str:
     return text.replace(line, f"    formulation: {formulation}\n{line}")
 
 
-class Run:
-    def __init__(self, text: str, out: Path) -> None:
-        deck = loads_deck(text)
-        model = api.build_model(deck)
-        self.result = api.solve(model, deck, output=out)
-        assert self.result.status == "completed", self.result.message
-        with open_result(out) as res:
-            self.times = np.asarray(res.times)
-            self.tip = np.asarray(res.node("tip").position)
-            self.q = np.asarray(res.node("tip").rotation)
-        self.final_q = self.result.state.q[model.node_index["tip"]]
-        self.final_x = self.result.state.x[model.node_index["tip"]]
+class Run(SolvedDeck):
+    @property
+    def q(self) -> np.ndarray:
+        return self.tip_rotation
+
+    @property
+    def final_q(self) -> np.ndarray:
+        return self.result.state.q[self.model.node_index["tip"]]
+
+    @property
+    def final_x(self) -> np.ndarray:
+        return self.result.state.x[self.model.node_index["tip"]]
 
     @property
     def theta(self) -> np.ndarray:
