@@ -117,8 +117,72 @@ class GravityLoad:
 
 
 @dataclass(frozen=True)
+class RigidBodyDef:
+    """A rigid body carried by node ``node`` (its reference node).
+
+    ``inertia`` is the full 3 x 3 tensor about the centre of mass, in the node's body frame
+    (= the global axes at t = 0); the deck may give principal moments with ``axes`` (the
+    principal axes as a rotation matrix or quaternion), the parser turns them into the
+    tensor. ``center_of_mass`` is the offset of the centre of mass from the node, body frame.
+    """
+
+    name: str
+    node: str
+    mass: float
+    inertia: tuple[tuple[float, float, float], ...]       # 3 x 3, symmetric, positive
+    center_of_mass: Vector3 = (0.0, 0.0, 0.0)
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class PointMassDef:
+    """Mass (and optional rotary inertia, principal moments along the body axes) at a node."""
+
+    name: str
+    node: str
+    mass: float
+    inertia: Vector3 = (0.0, 0.0, 0.0)
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class InitialDef:
+    """Initial velocity (global frame) and angular velocity of a node.
+
+    ``frame`` says in which frame ``angular_velocity`` is given: "global" (spatial) or
+    "body" (material, the node's body frame; at t = 0 the two coincide unless a static
+    pre-load has turned the node).
+    """
+
+    node: str
+    velocity: Vector3 = (0.0, 0.0, 0.0)
+    angular_velocity: Vector3 = (0.0, 0.0, 0.0)
+    frame: Literal["global", "body"] = "global"
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class IntegratorDef:
+    """Time integrator on SO(3) (docs/theory.md).
+
+    scheme "newmark": beta, gamma (default 1/4, 1/2: trapezoidal, no damping);
+    "damped-newmark": the paper's beta = (1 + alpha)^2 / 4, gamma = 1/2 + alpha (first order);
+    "hht": alpha_f = alpha with the same beta, gamma (second order);
+    "generalized-alpha": from rho_inf in [0, 1] (Chung & Hulbert; Lie-group form of
+    Bruls, Cardona & Arnold 2012).
+    """
+
+    scheme: Literal["newmark", "damped-newmark", "hht", "generalized-alpha"] = (
+        "generalized-alpha")
+    alpha: float = 0.05
+    rho_inf: float = 0.9
+    beta: float | None = None
+    gamma: float | None = None
+
+
+@dataclass(frozen=True)
 class AnalysisDef:
-    type: Literal["static"] = "static"
+    type: Literal["static", "dynamic"] = "static"
     steps: int = 1                   # equal increments over [0, end]
     times: tuple[float, ...] | None = None   # explicit increment ends; overrides steps
     end: float = 1.0                 # final time (= load factor for the default ramp)
@@ -129,6 +193,11 @@ class AnalysisDef:
     retraction: Literal["se3", "additive"] = "se3"   # how Newton corrections move nodes
     predictor: bool = False          # secant extrapolation of the previous increment
     max_rotation_step: float = 0.25  # rad: larger Newton corrections are scaled down
+    # dynamics only
+    step: float | None = None        # time step h (dynamic: required; steps = end / h)
+    integrator: IntegratorDef = IntegratorDef()
+    beam_mass: Literal["lumped", "consistent"] = "lumped"
+    output_every: int = 1            # store every k-th step (the last one always)
 
 
 @dataclass(frozen=True)
@@ -150,6 +219,9 @@ class Deck:
     loads: list[NodalLoad | DistributedLoad | GravityLoad]
     analysis: AnalysisDef
     output: OutputDef
+    rigid_bodies: dict[str, RigidBodyDef] = field(default_factory=dict)
+    masses: dict[str, PointMassDef] = field(default_factory=dict)
+    initial: dict[str, InitialDef] = field(default_factory=dict)
     text: str = ""
     path: str | None = None
     version: int = 1
