@@ -25,7 +25,7 @@ from mecano_py.model import Model, build_model
 log = logging.getLogger(__name__)
 
 __all__ = ["Deck", "Model", "RunResult", "build_model", "load_deck", "loads_deck",
-           "output_path", "run", "solve", "static_settings"]
+           "output_path", "run", "solve", "static_settings", "dynamic_settings"]
 
 
 @dataclass
@@ -81,6 +81,20 @@ def static_settings(deck: Deck):
                           max_cuts=a.max_cuts, predictor=a.predictor)
 
 
+def dynamic_settings(deck: Deck):
+    """The solver settings of a dynamic deck (step, integrator, Newton knobs)."""
+    from mecano_py.solvers.dynamic import DynamicSettings, IntegratorParams
+    from mecano_py.solvers.newton import NewtonSettings
+
+    a = deck.analysis
+    newton = NewtonSettings(tolerance=a.tolerance, max_iterations=a.max_iterations,
+                            line_search=a.line_search, retraction=a.retraction,
+                            max_rotation_step=a.max_rotation_step)
+    return DynamicSettings(step=a.step, end=a.end,
+                           integrator=IntegratorParams.from_deck(a.integrator), newton=newton,
+                           max_cuts=a.max_cuts, output_every=a.output_every)
+
+
 def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
           progress: Callable[[object], None] | None = None) -> RunResult:
     """Run the deck's analysis on ``model``; write every converged step to ``output`` if given.
@@ -95,10 +109,11 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     from mecano_py.solvers.static import StepRecord, solve_static
     from mecano_py.state import initial_state
 
-    settings = static_settings(deck)
+    dynamic = deck.analysis.type == "dynamic"
+    settings = dynamic_settings(deck) if dynamic else static_settings(deck)
     system = System(model)
     state = initial_state(model)
-    recorder = StepRecorder(model)
+    recorder = StepRecorder(model, dynamic=dynamic)
     writer = None
     start = time.perf_counter()
     if output is not None:
@@ -108,7 +123,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         attrs = {"title": deck.title, "deck": deck.text, "deck_file": str(deck.path or ""),
                  "analysis": json.dumps(asdict(deck.analysis))}
         writer = ResultWriter(out, attrs=attrs, model=model_arrays(model),
-                              fields=step_fields(model))
+                              fields=step_fields(model, dynamic=dynamic))
     records: list = []
     iterations = 0
     final = state
@@ -129,9 +144,16 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
 
     status, message = "completed", ""
     try:
-        ev0 = system.evaluate(state, state.time)
-        store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
-        solve_static(system, state, settings, store)
+        if dynamic:
+            from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic
+
+            state, ev0 = initial_dynamic_state(system, state)
+            store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
+            solve_dynamic(system, state, settings, store)
+        else:
+            ev0 = system.evaluate(state, state.time)
+            store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
+            solve_static(system, state, settings, store)
     except ConvergenceError as exc:
         status, message = "diverged", str(exc)
     except KeyboardInterrupt:

@@ -86,13 +86,17 @@ class Pattern:
 
 
 class Evaluation:
-    """Residual r = f_int - f_ext on all dofs, its tangent on free dofs, element outputs."""
+    """Residual r = f_int - f_ext on all dofs, its tangent on free dofs, element outputs.
+
+    In dynamics ``internal`` includes the inertia forces and ``tangent`` is the iteration
+    matrix S = K + (c_gyro C + c_mass M) T^-1 (see :class:`DynamicTerms`).
+    """
 
     __slots__ = ("residual", "internal", "external", "tangent", "strain", "resultant",
-                 "energy", "group_results")
+                 "energy", "group_results", "gravity")
 
     def __init__(self, residual, internal, external, tangent, strain, resultant, energy,
-                 group_results):
+                 group_results, gravity=None):
         self.residual = residual
         self.internal = internal
         self.external = external
@@ -101,6 +105,27 @@ class Evaluation:
         self.resultant = resultant
         self.energy = energy
         self.group_results = group_results
+        self.gravity = gravity       # (3,) gravity vector at this time
+
+
+class DynamicTerms:
+    """What a time step adds to an evaluation: velocities and accelerations at the new state.
+
+    ``velocity`` and ``acceleration`` (n, 6): translational part global, rotational part
+    material (Omega, A). ``c_mass`` and ``c_gyro`` are d(acceleration)/d(increment) and
+    d(velocity)/d(increment) of the integrator; ``tinv`` (n, 3, 3) is T^-1 of each node's
+    rotation increment over the step (the Newton unknowns are material spins of the new
+    rotation, the integrator works on the increment's rotation vector).
+    """
+
+    __slots__ = ("velocity", "acceleration", "c_mass", "c_gyro", "tinv")
+
+    def __init__(self, velocity, acceleration, c_mass, c_gyro, tinv):
+        self.velocity = velocity
+        self.acceleration = acceleration
+        self.c_mass = c_mass
+        self.c_gyro = c_gyro
+        self.tinv = tinv
 
 
 class System:
@@ -119,8 +144,17 @@ class System:
             values[f] = float(funcs[f].value(float(t)))
         return values[self.model.loads.function]
 
-    def evaluate(self, state, t: float, *, with_tangent: bool = True) -> Evaluation:
+    def gravity(self, t: float) -> np.ndarray:
+        """Gravity vector at ``t`` (sum of the deck's gravity loads times their functions)."""
+        g = np.zeros(3)
+        for vector, f in self.model.gravity:
+            g += vector * float(self.model.functions[f].value(float(t)))
+        return g
+
+    def evaluate(self, state, t: float, *, with_tangent: bool = True,
+                 dynamics: DynamicTerms | None = None) -> Evaluation:
         from mecano_py.elements.beam import beam_forces  # local: keeps import of assembly light
+        from mecano_py.elements.inertia import gravity_forces, inertia_forces
         from mecano_py.rotations import hat
 
         model = self.model
@@ -164,8 +198,40 @@ class System:
                 sel = is_m & dead     # d(R^T M)/dtheta = hat(R^T M): residual gains -hat(R^T M)
                 blocks[sel, 3:, 3:] = -hat(mat[sel])
                 np.add.at(node_tan, loads.node, blocks)
-        internal = self.pattern.vector(e_force, np.zeros((n, 6)))
+        g = self.gravity(t)
+        weight = model.weight
+        if model.gravity and weight.size:
+            f_g, k_g = gravity_forces(weight, rot[weight.node], g)
+            np.add.at(ext, weight.node, f_g)
+            if with_tangent:
+                np.add.at(node_tan, weight.node, -k_g)
+        node_force = np.zeros((n, 6))
+        if dynamics is not None:
+            self._add_inertia(state, rot, dynamics, node_force, node_tan, e_force, e_tan,
+                              with_tangent, inertia_forces)
+        internal = self.pattern.vector(e_force, node_force)
         external = ext.reshape(-1)
         tangent = self.pattern.matrix(e_tan, node_tan) if with_tangent else None
         return Evaluation(internal - external, internal, external, tangent, strain, resultant,
-                          energy, results)
+                          energy, results, g)
+
+    def _add_inertia(self, state, rot, dyn: DynamicTerms, node_force, node_tan, e_force,
+                     e_tan, with_tangent, inertia_forces) -> None:
+        """Inertia forces of the nodal inertia and of consistent beam mass, with S blocks."""
+        model = self.model
+        ni = model.inertia
+        if ni.size:
+            k = ni.node
+            vel, acc = dyn.velocity[k], dyn.acceleration[k]
+            res = inertia_forces(ni, rot[k], vel[:, 3:], acc[:, :3], acc[:, 3:])
+            np.add.at(node_force, k, res.force)
+            if with_tangent:
+                lie = dyn.c_mass * res.mass + dyn.c_gyro * res.gyro
+                lie[:, :, 3:] = lie[:, :, 3:] @ dyn.tinv[k]
+                np.add.at(node_tan, k, res.stiff + lie)
+        if model.element_mass is not None:
+            acc_e = dyn.acceleration[model.element_nodes].reshape(-1, 12)
+            e_force += np.einsum("mij,mj->mi", model.element_mass, acc_e)
+            if with_tangent:
+                # translational only: the T^-1 of rotations does not enter
+                e_tan += dyn.c_mass * model.element_mass

@@ -13,8 +13,10 @@ import numpy as np
 
 from mecano_py.deck.types import DOF_NAMES, Deck, DistributedLoad, GravityLoad, NodalLoad
 from mecano_py.elements.beam import FORMULATIONS, BeamGroup
+from mecano_py.elements.inertia import NodalInertia, combine, rigid_body_inertia
 from mecano_py.errors import ModelError
 from mecano_py.functions import DEFAULT_RAMP, ConstantFunction, TimeFunction
+from mecano_py.rotations import cross
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,13 @@ class Model:
     functions: tuple[TimeFunction, ...]
     length_scale: float                 # size of the model, scales moments and rotations in norms
     node_index: dict[str, int] = field(repr=False, default_factory=dict)
+    # inertia (dynamics) and gravity (both analyses); see mecano_py/elements/inertia.py
+    inertia: NodalInertia = field(default_factory=NodalInertia.empty)   # in the mass matrix
+    weight: NodalInertia = field(default_factory=NodalInertia.empty)    # carries gravity
+    gravity: tuple[tuple[np.ndarray, int], ...] = ()    # (vector, function index)
+    element_mass: np.ndarray | None = None   # (m, 12, 12) consistent translational beam mass
+    initial_velocity: np.ndarray | None = None   # (n, 6): v global, Omega material, t = 0
+    rigid_bodies: tuple[tuple[str, int], ...] = ()    # (name, node index)
 
     @property
     def n_nodes(self) -> int:
@@ -93,7 +102,7 @@ def _frames(axes: np.ndarray, orientation: np.ndarray) -> tuple[np.ndarray, np.n
     no = np.linalg.norm(o, axis=1)
     parallel = no <= 1e-6 * np.linalg.norm(orientation)
     e2 = o / np.where(parallel, 1.0, no)[:, None]
-    return np.stack([e1, e2, np.cross(e1, e2)], axis=-1), np.flatnonzero(parallel)
+    return np.stack([e1, e2, cross(e1, e2)], axis=-1), np.flatnonzero(parallel)
 
 
 def _beam_points(a: np.ndarray, b: np.ndarray, n: int, center: np.ndarray | None) -> np.ndarray:
@@ -104,11 +113,11 @@ def _beam_points(a: np.ndarray, b: np.ndarray, n: int, center: np.ndarray | None
     ra, rb = a - center, b - center
     # the deck checks the two radii agree to 1e-4; interpolate between them
     radius = np.linalg.norm(ra) + s * (np.linalg.norm(rb) - np.linalg.norm(ra))
-    normal = np.cross(ra, rb)
+    normal = cross(ra, rb)
     normal /= np.linalg.norm(normal)
-    angle = np.arctan2(np.linalg.norm(np.cross(ra, rb)), ra @ rb)
+    angle = np.arctan2(np.linalg.norm(cross(ra, rb)), ra @ rb)
     u = ra / np.linalg.norm(ra)
-    v = np.cross(normal, u)
+    v = cross(normal, u)
     pts = center + radius[:, None] * (np.cos(s * angle)[:, None] * u
                                       + np.sin(s * angle)[:, None] * v)
     pts[0], pts[-1] = a, b
@@ -207,13 +216,8 @@ def _build(deck: Deck) -> Model:
             f = 0 if load.function is None else fn_index[load.function]
             per_length = {bi: np.array(load.vector, dtype=float)
                           for bi, b in enumerate(beams) if b.name == load.beam}
-        elif isinstance(load, GravityLoad):
-            f = 1 if load.function is None else fn_index[load.function]
-            per_length = {}
-            for bi, b in enumerate(beams):
-                mass = deck.sections[deck.beams[b.name].section].mass
-                if mass > 0:
-                    per_length[bi] = mass * np.array(load.vector, dtype=float)
+        else:   # gravity acts through the masses (below), not as loads
+            continue
         for bi, q in per_length.items():
             sel = slice(beams[bi].first_element, beams[bi].first_element + beams[bi].element_count)
             # uniform load on a 2-node element: half of q L to each node (consistent)
@@ -227,11 +231,21 @@ def _build(deck: Deck) -> Model:
         is_follower=np.repeat([p[3] for p in parts], count).astype(bool),
         function=np.repeat([p[4] for p in parts], count).astype(np.int64),
     )
-    if not fixed.any():
+    inertia, weight, element_mass = _inertia(deck, index, beams, e_nodes, e_len, frames)
+    gravity = tuple((np.array(g.vector, dtype=float), 1 if g.function is None
+                     else fn_index[g.function])
+                    for g in deck.loads if isinstance(g, GravityLoad))
+    velocity = np.zeros((n, 6))
+    for node, ini in deck.initial.items():
+        velocity[index[node], :3] = ini.velocity
+        velocity[index[node], 3:] = ini.angular_velocity   # body = global frame at t = 0
+    dynamic = deck.analysis.type == "dynamic"
+    if not dynamic and not fixed.any():
         raise ModelError("the model has no support: a static analysis needs at least one "
                          "supported node (e.g. `supports: {root: clamp}`)")
     connected = np.zeros(n, dtype=bool)
     connected[e_nodes.ravel()] = True
+    connected[inertia.node] = True
     unused = np.flatnonzero(~connected)
     if unused.size:
         raise ModelError("nodes connected to no element: "
@@ -240,7 +254,72 @@ def _build(deck: Deck) -> Model:
                  groups=tuple(groups), element_nodes=e_nodes,
                  element_beam=stacked(e_beam_l, (0,), np.int64), element_length=e_len,
                  element_stiffness=e_stiff, beams=tuple(beams), loads=loads,
-                 functions=tuple(functions), length_scale=size, node_index=index)
+                 functions=tuple(functions), length_scale=size, node_index=index,
+                 inertia=inertia, weight=weight, gravity=gravity,
+                 element_mass=element_mass if dynamic else None,
+                 initial_velocity=velocity,
+                 rigid_bodies=tuple((b.name, index[b.node]) for b in deck.rigid_bodies.values()))
+
+
+def _inertia(deck: Deck, index: dict[str, int], beams: list[BeamInfo], e_nodes: np.ndarray,
+             e_len: np.ndarray, frames: np.ndarray
+             ) -> tuple[NodalInertia, NodalInertia, np.ndarray | None]:
+    """Nodal inertia of rigid bodies, point masses and beams; consistent beam mass blocks.
+
+    Beams: half of each element's mass and rotary inertia rho diag(J2 + J3, J2, J3) L / 2
+    (section frame, turned to the node frame) go to each end node ("lumped"); with
+    ``beam_mass: consistent`` the translational part is the consistent 2-node matrix
+    rho A L / 6 [[2, 1], [1, 2]] instead, the rotary part stays lumped. ``weight`` always
+    holds the lumped translational mass: the weight of a uniform beam is q L / 2 per node
+    either way.
+    """
+    rows_node, rows_m, rows_s, rows_j = [], [], [], []
+    for body in deck.rigid_bodies.values():
+        s_, j_o = rigid_body_inertia(body.mass, np.array(body.inertia, dtype=float),
+                                     np.array(body.center_of_mass, dtype=float))
+        rows_node.append([index[body.node]])
+        rows_m.append([body.mass])
+        rows_s.append(s_[None])
+        rows_j.append(j_o[None])
+    for pm in deck.masses.values():
+        rows_node.append([index[pm.node]])
+        rows_m.append([pm.mass])
+        rows_s.append(np.zeros((1, 3)))
+        rows_j.append(np.diag(pm.inertia)[None])
+    m_el = np.zeros(e_len.shape[0])
+    j_el = np.zeros((e_len.shape[0], 3, 3))
+    for b in beams:
+        sec = deck.sections[deck.beams[b.name].section]
+        sel = slice(b.first_element, b.first_element + b.element_count)
+        m_el[sel] = sec.mass * e_len[sel]
+        j_sec = np.diag([sec.J2 + sec.J3, sec.J2, sec.J3])
+        j_el[sel] = frames[sel] @ j_sec @ np.swapaxes(frames[sel], 1, 2) * e_len[sel, None, None]
+    consistent = deck.analysis.beam_mass == "consistent"
+    beam_rows = (e_nodes.ravel(), np.repeat(0.5 * m_el, 2), np.zeros((2 * m_el.size, 3)),
+                 np.repeat(0.5 * j_el, 2, axis=0))
+
+    def table(with_beam_mass: bool) -> NodalInertia:
+        node = np.concatenate([np.concatenate(rows_node) if rows_node else [], beam_rows[0]])
+        mass = np.concatenate([np.concatenate(rows_m) if rows_m else [],
+                               beam_rows[1] if with_beam_mass else 0.0 * beam_rows[1]])
+        first = np.concatenate([np.concatenate(rows_s) if rows_s else np.zeros((0, 3)),
+                                beam_rows[2]])
+        rot = np.concatenate([np.concatenate(rows_j) if rows_j else np.zeros((0, 3, 3)),
+                              beam_rows[3]])
+        keep = (mass > 0) | (np.abs(rot).reshape(-1, 9).max(axis=1) > 0)
+        return combine(node[keep].astype(np.int64), mass[keep], first[keep], rot[keep])
+
+    inertia = table(with_beam_mass=not consistent)
+    weight = table(with_beam_mass=True)
+    element_mass = None
+    if consistent and np.any(m_el > 0):
+        element_mass = np.zeros((m_el.size, 12, 12))
+        eye = np.eye(3) * (m_el / 6.0)[:, None, None]
+        element_mass[:, 0:3, 0:3] = 2 * eye
+        element_mass[:, 6:9, 6:9] = 2 * eye
+        element_mass[:, 0:3, 6:9] = eye
+        element_mass[:, 6:9, 0:3] = eye
+    return inertia, weight, element_mass
 
 
 def _model_size(coords: list[np.ndarray]) -> float:

@@ -10,6 +10,7 @@ import numpy as np
 
 from mecano_py import rotations as so3
 from mecano_py.deck.types import DOF_NAMES
+from mecano_py.elements.inertia import gravity_forces, gravity_potential, kinetic_energy, momentum
 
 
 def model_arrays(model) -> dict[str, np.ndarray | list[str]]:
@@ -31,9 +32,18 @@ def model_arrays(model) -> dict[str, np.ndarray | list[str]]:
     }
 
 
-def step_fields(model) -> dict[str, tuple[tuple[int, ...], str]]:
+def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...], str]]:
     n, m, k = model.n_nodes, model.n_elements, int(model.supported_nodes.size)
-    return {
+    extra = {} if not dynamic else {
+        "nodes/velocity": ((n, 3), "f8"),
+        "nodes/angular_velocity": ((n, 3), "f8"),
+        "nodes/angular_velocity_body": ((n, 3), "f8"),
+        "energy/kinetic": ((), "f8"),
+        "energy/total": ((), "f8"),
+        "momentum/linear": ((3,), "f8"),
+        "momentum/angular": ((3,), "f8"),
+    }
+    return extra | {
         "steps/time": ((), "f8"),
         "steps/step_size": ((), "f8"),
         "steps/iterations": ((), "i4"),
@@ -47,6 +57,7 @@ def step_fields(model) -> dict[str, tuple[tuple[int, ...], str]]:
         "elements/resultant": ((m, 6), "f8"),
         "supports/reaction": ((k, 6), "f8"),
         "energy/strain": ((), "f8"),
+        "energy/potential": ((), "f8"),
         "energy/external_work": ((), "f8"),
     }
 
@@ -54,14 +65,16 @@ def step_fields(model) -> dict[str, tuple[tuple[int, ...], str]]:
 class StepRecorder:
     """Turns (state, evaluation, record) into one row of every field; sums the work of loads."""
 
-    def __init__(self, model) -> None:
+    def __init__(self, model, dynamic: bool = False) -> None:
         self.model = model
+        self.dynamic = dynamic
         self._previous = None
         self.external_work = 0.0
 
     def row(self, state, evaluation, record) -> dict[str, np.ndarray | float | int | bool]:
         model = self.model
-        ext = evaluation.external.reshape(-1, 6)
+        # work of the applied loads only: gravity has its potential energy instead
+        ext = evaluation.external.reshape(-1, 6) - self._gravity_forces(state, evaluation)
         if self._previous is not None:
             prev_state, prev_ext = self._previous
             dx = state.x - prev_state.x
@@ -72,7 +85,26 @@ class StepRecorder:
             self.external_work += float(0.5 * np.sum((ext + prev_ext) * du))
         self._previous = (state.copy(), ext.copy())
         sup = model.supported_nodes
-        return {
+        rot = state.rotation_matrices()
+        strain = float(evaluation.energy.sum())
+        potential = 0.0
+        if model.gravity and model.weight.size:
+            w = model.weight
+            potential = gravity_potential(w, state.x[w.node], rot[w.node], evaluation.gravity)
+        row = {}
+        if self.dynamic:
+            v = state.velocity
+            kinetic, (p, h) = self._kinetic_and_momentum(state, rot)
+            row = {
+                "nodes/velocity": v[:, :3],
+                "nodes/angular_velocity": np.einsum("nij,nj->ni", rot, v[:, 3:]),
+                "nodes/angular_velocity_body": v[:, 3:],
+                "energy/kinetic": kinetic,
+                "energy/total": kinetic + strain + potential - self.external_work,
+                "momentum/linear": p,
+                "momentum/angular": h,
+            }
+        return row | {
             "steps/time": record.time,
             "steps/step_size": record.step_size,
             "steps/iterations": record.iterations,
@@ -85,6 +117,34 @@ class StepRecorder:
             "elements/strain": evaluation.strain,
             "elements/resultant": evaluation.resultant,
             "supports/reaction": evaluation.residual.reshape(-1, 6)[sup] * model.fixed[sup],
-            "energy/strain": float(evaluation.energy.sum()),
+            "energy/strain": strain,
+            "energy/potential": potential,
             "energy/external_work": self.external_work,
         }
+
+    def _gravity_forces(self, state, evaluation) -> np.ndarray:
+        out = np.zeros((self.model.n_nodes, 6))
+        w = self.model.weight
+        if self.model.gravity and w.size:
+            f, _ = gravity_forces(w, state.rotation_matrices()[w.node], evaluation.gravity)
+            np.add.at(out, w.node, f)
+        return out
+
+    def _kinetic_and_momentum(self, state, rot):
+        """Kinetic energy, linear and angular momentum (about the origin, global frame)."""
+        model = self.model
+        ni = model.inertia
+        v = state.velocity
+        kinetic, p, h = 0.0, np.zeros(3), np.zeros(3)
+        if ni.size:
+            k = ni.node
+            kinetic = kinetic_energy(ni, rot[k], v[k, :3], v[k, 3:])
+            p, h = momentum(ni, state.x[k], rot[k], v[k, :3], v[k, 3:])
+        if model.element_mass is not None:
+            ve = v[model.element_nodes].reshape(-1, 12)
+            kinetic += 0.5 * float(np.einsum("mi,mij,mj->", ve, model.element_mass, ve))
+            pe = np.einsum("mij,mj->mi", model.element_mass, ve).reshape(-1, 2, 6)[:, :, :3]
+            xe = state.x[model.element_nodes]
+            p = p + pe.sum(axis=(0, 1))
+            h = h + so3.cross(xe, pe).sum(axis=(0, 1))
+        return kinetic, (p, h)

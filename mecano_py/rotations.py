@@ -105,6 +105,15 @@ def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------- skew matrices
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (3), broadcasting; several times faster than np.cross."""
+    a = np.asarray(a)
+    b = np.asarray(b)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def hat(v: np.ndarray) -> np.ndarray:
     """Skew matrix of ``v`` (..., 3) -> (..., 3, 3), ``hat(v) w = v x w``."""
     v = np.asarray(v)
@@ -193,8 +202,8 @@ def derivative_applied(kind: str, psi: np.ndarray, v: np.ndarray, transpose: boo
     c2 = coefficient(c2name, t2)
     c2p = coefficient(c2name + "p", t2)
     pv = np.einsum("...i,...i->...", psi, v)
-    pxv = np.cross(psi, v)
-    pxpxv = np.cross(psi, pxv)
+    pxv = cross(psi, v)
+    pxpxv = cross(psi, pxv)
     eye = np.eye(3)
     outer = np.einsum
     d = (-c1[..., None, None] * hat(v)
@@ -240,7 +249,7 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     pw, pv = p[..., :1], p[..., 1:]
     qw, qv = q[..., :1], q[..., 1:]
     w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    v = pw * qv + qw * pv + np.cross(pv, qv)
+    v = pw * qv + qw * pv + cross(pv, qv)
     return np.concatenate([w, v], axis=-1)
 
 

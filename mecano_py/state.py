@@ -23,10 +23,18 @@ class State:
     x: np.ndarray
     q: np.ndarray
     histories: list[BeamHistory | None] = field(default_factory=list)
+    # dynamics (n, 6), translational part global, rotational part material:
+    velocity: np.ndarray | None = None       # (v, Omega)
+    acceleration: np.ndarray | None = None   # (a, A), the true accelerations
+    pseudo: np.ndarray | None = None         # generalized-alpha acceleration variable
 
     def copy(self) -> State:
+        def c(a):
+            return None if a is None else a.copy()
+
         return State(self.time, self.x.copy(), self.q.copy(),
-                     [None if h is None else h.copy() for h in self.histories])
+                     [None if h is None else h.copy() for h in self.histories],
+                     c(self.velocity), c(self.acceleration), c(self.pseudo))
 
     def rotation_matrices(self) -> np.ndarray:
         return so3.quat_to_matrix(self.q)
@@ -66,6 +74,9 @@ class State:
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything needed to restore this state exactly (restart)."""
         out = {"time": np.array(self.time), "x": self.x, "q": self.q}
+        for name in ("velocity", "acceleration", "pseudo"):
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name)
         for i, h in enumerate(self.histories):
             if h is not None:
                 out[f"history{i}/rotation_gp"] = h.rotation_gp

@@ -29,10 +29,14 @@ from mecano_py.deck.types import (
     Deck,
     DistributedLoad,
     GravityLoad,
+    InitialDef,
+    IntegratorDef,
     Material,
     NodalLoad,
     NodeDef,
     OutputDef,
+    PointMassDef,
+    RigidBodyDef,
     Section,
     SupportDef,
     Vector3,
@@ -46,14 +50,23 @@ __all__ = ["FORMAT_VERSION", "TOP_LEVEL_KEYS", "UNSUPPORTED_KEYS", "load_deck", 
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
-TOP_LEVEL_KEYS = ("mecano", "title", "materials", "sections", "nodes", "beams", "supports",
-                  "functions", "loads", "analysis", "output")
+TOP_LEVEL_KEYS = ("mecano", "title", "materials", "sections", "nodes", "beams", "rigid_bodies",
+                  "masses", "supports", "initial", "functions", "loads", "analysis", "output")
 #: part of the deck format, not implemented yet: refused so nobody thinks they were applied
-UNSUPPORTED_KEYS = ("rigid_bodies", "masses", "springs", "joints", "motions", "initial")
+UNSUPPORTED_KEYS = ("springs", "joints", "motions")
 
 ARC_RADIUS_RTOL = 1e-4     # |r_from - r_to| <= this * r: decks type coordinates to ~5 digits
 PARALLEL_TOL = 1e-6        # |a x b| <= this |a||b| counts as parallel (or collinear)
 ZERO_LENGTH_TOL = 1e-12    # a beam shorter than this * model size has zero length
+INERTIA_RTOL = 1e-9        # triangle inequalities and tensor symmetry, relative
+ROTATION_TOL = 1e-6        # |A^T A - I|, |det A - 1| of a rotation matrix given as `axes`
+STEP_RTOL = 1e-9           # end / step must be an integer to this relative tolerance
+INTEGRATOR_KEYS = {        # the keys each time-integration scheme takes (besides `scheme`)
+    "newmark": ("beta", "gamma"),
+    "damped-newmark": ("alpha",),
+    "hht": ("alpha",),
+    "generalized-alpha": ("rho_inf",),
+}
 
 _STR_TAG = "tag:yaml.org,2002:str"
 _MERGE_TAG = "tag:yaml.org,2002:merge"
@@ -152,6 +165,21 @@ def _listing(names: Sequence[str], limit: int = 12) -> str:
 def _suggest(key: str, valid: Sequence[str]) -> str:
     close = difflib.get_close_matches(key, list(valid), n=1)
     return f" (did you mean `{close[0]}`?)" if close else ""
+
+
+def _numbers(values: Sequence[float] | np.ndarray) -> str:
+    return "[" + ", ".join(f"{float(v):.6g}" for v in values) + "]"
+
+
+def _round_divisor(end: float, step: float) -> float | None:
+    """The largest d 10^k (d = 5, 2.5, 2, 1) <= ``step`` that divides ``end``, if any."""
+    for e in range(math.floor(math.log10(step)), math.floor(math.log10(step)) - 7, -1):
+        for d in (5.0, 2.5, 2.0, 1.0):
+            h = float(f"{d}e{e}")
+            n = round(end / h)
+            if h <= step and n >= 1 and abs(n * h - end) <= STEP_RTOL * end:
+                return h
+    return None
 
 
 class _Map:
@@ -427,14 +455,23 @@ class _Reader:
         self.read_sections(self.mapping(top.get("sections"), "sections"))
         self.read_nodes(self.mapping(top.get("nodes"), "nodes"))
         self.read_beams(self.mapping(top.get("beams"), "beams"))
+        rigid_bodies = self.read_rigid_bodies(self.mapping(top.get("rigid_bodies"),
+                                                           "rigid_bodies"))
+        masses = self.read_masses(self.mapping(top.get("masses"), "masses"))
         supports = self.read_supports(self.mapping(top.get("supports"), "supports"))
+        initial = self.read_initial(self.mapping(top.get("initial"), "initial"), supports)
         self.read_functions(self.mapping(top.get("functions"), "functions"))
         loads = self.read_loads(self.sequence(top.get("loads"), "loads"))
         analysis = self.read_analysis(self.mapping(top.get("analysis"), "analysis"))
+        if initial and analysis.type == "static":
+            raise self.error("initial conditions apply to dynamic analyses only (set "
+                             "`analysis: {type: dynamic, ...}` or remove `initial`)",
+                             top.key_node("initial"), "initial")
         output = self.read_output(self.mapping(top.get("output"), "output"))
         return Deck(title=title, materials=self.materials, sections=self.sections,
                     nodes=self.nodes, beams=self.beams, supports=supports,
                     functions=self.functions, loads=loads, analysis=analysis, output=output,
+                    rigid_bodies=rigid_bodies, masses=masses, initial=initial,
                     version=version)
 
     # -- materials --
@@ -705,6 +742,186 @@ class _Reader:
             supports[node] = SupportDef(node=node, dofs=fixed, line=_line(knode))
         return supports
 
+    # -- rigid bodies, point masses --
+    RIGID_BODY_KEYS = ("node", "mass", "inertia", "axes", "center_of_mass", "attached")
+
+    def read_rigid_bodies(self, top: _Map) -> dict[str, RigidBodyDef]:
+        bodies: dict[str, RigidBodyDef] = {}
+        by_node: dict[str, str] = {}
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "rigid_bodies")
+            path = _join("rigid_bodies", name)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, self.RIGID_BODY_KEYS, required=("node", "mass", "inertia"))
+            if "attached" in m:
+                raise self.error("`attached` is not supported yet by this version (remove it; "
+                                 "it would not be applied)", m.key_node("attached"), path)
+            nnode = m.get("node")
+            node = self.node_ref(nnode, _join(path, "node"), generated=True)
+            if node in by_node:
+                raise self.error(f"node `{node}` already carries rigid body `{by_node[node]}`; "
+                                 f"one rigid body per node (merge `{by_node[node]}` and "
+                                 f"`{name}`)", nnode, _join(path, "node"))
+            mass = self.bounded(m.get("mass"), _join(path, "mass"), gt=0)
+            inertia = self.inertia_tensor(m, path)
+            com: Vector3 = (0.0, 0.0, 0.0)
+            if (c := m.get("center_of_mass")) is not None:
+                com = self.vec3(c, _join(path, "center_of_mass"))
+            by_node[node] = name
+            bodies[name] = RigidBodyDef(name=name, node=node, mass=mass, inertia=inertia,
+                                        center_of_mass=com, line=_line(knode))
+        return bodies
+
+    def inertia_tensor(self, m: _Map, path: str) -> tuple[tuple[float, float, float], ...]:
+        """`inertia` (principal moments with optional `axes`, or a full 3 x 3 tensor)."""
+        inode = m.get("inertia")
+        ipath = _join(path, "inertia")
+        rows = inode.value if isinstance(inode, SequenceNode) else None
+        if rows and all(isinstance(r, SequenceNode) for r in rows):
+            if "axes" in m:
+                raise self.error("`axes` goes with principal moments `inertia: [I1, I2, I3]`; "
+                                 "a full inertia tensor is already in the body frame",
+                                 m.key_node("axes"), path)
+            t = self.matrix3(inode, ipath)
+            scale = float(np.abs(t).max())
+            asym = float(np.abs(t - t.T).max())
+            if asym > INERTIA_RTOL * scale:
+                i, j = np.unravel_index(int(np.argmax(np.abs(t - t.T))), t.shape)
+                raise self.error(f"the inertia tensor is not symmetric: [{i}][{j}] = "
+                                 f"{t[i, j]:g} but [{j}][{i}] = {t[j, i]:g}", inode, ipath)
+            t = (t + t.T) / 2
+            moments = np.linalg.eigvalsh(t)
+            if moments[0] <= 0:
+                raise self.error(f"not a physical inertia: the tensor is not positive definite "
+                                 f"(principal moments {_numbers(moments)})", inode, ipath)
+            self.triangle(moments, inode, ipath)
+        else:
+            if rows and any(isinstance(r, SequenceNode) for r in rows):
+                raise self.error("expected principal moments [I1, I2, I3] or a 3 x 3 tensor "
+                                 "(3 lists of 3 numbers)", inode, ipath)
+            moments = np.array([self.bounded(v, _join(ipath, i), gt=0)
+                                for i, v in enumerate(self.vector_nodes(inode, ipath))])
+            self.triangle(moments, inode, ipath)
+            t = np.diag(moments)
+            if (anode := m.get("axes")) is not None:
+                a = self.rotation(anode, _join(path, "axes"))
+                t = a @ t @ a.T
+                t = (t + t.T) / 2
+        return tuple((float(r[0]), float(r[1]), float(r[2])) for r in t)
+
+    def vector_nodes(self, node: Node, path: str, n: int = 3) -> list[Node]:
+        if not isinstance(node, SequenceNode):
+            raise self.error(f"expected a list of {n} numbers, got {self.show(node)}", node,
+                             path)
+        if len(node.value) != n:
+            raise self.error(f"expected {n} numbers, got {len(node.value)}", node, path)
+        return list(node.value)
+
+    def matrix3(self, node: Node, path: str) -> np.ndarray:
+        """A 3 x 3 matrix given as a list of 3 rows of 3 numbers."""
+        rows = node.value if isinstance(node, SequenceNode) else None
+        if rows is None or len(rows) != 3:
+            got = f"{len(rows)} rows" if rows is not None else self.show(node)
+            raise self.error(f"expected a 3 x 3 matrix (3 lists of 3 numbers), got {got}",
+                             node, path)
+        return np.array([self.vector(r, _join(path, i)) for i, r in enumerate(rows)])
+
+    def triangle(self, moments: np.ndarray, node: Node, path: str) -> None:
+        """Principal moments of a rigid body: each at most the sum of the other two."""
+        for i in range(3):
+            others = moments[(i + 1) % 3] + moments[(i + 2) % 3]
+            if moments[i] > others * (1 + INERTIA_RTOL):
+                hint = ("; a thin disk or plate is the limit I_i = sum of the other two: if "
+                        "the values are rounded, give more digits"
+                        if moments[i] <= others * 1.01 else "")
+                raise self.error(f"not a physical inertia: principal moments "
+                                 f"{_numbers(moments)} break the triangle inequality "
+                                 f"({moments[i]:g} > {others:g}, the sum of the other two)"
+                                 f"{hint}", node, path)
+
+    def rotation(self, node: Node, path: str) -> np.ndarray:
+        """`axes`: a rotation matrix (columns = principal axes) or a quaternion [w, x, y, z]."""
+        if isinstance(node, SequenceNode) and len(node.value) == 4 \
+                and not any(isinstance(v, SequenceNode) for v in node.value):
+            w, x, y, z = self.vector(node, path, 4)
+            norm = math.sqrt(w * w + x * x + y * y + z * z)
+            if norm == 0.0:
+                raise self.error("the quaternion must not be zero", node, path)
+            w, x, y, z = w / norm, x / norm, y / norm, z / norm
+            return np.array([
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        if not (isinstance(node, SequenceNode) and node.value
+                and all(isinstance(v, SequenceNode) for v in node.value)):
+            raise self.error(f"expected a rotation matrix (3 lists of 3 numbers, columns = the "
+                             f"principal axes) or a quaternion [w, x, y, z], got "
+                             f"{self.show(node)}", node, path)
+        a = self.matrix3(node, path)
+        err = float(np.abs(a.T @ a - np.eye(3)).max())
+        if err > ROTATION_TOL:
+            raise self.error(f"the axes matrix is not orthonormal (max |AᵀA − I| = {err:.3g} "
+                             f"> {ROTATION_TOL:g})", node, path)
+        det = float(np.linalg.det(a))
+        if abs(det - 1) > ROTATION_TOL:
+            raise self.error(f"the axes matrix is a reflection (det = {det:.6g}, must be +1): "
+                             "flip the sign of one column", node, path)
+        u, _, vt = np.linalg.svd(a)       # nearest rotation (polar decomposition)
+        return u @ vt
+
+    def read_masses(self, top: _Map) -> dict[str, PointMassDef]:
+        masses: dict[str, PointMassDef] = {}
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "masses")
+            path = _join("masses", name)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, ("node", "mass", "inertia"), required=("node", "mass"))
+            node = self.node_ref(m.get("node"), _join(path, "node"), generated=True)
+            mass = self.bounded(m.get("mass"), _join(path, "mass"), gt=0)
+            inertia: Vector3 = (0.0, 0.0, 0.0)
+            if (inode := m.get("inertia")) is not None:
+                ipath = _join(path, "inertia")
+                i1, i2, i3 = (self.bounded(v, _join(ipath, i), ge=0)
+                              for i, v in enumerate(self.vector_nodes(inode, ipath)))
+                inertia = (i1, i2, i3)
+            masses[name] = PointMassDef(name=name, node=node, mass=mass, inertia=inertia,
+                                        line=_line(knode))
+        return masses
+
+    # -- initial conditions --
+    def read_initial(self, top: _Map, supports: dict[str, SupportDef]) -> dict[str, InitialDef]:
+        initial: dict[str, InitialDef] = {}
+        for _, knode, vnode in top.items():
+            node = self.node_ref(knode, "initial", generated=True)
+            path = _join("initial", node)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, ("velocity", "angular_velocity", "frame"))
+            if "velocity" not in m and "angular_velocity" not in m:
+                raise self.error("expected `velocity`, `angular_velocity` or both", m.node or
+                                 knode, path)
+            kw: dict[str, Any] = {}
+            for key in ("velocity", "angular_velocity"):
+                if (n := m.get(key)) is not None:
+                    kw[key] = self.vec3(n, _join(path, key))
+            if (fnode := m.get("frame")) is not None:
+                if "angular_velocity" not in m:
+                    raise self.error("`frame` applies to `angular_velocity` (`velocity` is "
+                                     "always global)", m.key_node("frame"), path)
+                kw["frame"] = self.choice(fnode, _join(path, "frame"), ("global", "body"))
+            fixed = supports[node].dofs if node in supports else ()
+            checks = [("velocity", DOF_NAMES[:3])]
+            if kw.get("frame", "global") == "global":
+                checks.append(("angular_velocity", DOF_NAMES[3:]))
+            for key, dofs in checks:
+                for value, dof in zip(kw.get(key, (0.0, 0.0, 0.0)), dofs, strict=True):
+                    if value != 0.0 and dof in fixed:
+                        raise self.error(f"dof `{dof}` of node `{node}` is fixed by its "
+                                         f"support, so its initial {key.replace('_', ' ')} "
+                                         f"must be 0, got {value:g}", m.get(key),
+                                         _join(path, key))
+            initial[node] = InitialDef(node=node, **kw, line=_line(knode))
+        return initial
+
     # -- functions --
     def read_functions(self, top: _Map) -> None:
         for name, knode, vnode in top.items():
@@ -771,24 +988,49 @@ class _Reader:
         return loads
 
     # -- analysis, output --
-    ANALYSIS_KEYS = ("type", "steps", "times", "end", "tolerance", "max_iterations",
-                     "max_cuts", "line_search", "retraction", "predictor", "max_rotation_step")
-    DYNAMIC_KEYS = ("step", "integrator")
+    COMMON_ANALYSIS_KEYS = ("tolerance", "max_iterations", "max_cuts", "line_search",
+                            "retraction", "predictor", "max_rotation_step")
+    STATIC_KEYS = ("steps", "times")
+    DYNAMIC_KEYS = ("step", "integrator", "beam_mass", "output_every")
+    ANALYSIS_KEYS = ("type", *STATIC_KEYS, "end", *DYNAMIC_KEYS, *COMMON_ANALYSIS_KEYS)
 
     def read_analysis(self, m: _Map) -> AnalysisDef:
-        for key in self.DYNAMIC_KEYS:
-            if key in m:
-                raise self.error(f"`{key}` (dynamic analysis) is not supported yet by this "
-                                 "version", m.key_node(key), "analysis")
         self.check_keys(m, self.ANALYSIS_KEYS)
         p = "analysis"
+        kind = "static"
         if (tnode := m.get("type")) is not None:
-            value = self.scalar(tnode, _join(p, "type"))
-            if value == "dynamic":
-                raise self.error("`dynamic` analysis is not supported yet by this version",
-                                 tnode, _join(p, "type"))
-            self.choice(tnode, _join(p, "type"), ("static",))
-        kw: dict[str, Any] = {}
+            kind = self.choice(tnode, _join(p, "type"), ("static", "dynamic"))
+        kw: dict[str, Any] = {"type": kind}
+        if kind == "static":
+            for key in self.DYNAMIC_KEYS:
+                if key in m:
+                    raise self.error(f"`{key}` is only for dynamic analyses (add `type: "
+                                     "dynamic`)", m.key_node(key), p)
+            self.read_static_times(m, kw)
+        else:
+            for key in self.STATIC_KEYS:
+                if key in m:
+                    raise self.error(f"`{key}` is only for static analyses; a dynamic analysis "
+                                     "takes `step` and `end`", m.key_node(key), p)
+            self.read_dynamic(m, kw)
+        if (n := m.get("tolerance")) is not None:
+            kw["tolerance"] = self.bounded(n, _join(p, "tolerance"), gt=0, le=1e-2)
+        if (n := m.get("max_iterations")) is not None:
+            kw["max_iterations"] = self.integer(n, _join(p, "max_iterations"), ge=1)
+        if (n := m.get("max_cuts")) is not None:
+            kw["max_cuts"] = self.integer(n, _join(p, "max_cuts"), ge=0)
+        if (n := m.get("line_search")) is not None:
+            kw["line_search"] = self.boolean(n, _join(p, "line_search"))
+        if (n := m.get("retraction")) is not None:
+            kw["retraction"] = self.choice(n, _join(p, "retraction"), ("se3", "additive"))
+        if (n := m.get("predictor")) is not None:
+            kw["predictor"] = self.boolean(n, _join(p, "predictor"))
+        if (n := m.get("max_rotation_step")) is not None:
+            kw["max_rotation_step"] = self.bounded(n, _join(p, "max_rotation_step"), gt=0)
+        return AnalysisDef(**kw)
+
+    def read_static_times(self, m: _Map, kw: dict[str, Any]) -> None:
+        p = "analysis"
         if (n := m.get("steps")) is not None:
             kw["steps"] = self.integer(n, _join(p, "steps"), ge=1)
         if (n := m.get("end")) is not None:
@@ -813,21 +1055,68 @@ class _Reader:
                                  f"{times[-1]:g}; give one of them", m.get("end"),
                                  _join(p, "end"))
             kw.update(times=tuple(times), steps=len(times), end=times[-1])
-        if (n := m.get("tolerance")) is not None:
-            kw["tolerance"] = self.bounded(n, _join(p, "tolerance"), gt=0, le=1e-2)
-        if (n := m.get("max_iterations")) is not None:
-            kw["max_iterations"] = self.integer(n, _join(p, "max_iterations"), ge=1)
-        if (n := m.get("max_cuts")) is not None:
-            kw["max_cuts"] = self.integer(n, _join(p, "max_cuts"), ge=0)
-        if (n := m.get("line_search")) is not None:
-            kw["line_search"] = self.boolean(n, _join(p, "line_search"))
-        if (n := m.get("retraction")) is not None:
-            kw["retraction"] = self.choice(n, _join(p, "retraction"), ("se3", "additive"))
-        if (n := m.get("predictor")) is not None:
-            kw["predictor"] = self.boolean(n, _join(p, "predictor"))
-        if (n := m.get("max_rotation_step")) is not None:
-            kw["max_rotation_step"] = self.bounded(n, _join(p, "max_rotation_step"), gt=0)
-        return AnalysisDef(**kw)
+
+    def read_dynamic(self, m: _Map, kw: dict[str, Any]) -> None:
+        p = "analysis"
+        for key in ("end", "step"):
+            if key not in m:
+                raise self.error(f"missing `{key}` (a dynamic analysis needs `end` and "
+                                 "`step`)", m.node, p)
+        end = self.bounded(m.get("end"), _join(p, "end"), gt=0)
+        snode = m.get("step")
+        step = self.bounded(snode, _join(p, "step"), gt=0)
+        if step > end:
+            raise self.error(f"the step {step:g} exceeds `end: {end:g}`", snode, _join(p, "step"))
+        n = round(end / step)
+        if abs(n * step - end) > STEP_RTOL * end:
+            k = math.ceil(end / step)
+            options = [f"{end / k:.10g} ({k} steps)"]
+            if (nice := _round_divisor(end, step)) is not None and nice != end / k:
+                options.insert(0, f"{nice:g} ({round(end / nice)} steps)")
+            raise self.error(f"the step {step:g} does not divide `end: {end:g}` (end / step = "
+                             f"{end / step:.10g}); use step {' or '.join(options)}", snode,
+                             _join(p, "step"))
+        kw.update(end=end, step=step, steps=n)
+        if (inode := m.get("integrator")) is not None:
+            kw["integrator"] = self.read_integrator(inode, _join(p, "integrator"))
+        if (n_ := m.get("beam_mass")) is not None:
+            kw["beam_mass"] = self.choice(n_, _join(p, "beam_mass"), ("lumped", "consistent"))
+        if (n_ := m.get("output_every")) is not None:
+            kw["output_every"] = self.integer(n_, _join(p, "output_every"), ge=1)
+
+    def read_integrator(self, node: Node, path: str) -> IntegratorDef:
+        schemes = tuple(INTEGRATOR_KEYS)
+        if isinstance(node, ScalarNode):
+            scheme = self.choice(node, path, schemes)
+            m = _Map(node, path, {})
+        else:
+            m = self.mapping(node, path, what="a scheme name or a mapping {scheme: ...}")
+            self.check_keys(m, ("scheme", *dict.fromkeys(k for v in INTEGRATOR_KEYS.values()
+                                                         for k in v)))
+            scheme = IntegratorDef.scheme
+            if (snode := m.get("scheme")) is not None:
+                scheme = self.choice(snode, _join(path, "scheme"), schemes)
+            valid = INTEGRATOR_KEYS[scheme]
+            for key, knode, _ in m.items():
+                if key != "scheme" and key not in valid:
+                    raise self.error(f"`{key}` does not apply to the `{scheme}` scheme; valid: "
+                                     f"scheme, {', '.join(valid)}", knode, path)
+        kw: dict[str, Any] = {"scheme": scheme}
+        if scheme == "newmark":
+            kw["beta"], kw["gamma"] = 0.25, 0.5
+            if (n := m.get("beta")) is not None:
+                kw["beta"] = self.bounded(n, _join(path, "beta"), ge=0)
+            if (n := m.get("gamma")) is not None:
+                kw["gamma"] = self.bounded(n, _join(path, "gamma"), ge=0.5)
+        elif scheme in ("damped-newmark", "hht"):
+            if (n := m.get("alpha")) is not None:
+                kw["alpha"] = self.bounded(n, _join(path, "alpha"), ge=0)
+                if kw["alpha"] > 1 / 3:
+                    raise self.error(f"must be <= 1/3, got {kw['alpha']:g}", n,
+                                     _join(path, "alpha"))
+        elif (n := m.get("rho_inf")) is not None:
+            kw["rho_inf"] = self.bounded(n, _join(path, "rho_inf"), ge=0, le=1)
+        return IntegratorDef(**kw)
 
     def read_output(self, m: _Map) -> OutputDef:
         self.check_keys(m, ("file",))

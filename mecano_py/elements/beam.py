@@ -183,7 +183,7 @@ def beam_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
         return _to_nodes(group, force, None, strain, resultant, energy, r_gp, curvature)
 
     material = np.einsum("mki,mk,mkj->mij", b, group.stiffness, b)
-    p = np.cross(n_res, gamma)                                       # N x gamma
+    p = so3.cross(n_res, gamma)                                       # N x gamma
     dp = so3.hat(n_res) @ jg                                         # N fixed
     geo = np.zeros((m, 12, 12))
     # translation rows: R_gp N / L at end 2, minus at end 1

@@ -67,18 +67,30 @@ def _weights(model) -> tuple[np.ndarray, np.ndarray]:
     return r_w, d_w
 
 
-def newton_solve(system, state, t: float, settings: NewtonSettings, reference: float = 0.0):
+def newton_solve(system, state, t: float, settings: NewtonSettings, reference: float = 0.0,
+                 evaluate=None, move=None):
     """Solve r(state, t) = 0 from ``state``; returns (state, evaluation, NewtonReport).
+
+    ``evaluate(state, with_tangent)`` replaces ``system.evaluate(state, t, ...)`` when given
+    (the time integrators pass one that adds the inertia of the step), and
+    ``move(state, dq)`` replaces ``state.moved(dq, settings.retraction)``; with both, the
+    iterate ``state`` may be any object they understand.
 
     ``reference`` is a floor for the force scale of the residual test: the largest scale
     met earlier in the analysis, so that unloading to zero (where the solution carries no
     force at all) is judged against the loads the structure has carried, not round-off.
     """
+    if evaluate is None:
+        def evaluate(st, with_tangent=True):
+            return system.evaluate(st, t, with_tangent=with_tangent)
+    if move is None:
+        def move(st, dq):
+            return st.moved(dq, settings.retraction)
     model = system.model
     free = system.pattern.free
     r_w, d_w = _weights(model)
     r_w_free = r_w[free]
-    ev = system.evaluate(state, t)
+    ev = evaluate(state, True)
     report = NewtonReport(False, 0, math.inf, math.inf)
     last_inc = 0.0
     turn_limit = math.inf
@@ -130,13 +142,13 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
             turn_limit = max(settings.max_rotation_step, turn)
         elif turn > turn_limit:
             dq *= turn_limit / turn
-        alpha, trial, trial_ev = _line_search(system, state, t, dq, ev, settings)
+        alpha, trial, trial_ev = _line_search(evaluate, move, state, dq, ev, settings)
         state, ev = trial, trial_ev
         last_inc = float(np.max(np.abs(alpha * dq * d_w))) if dq.size else 0.0
     return state, ev, report
 
 
-def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
+def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings):
     """Energy line search along R exp(alpha dtheta), x + alpha dx (Crisfield 1991, section 9.3).
 
     ``g(alpha) = dq . r(alpha)`` is the exact derivative of the potential energy along that
@@ -145,8 +157,8 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
     of g is bracketed and found by the Illinois variant of regula falsi. Non-finite trial
     states are halved.
     """
-    trial = state.moved(dq, settings.retraction)
-    trial_ev = system.evaluate(trial, t)
+    trial = move(state, dq)
+    trial_ev = evaluate(trial, True)
     if not settings.line_search:
         return 1.0, trial, trial_ev
     g0 = float(dq @ ev.residual)
@@ -155,8 +167,8 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
     while not np.all(np.isfinite(trial_ev.residual)) and k < settings.max_backtracks:
         alpha *= 0.5
         k += 1
-        trial = state.moved(alpha * dq, settings.retraction)
-        trial_ev = system.evaluate(trial, t)
+        trial = move(state, alpha * dq)
+        trial_ev = evaluate(trial, True)
     g1 = float(dq @ trial_ev.residual)
     if g0 >= 0 or not np.isfinite(g1) or g1 <= 0 or abs(g1) <= LINE_SEARCH_ETA * abs(g0):
         return alpha, trial, trial_ev
@@ -165,8 +177,8 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
     for _ in range(settings.max_backtracks):
         a = lo - g_lo * (hi - lo) / (g_hi - g_lo)
         a = min(max(a, lo + 0.05 * (hi - lo)), hi - 0.05 * (hi - lo))
-        cand = state.moved(a * dq, settings.retraction)
-        cand_ev = system.evaluate(cand, t, with_tangent=False)
+        cand = move(state, a * dq)
+        cand_ev = evaluate(cand, False)
         g = float(dq @ cand_ev.residual)
         if not np.isfinite(g):
             hi, g_hi = a, g_hi
@@ -184,5 +196,5 @@ def _line_search(system, state, t, dq, ev, settings: NewtonSettings):
             if side == -1:
                 g_hi *= 0.5
             side = -1
-    trial = state.moved(alpha * dq, settings.retraction)
-    return alpha, trial, system.evaluate(trial, t)
+    trial = move(state, alpha * dq)
+    return alpha, trial, evaluate(trial, True)

@@ -6,12 +6,17 @@ import math
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mecano_py.deck import (
     DistributedLoad,
     GravityLoad,
+    InitialDef,
+    IntegratorDef,
     NodalLoad,
+    PointMassDef,
+    RigidBodyDef,
     load_deck,
     loads_deck,
 )
@@ -288,6 +293,150 @@ beams: {b: {section: s, from: 1, to: 2, orientation: [1, 0, 0]}}
 
 
 # ---------------------------------------------------------------------------------------------
+# rigid bodies, point masses, initial conditions, dynamic analyses
+# ---------------------------------------------------------------------------------------------
+
+HEAVY_TOP = """\
+nodes:
+  pivot: [0, 0, 0]
+rigid_bodies:
+  top:
+    node: pivot
+    mass: 15
+    center_of_mass: [0, 1, 0]
+    inertia: [0.234375, 0.46875, 0.234375]
+supports:
+  pivot: [x, y, z]
+initial:
+  pivot: {angular_velocity: [0, 150, -4.615384615384615], frame: body}
+loads:
+  - {gravity: [0, 0, -9.81]}
+analysis:
+  type: dynamic
+  end: 5
+  step: 0.05
+  integrator: {scheme: damped-newmark, alpha: 0.05}
+"""
+
+
+def rigid_inertia(inertia: str, axes: str | None = None) -> np.ndarray:
+    text = SMALL + f"rigid_bodies:\n  hub:\n    node: tip\n    mass: 2\n    inertia: {inertia}\n"
+    if axes is not None:
+        text += f"    axes: {axes}\n"
+    return np.array(loads_deck(text).rigid_bodies["hub"].inertia)
+
+
+def test_heavy_top_deck() -> None:
+    deck = loads_deck(HEAVY_TOP)
+    top = deck.rigid_bodies["top"]
+    assert isinstance(top, RigidBodyDef)
+    assert (top.name, top.node, top.mass, top.center_of_mass, top.line) == \
+        ("top", "pivot", 15.0, (0.0, 1.0, 0.0), 4)
+    m, a = 15, 0.25     # thin disk: the triangle inequality holds with equality
+    assert top.inertia == ((m * a**2 / 4, 0.0, 0.0), (0.0, m * a**2 / 2, 0.0),
+                           (0.0, 0.0, m * a**2 / 4))
+    assert all(isinstance(row, tuple) for row in top.inertia)
+    init = deck.initial["pivot"]
+    assert init == InitialDef(node="pivot", velocity=(0.0, 0.0, 0.0),
+                              angular_velocity=(0.0, 150.0, -4.615384615384615), frame="body",
+                              line=12)
+    an = deck.analysis
+    assert (an.type, an.end, an.step, an.steps, an.times) == ("dynamic", 5.0, 0.05, 100, None)
+    assert an.integrator == IntegratorDef(scheme="damped-newmark", alpha=0.05)
+    assert (an.beam_mass, an.output_every) == ("lumped", 1)
+    assert deck.supports["pivot"].dofs == ("x", "y", "z")
+
+
+def test_principal_moments_with_rotation_matrix_axes() -> None:
+    c, s = math.cos(0.3), math.sin(0.3)
+    rows = [[c, -s, 0], [s, c, 0], [0, 0, 1]]      # columns: principal axes in the body frame
+    t = rigid_inertia("[1, 2, 2.5]", str(rows))
+    a = np.array(rows)
+    np.testing.assert_allclose(t, a @ np.diag([1, 2, 2.5]) @ a.T, atol=1e-15)
+    assert t[0, 1] == t[1, 0]
+    # slightly off-orthonormal input (typed to 7 digits) is accepted and re-orthonormalised
+    typed = [[round(v, 7) for v in row] for row in rows]
+    np.testing.assert_allclose(rigid_inertia("[1, 2, 2.5]", str(typed)), t, atol=1e-7)
+    # the principal axes are eigenvectors: A[:, k] carries moment I_k
+    np.testing.assert_allclose(t @ a[:, 1], 2 * a[:, 1], atol=1e-14)
+
+
+def test_principal_moments_with_quaternion_axes() -> None:
+    # 90 degrees about z, not normalised: body axis 1 -> global y, axis 2 -> -x
+    h = math.sqrt(0.5)
+    t = rigid_inertia("[1, 2, 2.5]", f"[{2 * h}, 0, 0, {2 * h}]")
+    np.testing.assert_allclose(t, np.diag([2, 1, 2.5]), atol=1e-15)
+    # a general quaternion gives A diag(I) A^T with A its rotation matrix
+    w, x, y, z = np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2])
+    a = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    np.testing.assert_allclose(a.T @ a, np.eye(3), atol=1e-15)
+    t = rigid_inertia("[1, 2, 2.5]", "[0.9, 0.1, -0.3, 0.2]")
+    np.testing.assert_allclose(t, a @ np.diag([1, 2, 2.5]) @ a.T, atol=1e-14)
+    np.testing.assert_allclose(np.linalg.eigvalsh(t), [1, 2, 2.5], atol=1e-14)
+
+
+def test_full_inertia_tensor() -> None:
+    t = rigid_inertia("[[2, 0.5, 0], [0.5, 2, 0], [0, 0, 3]]")
+    assert t.tolist() == [[2, 0.5, 0], [0.5, 2, 0], [0, 0, 3]]
+    deck = loads_deck(SMALL + "rigid_bodies:\n  hub: {node: arm.2, mass: 2, inertia: [1, 1, 1],"
+                      " center_of_mass: [0.1, 0, 0]}\n")
+    assert deck.rigid_bodies["hub"].node == "arm.2"
+    assert deck.rigid_bodies["hub"].center_of_mass == (0.1, 0.0, 0.0)
+
+
+def test_point_masses() -> None:
+    deck = loads_deck(SMALL + "masses:\n  payload: {node: tip, mass: 2.0}\n"
+                      "  wheel: {node: arm.1, mass: 0.5, inertia: [0, 0, 0.01]}\n")
+    assert deck.masses["payload"] == PointMassDef(name="payload", node="tip", mass=2.0,
+                                                  line=17)
+    wheel = deck.masses["wheel"]
+    assert (wheel.node, wheel.mass, wheel.inertia) == ("arm.1", 0.5, (0.0, 0.0, 0.01))
+
+
+def test_initial_conditions_defaults() -> None:
+    deck = loads_deck(SMALL + "initial:\n  tip: {velocity: [0, 1, 0]}\n"
+                      "  arm.1: {angular_velocity: [0, 0, 2]}\n"
+                      "  root: {angular_velocity: [0, 0, 0], frame: global}\n"
+                      "analysis: {type: dynamic, end: 1, step: 0.25}\n")
+    tip, arm1 = deck.initial["tip"], deck.initial["arm.1"]
+    assert (tip.velocity, tip.angular_velocity, tip.frame) == ((0.0, 1.0, 0.0),
+                                                               (0.0, 0.0, 0.0), "global")
+    assert (arm1.velocity, arm1.angular_velocity) == ((0.0, 0.0, 0.0), (0.0, 0.0, 2.0))
+    assert deck.initial["root"].frame == "global"
+
+
+@pytest.mark.parametrize(("spec", "expected"), [
+    (None, IntegratorDef()),
+    ("newmark", IntegratorDef(scheme="newmark", beta=0.25, gamma=0.5)),
+    ("{scheme: newmark, gamma: 0.6}", IntegratorDef(scheme="newmark", beta=0.25, gamma=0.6)),
+    ("{scheme: newmark, beta: 0.3025, gamma: 0.6}",
+     IntegratorDef(scheme="newmark", beta=0.3025, gamma=0.6)),
+    ("damped-newmark", IntegratorDef(scheme="damped-newmark", alpha=0.05)),
+    ("{scheme: hht, alpha: 0.1}", IntegratorDef(scheme="hht", alpha=0.1)),
+    ("{scheme: hht, alpha: 0}", IntegratorDef(scheme="hht", alpha=0.0)),
+    ("generalized-alpha", IntegratorDef(scheme="generalized-alpha", rho_inf=0.9)),
+    ("{rho_inf: 0}", IntegratorDef(scheme="generalized-alpha", rho_inf=0.0)),
+])
+def test_integrators(spec: str | None, expected: IntegratorDef) -> None:
+    text = SMALL + "analysis:\n  type: dynamic\n  end: 2\n  step: 0.1\n"
+    if spec is not None:
+        text += f"  integrator: {spec}\n"
+    a = loads_deck(text + "  beam_mass: consistent\n  output_every: 5\n"
+                   "  tolerance: 1e-6\n").analysis
+    assert a.integrator == expected
+    assert (a.steps, a.step, a.end) == (20, 0.1, 2.0)    # 2 / 0.1 = 19.999... is accepted
+    assert (a.beam_mass, a.output_every, a.tolerance) == ("consistent", 5, 1e-6)
+
+
+def test_static_analysis_defaults_unchanged() -> None:
+    a = loads_deck(SMALL).analysis
+    assert (a.type, a.step, a.integrator, a.beam_mass, a.output_every) == \
+        ("static", None, IntegratorDef(), "lumped", 1)
+
+
+# ---------------------------------------------------------------------------------------------
 # errors: file, line, entity path and key
 # ---------------------------------------------------------------------------------------------
 
@@ -411,9 +560,147 @@ ERROR_CASES = {
     "unknown beam in a load": (
         SMALL + "  - {beam: leg, distributed_force: [0, 0, -1]}  #<\n",
         "loads[1].beam", "unknown beam `leg`; known: arm"),
-    "dynamic analysis": (
-        SMALL + "analysis:\n  type: dynamic  #<\n",
-        "analysis.type", "`dynamic` analysis is not supported yet"),
+    "unknown analysis type": (
+        SMALL + "analysis:\n  type: dynamc  #<\n",
+        "analysis.type", "unknown value `dynamc` (did you mean `dynamic`?); valid: static"),
+    "unsupported springs": (
+        SMALL + "springs:  #<\n  s: {nodes: [root, tip], stiffness: 1}\n",
+        "springs", "`springs` is not supported yet by this version"),
+    "unknown rigid-body node": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: arm.7  #<\n    mass: 1\n"
+        "    inertia: [1, 1, 1]\n",
+        "rigid_bodies.hub.node", "beam `arm` has no generated node 7"),
+    "misspelt rigid-body node": (
+        SMALL + "rigid_bodies:\n  hub: {node: tp, mass: 1, inertia: [1, 1, 1]}  #<\n",
+        "rigid_bodies.hub.node", "unknown node `tp` (did you mean `tip`?)"),
+    "two rigid bodies on one node": (
+        SMALL + "rigid_bodies:\n  a: {node: tip, mass: 1, inertia: [1, 1, 1]}\n"
+        "  b: {node: tip, mass: 2, inertia: [1, 1, 1]}  #<\n",
+        "rigid_bodies.b.node", "node `tip` already carries rigid body `a`"),
+    "negative rigid-body mass": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: -15  #<\n"
+        "    inertia: [1, 1, 1]\n",
+        "rigid_bodies.hub.mass", "must be > 0, got -15"),
+    "zero principal moment": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [1, 0, 1]  #<\n",
+        "rigid_bodies.hub.inertia[1]", "must be > 0, got 0"),
+    "non-physical principal moments": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [1, 1, 2.5]  #<\n",
+        "rigid_bodies.hub.inertia", "not a physical inertia"),
+    "rounded thin disk": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [0.234, 0.234, 0.469]  #<\n",
+        "rigid_bodies.hub.inertia", "(0.469 > 0.468, the sum of the other two); a thin disk"),
+    "non-physical tensor": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [[3, 0, 0], [0, 1, 0], [0, 0, 1]]  #<\n",
+        "rigid_bodies.hub.inertia", "not a physical inertia: principal moments [1, 1, 3]"),
+    "indefinite tensor": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [[1, 2, 0], [2, 1, 0], [0, 0, 1]]  #<\n",
+        "rigid_bodies.hub.inertia", "not positive definite"),
+    "asymmetric tensor": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [[1, 0.1, 0], [0, 1, 0], [0, 0, 1]]  #<\n",
+        "rigid_bodies.hub.inertia", "not symmetric: [0][1] = 0.1 but [1][0] = 0"),
+    "non-orthonormal axes": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [1, 1, 1]\n    axes: [[1, 0, 0], [0, 1, 0.1], [0, 0, 1]]  #<\n",
+        "rigid_bodies.hub.axes", "not orthonormal"),
+    "reflection axes": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [1, 1, 1]\n    axes: [[1, 0, 0], [0, 1, 0], [0, 0, -1]]  #<\n",
+        "rigid_bodies.hub.axes", "reflection (det = -1"),
+    "zero quaternion": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [1, 1, 1]\n    axes: [0, 0, 0, 0]  #<\n",
+        "rigid_bodies.hub.axes", "quaternion must not be zero"),
+    "axes with a full tensor": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n    axes: [1, 0, 0, 0]  #<\n",
+        "rigid_bodies.hub", "`axes` goes with principal moments"),
+    "attached nodes": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [1, 1, 1]\n    attached: [root]  #<\n",
+        "rigid_bodies.hub", "`attached` is not supported yet by this version"),
+    "negative point mass": (
+        SMALL + "masses:\n  payload: {node: tip, mass: -2}  #<\n",
+        "masses.payload.mass", "must be > 0, got -2"),
+    "negative point-mass inertia": (
+        SMALL + "masses:\n  payload: {node: tip, mass: 2, inertia: [0, -1, 0]}  #<\n",
+        "masses.payload.inertia[1]", "must be >= 0, got -1"),
+    "unknown point-mass node": (
+        SMALL + "masses:\n  payload: {node: top, mass: 2}  #<\n",
+        "masses.payload.node", "unknown node `top`"),
+    "unknown initial node": (
+        SMALL + "initial:\n  tap: {velocity: [1, 0, 0]}  #<\n",
+        "initial", "unknown node `tap` (did you mean `tip`?)"),
+    "initial without a velocity": (
+        SMALL + "initial:\n  tip: {frame: body}  #<\n",
+        "initial.tip", "expected `velocity`, `angular_velocity` or both"),
+    "initial velocity of a fixed dof": (
+        SMALL + "initial:\n  root: {velocity: [0, 1, 0]}  #<\n",
+        "initial.root.velocity", "dof `y` of node `root` is fixed"),
+    "initial in a static analysis": (
+        SMALL + "initial:  #<\n  tip: {velocity: [0, 1, 0]}\n",
+        "initial", "initial conditions apply to dynamic analyses only"),
+    "scheme-foreign key": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  integrator: {scheme: newmark, rho_inf: 0.5}  #<\n",
+        "analysis.integrator", "`rho_inf` does not apply to the `newmark` scheme; valid: "
+        "scheme, beta, gamma"),
+    "unknown scheme": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  integrator: hhtt  #<\n",
+        "analysis.integrator", "unknown value `hhtt` (did you mean `hht`?)"),
+    "alpha above 1/3": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  integrator: {scheme: hht, alpha: 0.4}  #<\n",
+        "analysis.integrator.alpha", "must be <= 1/3, got 0.4"),
+    "rho_inf above 1": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  integrator: {rho_inf: 1.5}  #<\n",
+        "analysis.integrator.rho_inf", "must be <= 1, got 1.5"),
+    "newmark gamma below 1/2": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  integrator: {scheme: newmark, gamma: 0.4}  #<\n",
+        "analysis.integrator.gamma", "must be >= 0.5, got 0.4"),
+    "steps in a dynamic analysis": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  steps: 10  #<\n",
+        "analysis", "`steps` is only for static analyses; a dynamic analysis takes `step` "
+        "and `end`"),
+    "times in a dynamic analysis": (
+        SMALL + "analysis:\n  type: dynamic\n  times: [1, 2]  #<\n  step: 0.1\n",
+        "analysis", "`times` is only for static analyses"),
+    "step not dividing end": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 5\n  step: 0.03  #<\n",
+        "analysis.step", "does not divide `end: 5` (end / step = 166.6666667); use step 0.025 "
+        "(200 steps) or 0.02994011976 (167 steps)"),
+    "step above end": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 2  #<\n",
+        "analysis.step", "the step 2 exceeds `end: 1`"),
+    "missing step": (
+        SMALL + "analysis:\n  type: dynamic  #<\n  end: 1\n",
+        "analysis", "missing `step`"),
+    "missing end": (
+        SMALL + "analysis:\n  type: dynamic  #<\n  step: 0.1\n",
+        "analysis", "missing `end`"),
+    "step in a static analysis": (
+        SMALL + "analysis:\n  steps: 2\n  step: 0.1  #<\n",
+        "analysis", "`step` is only for dynamic analyses"),
+    "integrator in a static analysis": (
+        SMALL + "analysis:\n  integrator: hht  #<\n",
+        "analysis", "`integrator` is only for dynamic analyses"),
+    "bad beam_mass": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  beam_mass: lumpd  #<\n",
+        "analysis.beam_mass", "unknown value `lumpd` (did you mean `lumped`?)"),
+    "output_every zero": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  output_every: 0  #<\n",
+        "analysis.output_every", "must be >= 1, got 0"),
     "tolerance too large": (
         SMALL + "analysis:\n  tolerance: 0.1  #<\n",
         "analysis.tolerance", "must be <= 0.01"),
@@ -477,3 +764,17 @@ def test_docs_examples_are_valid() -> None:
     supports = next(b for b in blocks if b.startswith("supports:"))
     deck = loads_deck("nodes: {root: [0, 0, 0], pin: [1, 0, 0], slider: [2, 0, 0]}\n" + supports)
     assert deck.supports["slider"].dofs == ("y", "z", "rx")
+    top = loads_deck(next(b for b in blocks if "title: Heavy top" in b))
+    assert top.rigid_bodies["top"].inertia[1][1] == 0.46875
+    assert top.initial["pivot"].frame == "body" and top.analysis.steps == 100
+    nodes = "nodes: {h0: [0, 0, 0], tip: [1, 0, 0], pivot: [0, 0, 1], a: [0, 0, 0.5]}\n" \
+        "beams: {arm: {section: s, from: a, to: tip, elements: 4}}\n" \
+        "sections: {s: {stiffness: {EA: 1, GA2: 1, GA3: 1, GJ: 1, EI2: 1, EI3: 1}}}\n"
+    for start in ("rigid_bodies:", "masses:"):
+        loads_deck(nodes + next(b for b in blocks if b.startswith(start)))
+    dynamic = next(b for b in blocks if b.startswith("analysis:") and "dynamic" in b)
+    deck = loads_deck(nodes + next(b for b in blocks if b.startswith("initial:")) + dynamic)
+    assert deck.initial["tip"].velocity == (0.0, 0.0, 1.5)
+    assert deck.analysis.integrator.scheme == "hht" and deck.analysis.output_every == 2
+    static = next(b for b in blocks if b.startswith("analysis:") and "static" in b)
+    assert loads_deck(static).analysis.steps == 6

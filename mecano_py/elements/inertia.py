@@ -1,0 +1,152 @@
+"""Nodal inertia: rigid bodies, point masses and lumped beam inertia, all nodes at once.
+
+Every source of inertia attached to a node is reduced, in the node's body frame, to
+- ``mass`` m,
+- ``first_moment`` s = m c (c: centre of mass relative to the node, body frame),
+- ``inertia`` J_o, the inertia tensor about the node (J_c + m (c.c I - c c^T)),
+which add up when several sources share a node. With translational velocity ``v`` and
+acceleration ``a`` in the global frame, material angular velocity ``Omega`` and
+acceleration ``A`` (paper section 3), the inertia forces conjugate to (dx, dtheta) are
+
+    f_x = m a - R hat(s) A + R (Omega x (Omega x s))
+    f_t = J_o A + Omega x J_o Omega + s x (R^T a)
+
+and their derivatives (with a, A, Omega held: the Lie-group unknowns of the integrator)
+give the mass matrix M (d/d(a, A)), the gyroscopic/centrifugal matrix C (d/dOmega) and
+the inertial stiffness K (d/dtheta, material spin). Gravity g acts on the centre of mass:
+f_x = m g, f_t = s x (R^T g), with its own stiffness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mecano_py.rotations import cross, hat
+
+
+@dataclass(frozen=True)
+class NodalInertia:
+    """Inertia carried by nodes, one row per node that has any (arrays, node index first)."""
+
+    node: np.ndarray           # (k,) node index, unique
+    mass: np.ndarray           # (k,)
+    first_moment: np.ndarray   # (k, 3) s = m c, body frame
+    inertia: np.ndarray        # (k, 3, 3) about the node, body frame
+
+    @property
+    def size(self) -> int:
+        return int(self.node.shape[0])
+
+    @staticmethod
+    def empty() -> NodalInertia:
+        return NodalInertia(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)),
+                            np.zeros((0, 3, 3)))
+
+
+def combine(node: np.ndarray, mass: np.ndarray, first_moment: np.ndarray,
+            inertia: np.ndarray) -> NodalInertia:
+    """Sum inertia contributions (rows may repeat nodes) into one row per node."""
+    if node.size == 0:
+        return NodalInertia.empty()
+    uniq, inv = np.unique(node, return_inverse=True)
+    k = uniq.size
+    m = np.bincount(inv, weights=mass, minlength=k)
+    s = np.zeros((k, 3))
+    np.add.at(s, inv, first_moment)
+    j = np.zeros((k, 3, 3))
+    np.add.at(j, inv, inertia)
+    return NodalInertia(uniq.astype(np.int64), m, s, j)
+
+
+def rigid_body_inertia(mass: float, center_inertia: np.ndarray, center: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(s, J_o) of a body of ``mass`` with tensor ``center_inertia`` about its centre ``center``."""
+    c = np.asarray(center, dtype=float)
+    j_o = np.asarray(center_inertia, dtype=float) + mass * (c @ c * np.eye(3) - np.outer(c, c))
+    return mass * c, j_o
+
+
+@dataclass
+class InertiaResult:
+    force: np.ndarray    # (k, 6) inertia forces (x global, theta material)
+    mass: np.ndarray     # (k, 6, 6) d force / d (a, A)
+    gyro: np.ndarray     # (k, 6, 6) d force / d (v, Omega)
+    stiff: np.ndarray    # (k, 6, 6) d force / d (x, theta)
+
+
+def inertia_forces(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray,
+                   accel: np.ndarray, ang_accel: np.ndarray) -> InertiaResult:
+    """Inertia forces and their linearisation at every inertia-carrying node.
+
+    ``rotation`` (k, 3, 3), ``omega`` and ``ang_accel`` (k, 3) material, ``accel`` (k, 3)
+    global: the rows of ``ni``.
+    """
+    k = ni.size
+    m, s, j = ni.mass, ni.first_moment, ni.inertia
+    r = rotation
+    hs = hat(s)
+    ho = hat(omega)
+    j_om = np.einsum("kij,kj->ki", j, omega)
+    oxs = cross(omega, s)
+    w = cross(ang_accel, s) + cross(omega, oxs)          # -hat(s) A + Omega x (Omega x s)
+    ra = np.einsum("kji,kj->ki", r, accel)                      # R^T a
+    force = np.empty((k, 6))
+    force[:, :3] = m[:, None] * accel + np.einsum("kij,kj->ki", r, w)
+    force[:, 3:] = (np.einsum("kij,kj->ki", j, ang_accel) + cross(omega, j_om)
+                    + cross(s, ra))
+    eye = np.eye(3)
+    mass = np.zeros((k, 6, 6))
+    mass[:, :3, :3] = m[:, None, None] * eye
+    mass[:, :3, 3:] = -r @ hs
+    mass[:, 3:, :3] = hs @ np.swapaxes(r, 1, 2)
+    mass[:, 3:, 3:] = j
+    gyro = np.zeros((k, 6, 6))
+    gyro[:, :3, 3:] = r @ (-hat(oxs) - ho @ hs)
+    gyro[:, 3:, 3:] = ho @ j - hat(j_om)
+    stiff = np.zeros((k, 6, 6))
+    stiff[:, :3, 3:] = -r @ hat(w)
+    stiff[:, 3:, 3:] = hs @ hat(ra)
+    return InertiaResult(force, mass, gyro, stiff)
+
+
+def gravity_forces(ni: NodalInertia, rotation: np.ndarray, g: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Gravity on the centres of mass: forces (k, 6) and d forces / d (x, theta) (k, 6, 6)."""
+    k = ni.size
+    rg = np.einsum("kji,j->ki", rotation, g)                   # R^T g
+    force = np.empty((k, 6))
+    force[:, :3] = ni.mass[:, None] * g
+    force[:, 3:] = cross(ni.first_moment, rg)
+    stiff = np.zeros((k, 6, 6))
+    stiff[:, 3:, 3:] = hat(ni.first_moment) @ hat(rg)
+    return force, stiff
+
+
+def kinetic_energy(ni: NodalInertia, rotation: np.ndarray, velocity: np.ndarray,
+                   omega: np.ndarray) -> float:
+    """1/2 m v.v + v . R (Omega x s) + 1/2 Omega . J_o Omega, summed."""
+    ros = np.einsum("kij,kj->ki", rotation, cross(omega, ni.first_moment))
+    return float(np.sum(0.5 * ni.mass * np.einsum("ki,ki->k", velocity, velocity)
+                        + np.einsum("ki,ki->k", velocity, ros)
+                        + 0.5 * np.einsum("ki,kij,kj->k", omega, ni.inertia, omega)))
+
+
+def gravity_potential(ni: NodalInertia, x: np.ndarray, rotation: np.ndarray,
+                      g: np.ndarray) -> float:
+    """-g . (m x + R s), summed: potential energy of gravity."""
+    rs = np.einsum("kij,kj->ki", rotation, ni.first_moment)
+    return float(-np.sum((ni.mass[:, None] * x + rs) @ g))
+
+
+def momentum(ni: NodalInertia, x: np.ndarray, rotation: np.ndarray, velocity: np.ndarray,
+             omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear momentum and angular momentum about the global origin, global frame."""
+    ros = np.einsum("kij,kj->ki", rotation, cross(omega, ni.first_moment))
+    p = ni.mass[:, None] * velocity + ros
+    # L = x x p + R (J_o Omega + s x R^T v): body-frame part about the node, turned
+    h_node = (np.einsum("kij,kj->ki", ni.inertia, omega)
+              + cross(ni.first_moment, np.einsum("kji,kj->ki", rotation, velocity)))
+    angular = cross(x, p) + np.einsum("kij,kj->ki", rotation, h_node)
+    return p.sum(axis=0), angular.sum(axis=0)

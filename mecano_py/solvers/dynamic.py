@@ -1,0 +1,247 @@
+"""Implicit time integration on SO(3): Newmark, the paper's damped Newmark, HHT and
+generalized-alpha, all in the Lie-group form of Bruls, Cardona & Arnold (2012).
+
+Per node the configuration is (x, R) in R^3 x SO(3); velocities v = (x_dot global, Omega
+material) and accelerations live in one vector space, so the scheme is that of a vector
+problem on the increment d = (x_{n+1} - x_n, log(R_n^T R_{n+1})):
+
+    d        = h v_n + h^2 (1/2 - beta) a_n + h^2 beta a_{n+1}
+    v_{n+1}  = v_n + h (1 - gamma) a_n + h gamma a_{n+1}
+    (1 - alpha_m) a_{n+1} + alpha_m a_n = (1 - alpha_f) vdot_{n+1} + alpha_f vdot_n
+
+with equilibrium M(q) vdot + g(q, v, t) = 0 enforced at t_{n+1}. This is the paper's
+section 7 (Newmark on the rotation increment, R_{n+1} = R_n exp(Psi_inc)) when
+alpha_m = alpha_f = 0. The Newton unknowns are the configuration at t_{n+1} (material
+spins, as in statics): d, a_{n+1}, v_{n+1} and vdot_{n+1} follow from it, and the iteration
+matrix is S = K + (gamma/(beta h) C + (1 - alpha_m)/((1 - alpha_f) beta h^2) M) T^-1(d).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from mecano_py import rotations as so3
+from mecano_py.assembly import DynamicTerms
+from mecano_py.elements.beam import advance_history
+from mecano_py.errors import ConvergenceError
+from mecano_py.solvers.newton import NewtonSettings, newton_solve
+from mecano_py.solvers.static import StepRecord
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class IntegratorParams:
+    """alpha_m, alpha_f, beta, gamma of the generalized-alpha family."""
+
+    alpha_m: float
+    alpha_f: float
+    beta: float
+    gamma: float
+    name: str = ""
+
+    @staticmethod
+    def from_deck(d) -> IntegratorParams:
+        """From an IntegratorDef (see mecano_py/deck/types.py)."""
+        if d.scheme == "newmark":
+            beta = 0.25 if d.beta is None else d.beta
+            gamma = 0.5 if d.gamma is None else d.gamma
+            return IntegratorParams(0.0, 0.0, beta, gamma, "newmark")
+        if d.scheme == "damped-newmark":   # the paper's: first order, damps high frequencies
+            a = d.alpha
+            return IntegratorParams(0.0, 0.0, 0.25 * (1 + a) ** 2, 0.5 + a, "damped-newmark")
+        if d.scheme == "hht":
+            a = d.alpha
+            return IntegratorParams(0.0, a, 0.25 * (1 + a) ** 2, 0.5 + a, "hht")
+        if d.scheme == "generalized-alpha":
+            r = d.rho_inf
+            am, af = (2 * r - 1) / (r + 1), r / (r + 1)
+            gamma = 0.5 + af - am
+            return IntegratorParams(am, af, 0.25 * (gamma + 0.5) ** 2, gamma,
+                                    "generalized-alpha")
+        raise ValueError(f"unknown integrator scheme `{d.scheme}`")
+
+
+@dataclass(frozen=True)
+class DynamicSettings:
+    step: float
+    end: float
+    integrator: IntegratorParams
+    newton: NewtonSettings = NewtonSettings()
+    max_cuts: int = 10
+    output_every: int = 1
+
+
+def mass_matrix(system, state):
+    """Mass matrix over the free dofs at ``state`` (nodal inertia and consistent beam mass)."""
+    from mecano_py.elements.inertia import inertia_forces
+
+    model = system.model
+    n, m = model.n_nodes, model.n_elements
+    node_blocks = np.zeros((n, 6, 6))
+    ni = model.inertia
+    if ni.size:
+        zero = np.zeros((ni.size, 3))
+        res = inertia_forces(ni, state.rotation_matrices()[ni.node], zero, zero, zero)
+        np.add.at(node_blocks, ni.node, res.mass)
+    e_blocks = model.element_mass if model.element_mass is not None else np.zeros((m, 12, 12))
+    return system.pattern.matrix(e_blocks, node_blocks)
+
+
+def initial_dynamic_state(system, state):
+    """Velocities from the model, consistent initial accelerations: M vdot_0 = -g(q_0, v_0, 0).
+
+    Where the mass matrix is singular (massless dofs) the accelerations start at zero and a
+    warning is logged: the scheme then starts at first order.
+    """
+    model = system.model
+    st = state.copy()
+    v0 = np.zeros((model.n_nodes, 6)) if model.initial_velocity is None else \
+        model.initial_velocity.copy()
+    v0[model.fixed] = 0.0
+    st.velocity = v0
+    zero = np.zeros_like(v0)
+    dyn = DynamicTerms(v0, zero, 0.0, 0.0, np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
+    ev = system.evaluate(st, st.time, with_tangent=False, dynamics=dyn)
+    free = system.pattern.free
+    acc = np.zeros(model.n_dofs)
+    try:
+        lu = spla.splu(mass_matrix(system, st).tocsc())
+        sol = lu.solve(-ev.residual[free])
+        if np.all(np.isfinite(sol)):
+            acc[free] = sol
+        else:
+            raise RuntimeError("non-finite")
+    except RuntimeError:
+        log.warning("the mass matrix is singular (dofs without mass): initial accelerations "
+                    "set to zero")
+    st.acceleration = acc.reshape(-1, 6)
+    st.pseudo = st.acceleration.copy()
+    return st, ev
+
+
+def _advance(base, d):
+    """Configuration q_n exp(d)."""
+    q = so3.quat_normalize(so3.quat_multiply(base.q, so3.quat_from_rotvec(d[:, 3:])))
+    return type(base)(base.time, base.x + d[:, :3], q, base.histories)
+
+
+def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSettings,
+              reference: float = 0.0):
+    """One step of size ``h`` from ``base`` (with velocity, acceleration, pseudo set).
+
+    Returns (new state, evaluation, NewtonReport); the new state carries its motion.
+    """
+    v_n, vd_n, a_n = base.velocity, base.acceleration, base.pseudo
+    t1 = base.time + h
+    c_mass = (1 - p.alpha_m) / ((1 - p.alpha_f) * p.beta * h * h)
+    c_gyro = p.gamma / (p.beta * h)
+
+    def motion(d):
+        a1 = (d / (h * h) - v_n / h - (0.5 - p.beta) * a_n) / p.beta
+        v1 = v_n + h * ((1 - p.gamma) * a_n + p.gamma * a1)
+        vd1 = ((1 - p.alpha_m) * a1 + p.alpha_m * a_n - p.alpha_f * vd_n) / (1 - p.alpha_f)
+        return a1, v1, vd1
+
+    # The iterate is the increment d itself, not the configuration: over a step a node may
+    # turn by more than pi (a top spinning at 150 rad/s with h = 0.05 turns 7.5 rad), which
+    # log(R_n^T R_{n+1}) could not recover. A Newton correction dtheta (material spin at
+    # t_{n+1}) changes d by T(d)^-1 dtheta, exactly to first order.
+    class Iterate:
+        __slots__ = ("d", "cfg")
+
+        def __init__(self, d):
+            self.d = d
+            self.cfg = _advance(base, d)
+
+    def evaluate(it, with_tangent=True):
+        _, v1, vd1 = motion(it.d)
+        dyn = DynamicTerms(v1, vd1, c_mass, c_gyro, so3.tangent_inv(it.d[:, 3:]))
+        return system.evaluate(it.cfg, t1, with_tangent=with_tangent, dynamics=dyn)
+
+    def move(it, dq):
+        step = dq.reshape(-1, 6)
+        d = it.d.copy()
+        d[:, :3] += step[:, :3]
+        d[:, 3:] += np.einsum("nij,nj->ni", so3.tangent_inv(it.d[:, 3:]), step[:, 3:])
+        return Iterate(d)
+
+    # predictor: constant true acceleration over the step
+    a_pred = (vd_n - p.alpha_m * a_n) / (1 - p.alpha_m)
+    d_pred = h * v_n + h * h * ((0.5 - p.beta) * a_n + p.beta * a_pred)
+    d_pred[system.model.fixed] = 0.0
+    it, ev, report = newton_solve(system, Iterate(d_pred), t1, newton, reference,
+                                  evaluate=evaluate, move=move)
+    new = it.cfg
+    if report.converged:
+        a1, v1, vd1 = motion(it.d)
+        rot = new.rotation_matrices()
+        histories = [None if hist is None else advance_history(g, res, rot)
+                     for (g, _), hist, res in zip(system.model.groups, base.histories,
+                                                  ev.group_results, strict=True)]
+        new = type(base)(t1, new.x, new.q, histories, v1, vd1, a1)
+    return new, ev, report
+
+
+def solve_dynamic(system, state, settings: DynamicSettings,
+                  on_step: Callable[[object, object, StepRecord], None] | None = None):
+    """Integrate from ``state`` (with its motion set) to ``settings.end``.
+
+    ``on_step`` is called for every stored step (every ``output_every``-th and the last).
+    A step that fails is halved (up to ``max_cuts`` times in a row), then the run stops
+    with a ConvergenceError naming the time reached.
+    """
+    p = settings.integrator
+    n_steps = max(1, round(settings.end / settings.step))
+    t = state.time
+    index = 0
+    force_scale = 0.0
+    done = 0
+    while done < n_steps:
+        target = state.time + settings.step
+        h = settings.step
+        cuts = 0
+        spent = 0
+        while True:
+            new, ev, report = time_step(system, state, min(h, target - state.time), p,
+                                        settings.newton, force_scale)
+            spent += report.iterations
+            if report.converged:
+                force_scale = max(force_scale, report.reference)
+                hh = new.time - state.time
+                state = new
+                if state.time >= target - 1e-12 * max(1.0, abs(target)):
+                    state.time = target
+                    break
+                continue
+            cuts += 1
+            if cuts > settings.max_cuts:
+                raise ConvergenceError(
+                    f"dynamic analysis stopped at t = {state.time:.6g}: the step to "
+                    f"{state.time + h:.6g} did not converge, even halved {settings.max_cuts} "
+                    f"times ({report.reason}; scaled residual {report.residual:.3g})",
+                    level=state.time)
+            h *= 0.5
+        done += 1
+        t = state.time
+        if on_step is not None and (done % settings.output_every == 0 or done == n_steps):
+            index += 1
+            on_step(state, ev, StepRecord(index, t, hh if cuts else settings.step,
+                                          report.iterations, report.residual,
+                                          report.increment, True, cuts,
+                                          tuple(report.residuals), spent))
+    return state
+
+
+def spatial_angular_velocity(state) -> np.ndarray:
+    """omega = R Omega (global frame), (n, 3)."""
+    return np.einsum("nij,nj->ni", state.rotation_matrices(), state.velocity[:, 3:])
+
+
+__all__ = ["DynamicSettings", "IntegratorParams", "initial_dynamic_state", "mass_matrix",
+           "solve_dynamic", "spatial_angular_velocity", "time_step"]
