@@ -8,6 +8,7 @@ complete (divergence: every converged step is in the file, status ``diverged``);
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -38,7 +39,7 @@ def run(deck: Path, output: Path | None, quiet: bool) -> None:
     """Solve DECK and write the results to an HDF5 file."""
     from mecano_py import api
 
-    def progress(record) -> None:
+    def static_progress(record) -> None:
         if record.index == 0:
             return
         cut = f"  (cut {record.cuts}x)" if record.cuts else ""
@@ -47,6 +48,8 @@ def run(deck: Path, output: Path | None, quiet: bool) -> None:
 
     try:
         d = api.load_deck(deck)
+        progress = (DynamicProgress(d.analysis.end, sys.stdout.isatty())
+                    if d.analysis.type == "dynamic" else static_progress)
         model = api.build_model(d)
         target = api.output_path(d, output)
         if not quiet:
@@ -54,6 +57,8 @@ def run(deck: Path, output: Path | None, quiet: bool) -> None:
             click.echo(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
                        f"{s['free dofs']} free dofs -> {target}")
         result = api.solve(model, d, output=target, progress=None if quiet else progress)
+        if not quiet and isinstance(progress, DynamicProgress):
+            progress.finish()
     except MecanoError as exc:
         _fail(exc)
     except KeyboardInterrupt:
@@ -69,8 +74,53 @@ def run(deck: Path, output: Path | None, quiet: bool) -> None:
         click.echo(f"{result.steps} steps stored in {result.output}", err=True)
         sys.exit(EXIT_FAILED)
     if not quiet:
-        click.echo(f"completed: {result.steps - 1} increments, {result.iterations} Newton "
+        what = "stored steps" if d.analysis.type == "dynamic" else "increments"
+        click.echo(f"completed: {result.steps - 1} {what}, {result.iterations} Newton "
                    f"iterations, {result.wall_time:.3g} s -> {result.output}")
+
+
+class DynamicProgress:
+    """Progress of a time integration: time reached, steps per second, mean iterations.
+
+    On a terminal one line is redrawn with a bar; otherwise a plain line is printed at most
+    every ``every`` seconds (and at the end), so logs of long runs stay short.
+    """
+
+    def __init__(self, end: float, tty: bool, every: float = 2.0) -> None:
+        self.end, self.tty, self.every = end, tty, every
+        self.start = time.perf_counter()
+        self.last = -1e9
+        self.steps = self.iterations = 0
+        self.t = 0.0
+
+    def __call__(self, record) -> None:
+        if record.index == 0:       # the initial state: the integration starts now
+            self.start = time.perf_counter()
+            return
+        self.steps += 1
+        self.iterations += record.attempt_iterations
+        self.t = record.time
+        now = time.perf_counter()
+        if now - self.last >= (0.1 if self.tty else self.every):
+            self.last = now
+            self._show(now)
+
+    def _show(self, now: float) -> None:
+        frac = min(1.0, self.t / self.end) if self.end > 0 else 1.0
+        rate = self.steps / max(now - self.start, 1e-9)
+        its = self.iterations / max(self.steps, 1)
+        text = (f"t = {self.t:.6g} / {self.end:g} ({100 * frac:5.1f} %)  {rate:8.1f} steps/s"
+                f"  {its:4.2f} iterations/step")
+        if self.tty:
+            bar = "#" * int(30 * frac)
+            click.echo(f"\r  [{bar:<30}] {text}", nl=False)
+        else:
+            click.echo(f"  {text}")
+
+    def finish(self) -> None:
+        self._show(time.perf_counter())
+        if self.tty:
+            click.echo("")
 
 
 @main.command()
