@@ -95,6 +95,23 @@ def dynamic_settings(deck: Deck):
                            max_cuts=a.max_cuts, output_every=a.output_every)
 
 
+def _preload(system, state, deck: Deck):
+    """Static equilibrium under the loads of t = 0, reached in ``preload_steps`` increments."""
+    from mecano_py.assembly import PreloadSystem
+    from mecano_py.solvers.static import StaticSettings, load_levels, solve_static
+
+    s = static_settings(deck)
+    levels = load_levels(deck.analysis.preload_steps, 1.0, None)
+    settings = StaticSettings(times=levels, newton=s.newton, max_cuts=s.max_cuts)
+    try:
+        final, iterations = solve_static(PreloadSystem(system), state, settings)
+    except ConvergenceError as exc:
+        raise ConvergenceError(f"static pre-load: {exc}", level=0.0) from None
+    log.info("static pre-load: %d increments, %d iterations", len(levels), iterations)
+    final.time = 0.0
+    return final
+
+
 def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
           progress: Callable[[object], None] | None = None) -> RunResult:
     """Run the deck's analysis on ``model``; write every converged step to ``output`` if given.
@@ -147,6 +164,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         if dynamic:
             from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic
 
+            if deck.analysis.preload_steps:
+                state = _preload(system, state, deck)
             state, ev0 = initial_dynamic_state(system, state)
             store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
             solve_dynamic(system, state, settings, store)

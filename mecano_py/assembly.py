@@ -128,6 +128,22 @@ class DynamicTerms:
         self.tinv = tinv
 
 
+class PreloadSystem:
+    """The system at t = 0 with its loads scaled by the "time" a static solver passes.
+
+    A static analysis of this system ramps the loads of t = 0 up to their full value: the
+    pre-load a dynamic run can start from.
+    """
+
+    def __init__(self, system) -> None:
+        self.model = system.model
+        self.pattern = system.pattern
+        self._system = system
+
+    def evaluate(self, state, t: float, *, with_tangent: bool = True) -> Evaluation:
+        return self._system.evaluate(state, 0.0, with_tangent=with_tangent, scale=t)
+
+
 class System:
     """A model with its sparse pattern: evaluates residual and tangent at a state and time."""
 
@@ -152,7 +168,9 @@ class System:
         return g
 
     def evaluate(self, state, t: float, *, with_tangent: bool = True,
-                 dynamics: DynamicTerms | None = None) -> Evaluation:
+                 dynamics: DynamicTerms | None = None, scale: float = 1.0) -> Evaluation:
+        """Residual and tangent at ``state`` and time ``t``; ``scale`` multiplies every load
+        and gravity (a static pre-load ramps it from 0 to 1 at t = 0)."""
         from mecano_py.elements.beam import beam_forces  # local: keeps import of assembly light
         from mecano_py.elements.inertia import gravity_forces, inertia_forces
         from mecano_py.rotations import hat
@@ -181,7 +199,7 @@ class System:
         ext = np.zeros((n, 6))
         node_tan = np.zeros((n, 6, 6))
         if loads.size:
-            lam = self.load_factors(t)
+            lam = scale * self.load_factors(t)
             amp = loads.vector * lam[:, None]
             r_l = rot[loads.node]
             # forces: global = amp (dead) or R amp (follower); moments: material = R^T amp (dead)
@@ -198,7 +216,7 @@ class System:
                 sel = is_m & dead     # d(R^T M)/dtheta = hat(R^T M): residual gains -hat(R^T M)
                 blocks[sel, 3:, 3:] = -hat(mat[sel])
                 np.add.at(node_tan, loads.node, blocks)
-        g = self.gravity(t)
+        g = scale * self.gravity(t)
         weight = model.weight
         if model.gravity and weight.size:
             f_g, k_g = gravity_forces(weight, rot[weight.node], g)

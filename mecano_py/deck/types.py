@@ -198,6 +198,7 @@ class AnalysisDef:
     integrator: IntegratorDef = IntegratorDef()
     beam_mass: Literal["lumped", "consistent"] = "lumped"
     output_every: int = 1            # store every k-th step (the last one always)
+    preload_steps: int = 0           # > 0: start from static equilibrium under the t = 0 loads
 
 
 @dataclass(frozen=True)
