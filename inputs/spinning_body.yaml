@@ -6,16 +6,17 @@ title: Free rigid body spinning about its intermediate axis (the Dzhanibekov eff
 #
 # What it shows: rotation about the intermediate axis is unstable (Euler's equations,
 # linearised about Omega = (0, w, 0), grow like exp(lambda t), lambda = w sqrt((J2 - J1)
-# (J3 - J2) / (J1 J3)) = 5.77 rad/s here). The perturbation grows until the body flips:
-# Omega_2 reverses from +10 to -10 in about 0.5 s, stays there ~1.4 s, and flips back,
-# periodically (the "tennis racket" or Dzhanibekov effect), while the kinetic energy and
-# the angular momentum (fixed in space) stay constant. The time between flips, about
-# 2 ln(4 w / 0.01) / lambda ~ 2.6 s... depends on the logarithm of the perturbation.
-# The exact motion in body axes is periodic; tests/verification/test_rigid_body.py
-# compares it with an independent solution of Euler's equations (scipy, tight tolerance).
+# (J3 - J2) / (J1 J3)) = 5.77 rad/s here). The perturbation grows until the body flips
+# over: Omega_2 reverses from +10 to -10 rad/s, stays there, and flips back, periodically
+# (the "tennis racket" or Dzhanibekov effect), while the kinetic energy (50) and the
+# angular momentum vector (fixed in space, |L| = 20) stay constant. In the exact motion
+# Omega_2 changes sign at t = 1.436, 4.309 and 7.182 (every 2.873, a period that grows
+# like ln(1 / perturbation)).
 #
-# Newmark (trapezoidal, no numerical damping) keeps the energy to O(h^2); with h = 0.002
-# (0.02 rad per step) the flips stay in phase with the exact ones over several periods.
+# Newmark (the trapezoidal rule, no numerical damping) with h = 0.004 (0.04 rad per step):
+# tests/verification/test_rigid_body.py compares the run with an independent solution of
+# Euler's equations (scipy DOP853, rtol = atol = 1e-12): the three flips happen within a
+# few 1e-4 of the exact times, and energy and |L| stay within O(h^2) of their start.
 
 nodes:
   c: [0, 0, 0]
@@ -31,8 +32,8 @@ initial:
 
 analysis:
   type: dynamic
-  end: 6
-  step: 0.002
+  end: 8
+  step: 0.004
   integrator: newmark
 
 output:

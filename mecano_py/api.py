@@ -24,6 +24,8 @@ from mecano_py.model import Model, build_model
 
 log = logging.getLogger(__name__)
 
+WRITE_INTERVAL = 0.5   # s of wall time between writes of a dynamic run's buffered steps
+
 __all__ = ["Deck", "Model", "RunResult", "build_model", "load_deck", "loads_deck",
            "output_path", "run", "solve", "static_settings", "dynamic_settings"]
 
@@ -139,8 +141,11 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
             raise OptionError(f"output folder {out.parent} does not exist")
         attrs = {"title": deck.title, "deck": deck.text, "deck_file": str(deck.path or ""),
                  "analysis": json.dumps(asdict(deck.analysis))}
+        # dynamics: buffer the steps of half a second of wall time per write (HDF5 costs
+        # ~0.3 ms per dataset and step otherwise, more than a small model's step)
         writer = ResultWriter(out, attrs=attrs, model=model_arrays(model),
-                              fields=step_fields(model, dynamic=dynamic))
+                              fields=step_fields(model, dynamic=dynamic),
+                              write_interval=WRITE_INTERVAL if dynamic else 0.0)
     records: list = []
     iterations = 0
     final = state

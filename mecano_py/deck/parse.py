@@ -9,6 +9,7 @@ as numbers. The first error is raised as :class:`~mecano_py.errors.DeckError`.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import logging
 import math
@@ -38,6 +39,7 @@ from mecano_py.deck.types import (
     PointMassDef,
     RigidBodyDef,
     Section,
+    SpringDef,
     SupportDef,
     Vector3,
 )
@@ -51,9 +53,10 @@ log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 TOP_LEVEL_KEYS = ("mecano", "title", "materials", "sections", "nodes", "beams", "rigid_bodies",
-                  "masses", "supports", "initial", "functions", "loads", "analysis", "output")
+                  "masses", "springs", "supports", "initial", "functions", "loads", "analysis",
+                  "output")
 #: part of the deck format, not implemented yet: refused so nobody thinks they were applied
-UNSUPPORTED_KEYS = ("springs", "joints", "motions")
+UNSUPPORTED_KEYS = ("joints", "motions")
 
 ARC_RADIUS_RTOL = 1e-4     # |r_from - r_to| <= this * r: decks type coordinates to ~5 digits
 PARALLEL_TOL = 1e-6        # |a x b| <= this |a||b| counts as parallel (or collinear)
@@ -458,6 +461,7 @@ class _Reader:
         rigid_bodies = self.read_rigid_bodies(self.mapping(top.get("rigid_bodies"),
                                                            "rigid_bodies"))
         masses = self.read_masses(self.mapping(top.get("masses"), "masses"))
+        springs = self.read_springs(self.mapping(top.get("springs"), "springs"))
         supports = self.read_supports(self.mapping(top.get("supports"), "supports"))
         initial = self.read_initial(self.mapping(top.get("initial"), "initial"), supports)
         self.read_functions(self.mapping(top.get("functions"), "functions"))
@@ -472,7 +476,7 @@ class _Reader:
                     nodes=self.nodes, beams=self.beams, supports=supports,
                     functions=self.functions, loads=loads, analysis=analysis, output=output,
                     rigid_bodies=rigid_bodies, masses=masses, initial=initial,
-                    version=version)
+                    springs=springs, version=version)
 
     # -- materials --
     def read_materials(self, top: _Map) -> None:
@@ -887,6 +891,160 @@ class _Reader:
             masses[name] = PointMassDef(name=name, node=node, mass=mass, inertia=inertia,
                                         line=_line(knode))
         return masses
+
+    # -- springs --
+    SPRING_KEYS = ("type", "nodes", "stiffness", "damping", "rest_length", "table", "ground",
+                   "axes")
+    AXIAL_ONLY = ("rest_length", "table")
+
+    def node_position(self, name: str) -> np.ndarray:
+        """Initial position of a deck node or a generated inner node `beam.i`."""
+        if name in self.nodes:
+            return np.array(self.nodes[name].x, dtype=float)
+        bname, _, index = name.rpartition(".")
+        beam = self.beams[bname]
+        a = np.array(self.nodes[beam.start].x, dtype=float)
+        b = np.array(self.nodes[beam.end].x, dtype=float)
+        s = int(index) / beam.elements
+        if beam.arc_center is None:
+            return a + s * (b - a)
+        c = np.array(beam.arc_center, dtype=float)
+        ra, rb = a - c, b - c
+        na, nb = float(np.linalg.norm(ra)), float(np.linalg.norm(rb))
+        normal = np.cross(ra, rb)
+        normal /= np.linalg.norm(normal)
+        angle = math.atan2(float(np.linalg.norm(np.cross(ra, rb))), float(ra @ rb))
+        u = ra / na
+        v = np.cross(normal, u)
+        return c + (na + s * (nb - na)) * (math.cos(s * angle) * u + math.sin(s * angle) * v)
+
+    def spring_end(self, node: Node, path: str) -> str:
+        name = self.ref(node, path)
+        if name == "ground":
+            if "ground" in self.nodes:
+                raise self.error("`ground` is ambiguous here: a node is named `ground` (rename "
+                                 "that node; `ground` in a spring means the fixed ground)",
+                                 node, path)
+            return name
+        return self.node_ref(node, path, generated=True)
+
+    def nonnegative(self, node: Node, path: str, n: int) -> tuple[float, ...]:
+        return tuple(self.bounded(v, _join(path, i), ge=0)
+                     for i, v in enumerate(self.vector_nodes(node, path, n)))
+
+    def spring_table(self, node: Node, path: str) -> tuple[tuple[float, float], ...]:
+        rows = self.sequence(node, path)
+        if len(rows) < 2:
+            raise self.error(f"expected at least 2 [deflection, force] points, got {len(rows)}",
+                             node, path)
+        table: list[tuple[float, float]] = []
+        for i, row in enumerate(rows):
+            rpath = _join(path, i)
+            if not isinstance(row, SequenceNode):
+                raise self.error(f"expected a [deflection, force] pair, got {self.show(row)}",
+                                 row, rpath)
+            d, f = self.vector(row, rpath, 2)
+            if table and d <= table[-1][0]:
+                raise self.error(f"deflections must be strictly increasing: {d:g} after "
+                                 f"{table[-1][0]:g}", row, rpath)
+            table.append((d, f))
+        return tuple(table)
+
+    def read_springs(self, top: _Map) -> dict[str, SpringDef]:
+        springs: dict[str, SpringDef] = {}
+        coords = np.array([n.x for n in self.nodes.values()]) if self.nodes else np.zeros((1, 3))
+        size = float(np.linalg.norm(coords.max(axis=0) - coords.min(axis=0)))
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "springs")
+            path = _join("springs", name)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, self.SPRING_KEYS, required=("nodes",))
+            kind = "axial"
+            if (tnode := m.get("type")) is not None:
+                kind = self.choice(tnode, _join(path, "type"), ("axial", "bushing"))
+            npath = _join(path, "nodes")
+            nnode = m.get("nodes")
+            if not isinstance(nnode, SequenceNode) or len(nnode.value) != 2:
+                got = (f"{len(nnode.value)}" if isinstance(nnode, SequenceNode)
+                       else self.show(nnode))
+                raise self.error(f"expected 2 node names (one may be `ground`), got {got}",
+                                 nnode, npath)
+            ends = tuple(self.spring_end(v, _join(npath, i)) for i, v in enumerate(nnode.value))
+            if ends[0] == ends[1]:
+                what = ("a spring needs at least one node" if ends[0] == "ground"
+                        else "a spring joins two different nodes")
+                raise self.error(f"both ends are `{ends[0]}`: {what}", nnode.value[1],
+                                 _join(npath, 1))
+            grounded = "ground" in ends
+            ground: Vector3 | None = None
+            if (gnode := m.get("ground")) is not None:
+                if not grounded:
+                    raise self.error("`ground` is the fixed point of a spring to the ground; "
+                                     "neither end is `ground`", m.key_node("ground"), path)
+                ground = self.vec3(gnode, _join(path, "ground"))
+            if kind == "axial":
+                spring = self.axial_spring(name, m, path, ends, ground, size)
+            else:
+                spring = self.bushing_spring(name, m, path, ends, ground)
+            springs[name] = dataclasses.replace(spring, line=_line(knode))
+        return springs
+
+    def axial_spring(self, name: str, m: _Map, path: str, ends: tuple[str, ...],
+                     ground: Vector3 | None, size: float) -> SpringDef:
+        if "axes" in m:
+            raise self.error("`axes` applies to bushings (`type: bushing`); an axial spring "
+                             "acts along the line between its ends", m.key_node("axes"), path)
+        if "stiffness" in m and "table" in m:
+            raise self.error("give only one of stiffness, table", m.key_node("table"), path)
+        if not any(k in m for k in ("stiffness", "table", "damping")):
+            raise self.error("expected `stiffness`, `table` or `damping`", m.node, path)
+        if "ground" in ends and ground is None:
+            raise self.error("an axial spring to the ground needs the fixed point `ground: "
+                             "[x, y, z]` (away from the node: the spring acts along the line "
+                             "between them)", m.node, path)
+        stiffness = 0.0
+        if (n := m.get("stiffness")) is not None:
+            stiffness = self.bounded(n, _join(path, "stiffness"), ge=0)
+        damping = 0.0
+        if (n := m.get("damping")) is not None:
+            damping = self.bounded(n, _join(path, "damping"), ge=0)
+        rest_length = None
+        if (n := m.get("rest_length")) is not None:
+            rest_length = self.bounded(n, _join(path, "rest_length"), ge=0)
+        table = None
+        if (n := m.get("table")) is not None:
+            table = self.spring_table(n, _join(path, "table"))
+        pos = [np.array(ground, dtype=float) if e == "ground" else self.node_position(e)
+               for e in ends]
+        if float(np.linalg.norm(pos[1] - pos[0])) <= ZERO_LENGTH_TOL * max(size, 1.0):
+            where = "the ground point" if "ground" in ends else f"`{ends[1]}`"
+            node = next(e for e in ends if e != "ground")
+            raise self.error(f"zero-length axial spring: `{node}` and {where} are at the same "
+                             "place, so its direction is undefined (use `type: bushing`)",
+                             m.get("ground") or m.get("nodes"), path)
+        return SpringDef(name=name, type="axial", nodes=(ends[0], ends[1]),
+                         stiffness=(stiffness,), damping=(damping,), rest_length=rest_length,
+                         table=table, ground=ground)
+
+    def bushing_spring(self, name: str, m: _Map, path: str, ends: tuple[str, ...],
+                       ground: Vector3 | None) -> SpringDef:
+        for key in self.AXIAL_ONLY:
+            if key in m:
+                raise self.error(f"`{key}` applies to axial springs, not to bushings",
+                                 m.key_node(key), path)
+        if "stiffness" not in m and "damping" not in m:
+            raise self.error("expected `stiffness`, `damping` or both", m.node, path)
+        stiffness = damping = (0.0,) * 6
+        if (n := m.get("stiffness")) is not None:
+            stiffness = self.nonnegative(n, _join(path, "stiffness"), 6)
+        if (n := m.get("damping")) is not None:
+            damping = self.nonnegative(n, _join(path, "damping"), 6)
+        axes = None
+        if (n := m.get("axes")) is not None:
+            a = self.rotation(n, _join(path, "axes"))
+            axes = tuple((float(r[0]), float(r[1]), float(r[2])) for r in a)
+        return SpringDef(name=name, type="bushing", nodes=(ends[0], ends[1]),
+                         stiffness=stiffness, damping=damping, ground=ground, axes=axes)
 
     # -- initial conditions --
     def read_initial(self, top: _Map, supports: dict[str, SupportDef]) -> dict[str, InitialDef]:

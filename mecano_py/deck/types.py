@@ -162,6 +162,31 @@ class InitialDef:
 
 
 @dataclass(frozen=True)
+class SpringDef:
+    """A spring/damper between two nodes, or a node and the ground (``"ground"`` in ``nodes``).
+
+    type "axial": along the line between the ends; ``stiffness`` = (k,), ``damping`` = (c,)
+    (0 if not given), ``rest_length`` None = the initial distance, or ``table`` (deflection
+    l - l0, force) points instead of ``stiffness``. type "bushing": 6 dofs in a frame attached
+    to the first end (node or ground); ``stiffness``, ``damping`` = 3 translational then 3
+    rotational values along ``axes`` (3 x 3, columns = the bushing axes in the first end's
+    body frame = global at t = 0; None = identity). ``ground``: the fixed point of a ground
+    spring (None: the node's initial position; required for an axial ground spring).
+    """
+
+    name: str
+    type: Literal["axial", "bushing"]
+    nodes: tuple[str, str]
+    stiffness: tuple[float, ...]
+    damping: tuple[float, ...]
+    rest_length: float | None = None
+    table: tuple[tuple[float, float], ...] | None = None
+    ground: Vector3 | None = None
+    axes: tuple[tuple[float, float, float], ...] | None = None
+    line: int | None = None
+
+
+@dataclass(frozen=True)
 class IntegratorDef:
     """Time integrator on SO(3) (docs/theory.md).
 
@@ -223,6 +248,7 @@ class Deck:
     rigid_bodies: dict[str, RigidBodyDef] = field(default_factory=dict)
     masses: dict[str, PointMassDef] = field(default_factory=dict)
     initial: dict[str, InitialDef] = field(default_factory=dict)
+    springs: dict[str, SpringDef] = field(default_factory=dict)
     text: str = ""
     path: str | None = None
     version: int = 1

@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import os
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -112,8 +113,18 @@ class ResultWriter:
 
     def __init__(self, path: PathLike, *, attrs: Mapping[str, str | int | float],
                  model: Mapping[str, np.ndarray | list[str]],
-                 fields: Mapping[str, tuple[tuple[int, ...], str]]) -> None:
+                 fields: Mapping[str, tuple[tuple[int, ...], str]],
+                 write_interval: float = 0.0) -> None:
+        """``write_interval`` (s): steps are buffered in memory and written (and the file
+        flushed) when this much wall time has passed since the last write, and at close;
+        0 writes and flushes every step. A hard kill (SIGKILL, power loss) loses at most the
+        last interval's steps; an exception, Ctrl-C or SIGTERM handled by the caller closes
+        the file with every step written."""
         self.path = os.fspath(path)
+        self._write_interval = float(write_interval)
+        self._buffer: list[dict[str, np.ndarray]] = []
+        self._written = 0
+        self._last_write = -math.inf
         self._fields = self._validate_fields(fields)
         self._validate_attrs(attrs)
         model_arrays = {}
@@ -207,6 +218,7 @@ class ResultWriter:
             self._file.create_dataset(path, shape=(0, *shape), maxshape=maxshape, dtype=dtype,
                                       chunks=_chunk_shape(shape, dtype.itemsize), **options)
         self._file.flush()
+        self._datasets = {path: self._file[path] for path in self._fields}
 
     # -- writing ------------------------------------------------------------------------------
 
@@ -246,17 +258,31 @@ class ResultWriter:
                 raise ValueError(f"field `{path}`: {bad} non-finite value(s) (NaN/inf) in step "
                                  f"{self._steps}; refusing to write them")
             arrays[path] = array
-        new_length = self._steps + 1
+        self._buffer.append(arrays)
+        self._steps += 1
+        now = time.monotonic()
+        if now - self._last_write >= self._write_interval:
+            self._write_buffer()
+            self._last_write = now
+
+    def _write_buffer(self) -> None:
+        """Write the buffered steps as one block per field, then flush."""
+        if not self._buffer:
+            return
+        start, count = self._written, len(self._buffer)
         try:
-            for path, array in arrays.items():
-                dataset = self._file[path]
-                dataset.resize(new_length, axis=0)
-                dataset[self._steps] = array
+            for path, dataset in self._datasets.items():
+                block = np.stack([row[path] for row in self._buffer])
+                dataset.resize(start + count, axis=0)
+                dataset[start:start + count] = block
         except BaseException:
-            for path in arrays:  # keep every field at the same length
-                self._file[path].resize(self._steps, axis=0)
+            for dataset in self._datasets.values():  # keep every field at the same length
+                dataset.resize(start, axis=0)
+            self._steps = start
+            self._buffer.clear()
             raise
-        self._steps = new_length
+        self._written = start + count
+        self._buffer.clear()
         self._file.flush()
 
     def close(self, status: str, message: str = "") -> None:
@@ -266,6 +292,7 @@ class ResultWriter:
         if status not in FINAL_STATUSES:
             raise ValueError(f"unknown status `{status}`; valid: {', '.join(FINAL_STATUSES)}")
         try:
+            self._write_buffer()
             root = self._file.attrs
             root["ended"] = _utc_now()
             root["message"] = message

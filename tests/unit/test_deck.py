@@ -21,6 +21,7 @@ from mecano_py.deck import (
     loads_deck,
 )
 from mecano_py.deck.parse import rectangle_torsion_constant
+from mecano_py.deck.types import SpringDef
 from mecano_py.errors import DeckError
 from mecano_py.functions import TimeFunction
 
@@ -436,6 +437,49 @@ def test_static_analysis_defaults_unchanged() -> None:
         ("static", None, IntegratorDef(), "lumped", 1)
 
 
+def test_springs() -> None:
+    deck = loads_deck(SMALL + textwrap.dedent("""\
+        springs:
+          squeeze: {nodes: [root, tip], stiffness: 4530, rest_length: 0.07785, damping: 10}
+          anchor:  {nodes: [arm.2, ground], stiffness: 1e3, ground: [0, 0, 1]}
+          curve:   {nodes: [tip, arm.1], table: [[-0.1, -500], [0, 0], [0.1, 800]]}
+          mount:
+            type: bushing
+            nodes: [ground, arm.3]
+            stiffness: [1.0e5, 1.0e5, 1.0e5, 1.0e3, 1.0e3, 1.0e3]
+            damping: [10, 10, 10, 1, 1, 1]
+            axes: [0.7071067811865476, 0, 0, 0.7071067811865476]
+          soft: {type: bushing, nodes: [tip, root], damping: [1, 2, 3, 4, 5, 6]}
+          dashpot: {nodes: [root, tip], damping: 3}
+        """))
+    s = deck.springs
+    assert list(s) == ["squeeze", "anchor", "curve", "mount", "soft", "dashpot"]
+    assert s["squeeze"] == SpringDef(name="squeeze", type="axial", nodes=("root", "tip"),
+                                     stiffness=(4530.0,), damping=(10.0,), rest_length=0.07785,
+                                     line=17)
+    assert (s["anchor"].nodes, s["anchor"].ground, s["anchor"].rest_length) == \
+        (("arm.2", "ground"), (0.0, 0.0, 1.0), None)
+    assert s["curve"].table == ((-0.1, -500.0), (0.0, 0.0), (0.1, 800.0))
+    assert s["curve"].stiffness == (0.0,) and s["curve"].damping == (0.0,)
+    mount = s["mount"]
+    assert mount.type == "bushing" and mount.nodes == ("ground", "arm.3")
+    assert mount.stiffness == (1e5, 1e5, 1e5, 1e3, 1e3, 1e3)
+    assert mount.damping == (10.0, 10.0, 10.0, 1.0, 1.0, 1.0) and mount.ground is None
+    np.testing.assert_allclose(mount.axes, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
+    assert s["soft"].stiffness == (0.0,) * 6 and s["soft"].axes is None
+    assert s["dashpot"].stiffness == (0.0,) and s["dashpot"].damping == (3.0,)
+    assert loads_deck(SMALL).springs == {}
+
+
+def test_spring_axes_matrix_and_ground_point() -> None:
+    deck = loads_deck(SMALL + "springs:\n  m:\n    type: bushing\n    nodes: [tip, ground]\n"
+                      "    stiffness: [1, 2, 3, 4, 5, 6]\n    ground: [1, 0, 0]\n"
+                      "    axes: [[0, 0, 1], [1, 0, 0], [0, 1, 0]]\n")
+    m = deck.springs["m"]
+    assert m.ground == (1.0, 0.0, 0.0)
+    assert m.axes == ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+
+
 # ---------------------------------------------------------------------------------------------
 # errors: file, line, entity path and key
 # ---------------------------------------------------------------------------------------------
@@ -563,9 +607,104 @@ ERROR_CASES = {
     "unknown analysis type": (
         SMALL + "analysis:\n  type: dynamc  #<\n",
         "analysis.type", "unknown value `dynamc` (did you mean `dynamic`?); valid: static"),
-    "unsupported springs": (
-        SMALL + "springs:  #<\n  s: {nodes: [root, tip], stiffness: 1}\n",
-        "springs", "`springs` is not supported yet by this version"),
+    "unknown spring node": (
+        SMALL + "springs:\n  s: {nodes: [root, tp], stiffness: 1}  #<\n",
+        "springs.s.nodes[1]", "unknown node `tp` (did you mean `tip`?)"),
+    "spring generated node out of range": (
+        SMALL + "springs:\n  s: {nodes: [arm.9, tip], stiffness: 1}  #<\n",
+        "springs.s.nodes[0]", "beam `arm` has no generated node 9"),
+    "spring with one node": (
+        SMALL + "springs:\n  s: {nodes: [root], stiffness: 1}  #<\n",
+        "springs.s.nodes", "expected 2 node names (one may be `ground`), got 1"),
+    "spring with no nodes": (
+        SMALL + "springs:\n  s: {stiffness: 1}  #<\n",
+        "springs.s", "missing `nodes`"),
+    "spring to itself": (
+        SMALL + "springs:\n  s: {nodes: [tip, tip], stiffness: 1}  #<\n",
+        "springs.s.nodes[1]", "both ends are `tip`: a spring joins two different nodes"),
+    "spring ground to ground": (
+        SMALL + "springs:\n  s: {nodes: [ground, ground], type: bushing, stiffness: "
+        "[1, 1, 1, 1, 1, 1]}  #<\n",
+        "springs.s.nodes[1]", "a spring needs at least one node"),
+    "node named ground": (
+        SMALL.replace("  tip: [1, 0, 0]", "  tip: [1, 0, 0]\n  ground: [2, 0, 0]")
+        + "springs:\n  s: {nodes: [tip, ground], stiffness: 1}  #<\n",
+        "springs.s.nodes[1]", "`ground` is ambiguous here: a node is named `ground`"),
+    "negative spring stiffness": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: -4530}  #<\n",
+        "springs.s.stiffness", "must be >= 0, got -4530"),
+    "negative spring damping": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: 1, damping: -1}  #<\n",
+        "springs.s.damping", "must be >= 0, got -1"),
+    "negative bushing stiffness": (
+        SMALL + "springs:\n  m:\n    type: bushing\n    nodes: [ground, tip]\n"
+        "    stiffness: [1, 1, 1, 1, -2, 1]  #<\n",
+        "springs.m.stiffness[4]", "must be >= 0, got -2"),
+    "bushing stiffness of the wrong length": (
+        SMALL + "springs:\n  m: {type: bushing, nodes: [ground, tip], stiffness: [1, 2, 3]}  #<\n",
+        "springs.m.stiffness", "expected 6 numbers, got 3"),
+    "bushing damping of the wrong length": (
+        SMALL + "springs:\n  m: {type: bushing, nodes: [root, tip], damping: [1, 2]}  #<\n",
+        "springs.m.damping", "expected 6 numbers, got 2"),
+    "axial stiffness as a list": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: [1, 2]}  #<\n",
+        "springs.s.stiffness", "expected a number, got a list of 2"),
+    "axial between coincident nodes": (
+        SMALL.replace("  tip: [1, 0, 0]", "  tip: [1, 0, 0]\n  twin: [1, 0, 0]")
+        + "springs:\n  s: {nodes: [tip, twin], stiffness: 1}  #<\n",
+        "springs.s", "zero-length axial spring: `tip` and `twin` are at the same place"),
+    "axial on a generated node at the same place": (
+        SMALL.replace("  tip: [1, 0, 0]", "  tip: [1, 0, 0]\n  mid: [0.5, 0, 0]")
+        + "springs:\n  s: {nodes: [arm.2, mid], stiffness: 1}  #<\n",
+        "springs.s", "zero-length axial spring: `arm.2` and `mid`"),
+    "axial to a ground point on the node": (
+        SMALL + "springs:\n  s: {nodes: [tip, ground], stiffness: 1, ground: [1, 0, 0]}  #<\n",
+        "springs.s", "`tip` and the ground point are at the same place"),
+    "axial to the ground without a point": (
+        SMALL + "springs:\n  s: {nodes: [tip, ground], stiffness: 1}  #<\n",
+        "springs.s", "an axial spring to the ground needs the fixed point `ground"),
+    "ground point without a ground end": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: 1, ground: [0, 0, 0]}  #<\n",
+        "springs.s", "neither end is `ground`"),
+    "spring without stiffness": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], rest_length: 1}  #<\n",
+        "springs.s", "expected `stiffness`, `table` or `damping`"),
+    "stiffness and table": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: 1, table: [[0, 0], [1, 1]]}  #<\n",
+        "springs.s", "give only one of stiffness, table"),
+    "table not increasing": (
+        SMALL + "springs:\n  s:\n    nodes: [root, tip]\n    table: [[0, 0], [0.1, 1],\n"
+        "            [0.1, 2]]  #<\n",
+        "springs.s.table[2]", "deflections must be strictly increasing: 0.1 after 0.1"),
+    "table with one point": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], table: [[0, 0]]}  #<\n",
+        "springs.s.table", "expected at least 2 [deflection, force] points, got 1"),
+    "table row not a pair": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], table: [[0, 0], [1, 2, 3]]}  #<\n",
+        "springs.s.table[1]", "expected 2 numbers, got 3"),
+    "negative rest length": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: 1, rest_length: -1}  #<\n",
+        "springs.s.rest_length", "must be >= 0, got -1"),
+    "rest length on a bushing": (
+        SMALL + "springs:\n  m: {type: bushing, nodes: [root, tip], rest_length: 1,  #<\n"
+        "      stiffness: [1, 1, 1, 1, 1, 1]}\n",
+        "springs.m", "`rest_length` applies to axial springs, not to bushings"),
+    "axes on an axial spring": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: 1, axes: [1, 0, 0, 0]}  #<\n",
+        "springs.s", "`axes` applies to bushings"),
+    "bushing without stiffness": (
+        SMALL + "springs:\n  m: {type: bushing, nodes: [root, tip]}  #<\n",
+        "springs.m", "expected `stiffness`, `damping` or both"),
+    "bushing axes not a rotation": (
+        SMALL + "springs:\n  m:\n    type: bushing\n    nodes: [root, tip]\n"
+        "    stiffness: [1, 1, 1, 1, 1, 1]\n    axes: [[1, 0, 0], [0, 1, 0], [0, 0, -1]]  #<\n",
+        "springs.m.axes", "reflection (det = -1"),
+    "unknown spring type": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stiffness: 1, type: bushnig}  #<\n",
+        "springs.s.type", "unknown value `bushnig` (did you mean `bushing`?)"),
+    "unknown spring key": (
+        SMALL + "springs:\n  s: {nodes: [root, tip], stifness: 1}  #<\n",
+        "springs.s", "unknown key `stifness` (did you mean `stiffness`?)"),
     "unknown rigid-body node": (
         SMALL + "rigid_bodies:\n  hub:\n    node: arm.7  #<\n    mass: 1\n"
         "    inertia: [1, 1, 1]\n",
@@ -776,5 +915,8 @@ def test_docs_examples_are_valid() -> None:
     deck = loads_deck(nodes + next(b for b in blocks if b.startswith("initial:")) + dynamic)
     assert deck.initial["tip"].velocity == (0.0, 0.0, 1.5)
     assert deck.analysis.integrator.scheme == "hht" and deck.analysis.output_every == 2
+    springs = next(b for b in blocks if b.startswith("springs:"))
+    deck = loads_deck("nodes: {a: [0, 0, 0], b: [0.1, 0, 0], m0: [1, 1, 1]}\n" + springs)
+    assert deck.springs["mount"].type == "bushing" and deck.springs["anchor"].ground is not None
     static = next(b for b in blocks if b.startswith("analysis:") and "static" in b)
     assert loads_deck(static).analysis.steps == 6

@@ -11,7 +11,8 @@ in the linear range. Then free vibration to t = 5.6 (3.1 periods of mode 1) with
 (trapezoidal rule, no damping), h = 0.007: 41 steps per period of mode 2.
 
 Measurement: a variable-projection least-squares fit of three sines (plus a constant) to the
-tip y(t) after the pulse, started from the peaks of a zero-padded Hann-windowed FFT. The
+tip y(t) after the pulse, started from the peaks of a zero-padded Hann-windowed FFT (of the
+record, then of the residual of the fit so far). The
 trapezoidal rule turns a mode omega into exactly omega_h with tan(omega_h h / 2) = omega h / 2
 (period elongation ~ (omega h)^2 / 12 = 2e-3 for mode 2), so the fitted omega_h are mapped
 back by omega = (2 / h) tan(omega_h h / 2). The measurement itself is checked against the
@@ -169,16 +170,24 @@ def fft_peaks(t: np.ndarray, y: np.ndarray, count: int) -> np.ndarray:
 
 
 def measured_frequencies(run: Run, modes: int = 3) -> np.ndarray:
-    """Circular frequencies of the tip response, corrected for the trapezoidal rule."""
+    """Circular frequencies of the tip response, corrected for the trapezoidal rule.
+
+    Greedy: fit the two strongest FFT peaks, then add the strongest peak of the fit's
+    residual and refit, until ``modes`` sines are fitted.
+    """
     sel = run.after_pulse()
     t, y = run.t[sel], run.y[sel]
     y = y / np.abs(y).max()
-    guess = fft_peaks(t, y, modes)
-    fit = least_squares(_residual, guess, args=(t, y), x_scale=guess,
-                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    assert fit.success
+    guess = fft_peaks(t, y, 2)
+    while True:
+        fit = least_squares(_residual, guess, args=(t, y), x_scale=guess,
+                            xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        assert fit.success
+        if guess.size == modes:
+            break
+        guess = np.sort(np.append(fit.x, fft_peaks(t, fit.fun, 1)))
     assert np.sqrt(np.mean(fit.fun**2)) < 2e-3       # three sines describe the record
-    return 2.0 / H * np.tan(fit.x * H / 2.0)
+    return 2.0 / H * np.tan(np.sort(fit.x) * H / 2.0)
 
 
 def discrete_frequencies(model) -> np.ndarray:
