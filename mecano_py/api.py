@@ -180,8 +180,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
             solve_static(system, state, settings, store)
     except ConvergenceError as exc:
         status, message = "diverged", str(exc)
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted by the user"
+    except KeyboardInterrupt as exc:
+        status, message = "interrupted", str(exc) or "interrupted by the user"
         if writer is not None:
             writer.close(status, message)
         raise

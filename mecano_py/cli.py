@@ -7,6 +7,7 @@ complete (divergence: every converged step is in the file, status ``diverged``);
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from pathlib import Path
@@ -17,6 +18,10 @@ from mecano_py import __version__
 from mecano_py.errors import MecanoError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _terminate(signum, frame) -> None:
+    raise KeyboardInterrupt(f"terminated by signal {signum}")
 
 
 def _fail(exc: MecanoError) -> None:
@@ -46,6 +51,9 @@ def run(deck: Path, output: Path | None, quiet: bool) -> None:
         click.echo(f"  step {record.index:4d}  t = {record.time:10.6g}  "
                    f"iterations {record.iterations:3d}  residual {record.residual:9.2e}{cut}")
 
+    # SIGTERM (a batch system stopping the job) ends the run like Ctrl-C: the file is closed
+    # with every converged step and status `interrupted`
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         d = api.load_deck(deck)
         progress = (DynamicProgress(d.analysis.end, sys.stdout.isatty())
