@@ -149,7 +149,7 @@ class System:
 
     def __init__(self, model) -> None:
         self.model = model
-        self.pattern = Pattern(model.n_nodes, model.element_nodes, model.fixed)
+        self.pattern = Pattern(model.n_nodes, model.block_nodes, model.fixed)
 
     def load_factors(self, t: float) -> np.ndarray:
         """Value of each load's time function at ``t``, (k,)."""
@@ -173,6 +173,7 @@ class System:
         and gravity (a static pre-load ramps it from 0 to 1 at t = 0)."""
         from mecano_py.elements.beam import beam_forces  # local: keeps import of assembly light
         from mecano_py.elements.inertia import gravity_forces, inertia_forces
+        from mecano_py.elements.springs import spring_forces
         from mecano_py.rotations import hat
 
         model = self.model
@@ -227,6 +228,20 @@ class System:
         if dynamics is not None:
             self._add_inertia(state, rot, dynamics, node_force, node_tan, e_force, e_tan,
                               with_tangent, inertia_forces)
+        if model.springs is not None:
+            sp = spring_forces(model.springs, state.x, rot,
+                               None if dynamics is None else dynamics.velocity)
+            e_force = np.concatenate([e_force, sp.force])
+            energy = np.concatenate([energy, sp.energy])
+            if with_tangent:
+                s_tan = sp.stiffness
+                if dynamics is not None:   # dampers: d force / d velocity, chained as inertia
+                    damp = dynamics.c_gyro * sp.damping
+                    jac = dynamics.tinv[model.springs.nodes.clip(min=0)]   # (k, 2, 3, 3)
+                    damp[:, :, 3:6] = damp[:, :, 3:6] @ jac[:, 0]
+                    damp[:, :, 9:12] = damp[:, :, 9:12] @ jac[:, 1]
+                    s_tan = s_tan + damp
+                e_tan = np.concatenate([e_tan, s_tan])
         internal = self.pattern.vector(e_force, node_force)
         external = ext.reshape(-1)
         tangent = self.pattern.matrix(e_tan, node_tan) if with_tangent else None

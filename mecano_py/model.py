@@ -14,6 +14,7 @@ import numpy as np
 from mecano_py.deck.types import DOF_NAMES, Deck, DistributedLoad, GravityLoad, NodalLoad
 from mecano_py.elements.beam import FORMULATIONS, BeamGroup
 from mecano_py.elements.inertia import NodalInertia, combine, rigid_body_inertia
+from mecano_py.elements.springs import AXIAL, BUSHING, GROUND, SpringGroup, make_group, table_array
 from mecano_py.errors import ModelError
 from mecano_py.functions import DEFAULT_RAMP, ConstantFunction, TimeFunction
 from mecano_py.rotations import cross
@@ -65,6 +66,21 @@ class Model:
     element_mass: np.ndarray | None = None   # (m, 12, 12) consistent translational beam mass
     initial_velocity: np.ndarray | None = None   # (n, 6): v global, Omega material, t = 0
     rigid_bodies: tuple[tuple[str, int], ...] = ()    # (name, node index)
+    springs: SpringGroup | None = None        # springs, dampers and bushings
+    spring_names: tuple[str, ...] = ()
+
+    @property
+    def block_nodes(self) -> np.ndarray:
+        """(m + k, 2) nodes of every two-node block: beam elements, then springs.
+
+        A spring's ground end is mapped to its other node: the kernel's blocks for the
+        ground are zero, so they add nothing there.
+        """
+        if self.springs is None:
+            return self.element_nodes
+        sn = self.springs.nodes
+        mapped = np.where(sn < 0, sn[:, ::-1], sn)
+        return np.concatenate([self.element_nodes, mapped])
 
     @property
     def n_nodes(self) -> int:
@@ -243,9 +259,12 @@ def _build(deck: Deck) -> Model:
     if not dynamic and not fixed.any():
         raise ModelError("the model has no support: a static analysis needs at least one "
                          "supported node (e.g. `supports: {root: clamp}`)")
+    springs = _springs(deck, index, x0)
     connected = np.zeros(n, dtype=bool)
     connected[e_nodes.ravel()] = True
     connected[inertia.node] = True
+    if springs is not None:
+        connected[springs.nodes[springs.nodes >= 0]] = True
     unused = np.flatnonzero(~connected)
     if unused.size:
         raise ModelError("nodes connected to no element: "
@@ -258,7 +277,32 @@ def _build(deck: Deck) -> Model:
                  inertia=inertia, weight=weight, gravity=gravity,
                  element_mass=element_mass if dynamic else None,
                  initial_velocity=velocity,
-                 rigid_bodies=tuple((b.name, index[b.node]) for b in deck.rigid_bodies.values()))
+                 rigid_bodies=tuple((b.name, index[b.node]) for b in deck.rigid_bodies.values()),
+                 springs=springs, spring_names=tuple(deck.springs))
+
+
+def _springs(deck: Deck, index: dict[str, int], x0: np.ndarray) -> SpringGroup | None:
+    """The deck's springs as one group (axial and bushing rows side by side)."""
+    if not deck.springs:
+        return None
+    defs = list(deck.springs.values())
+    k = len(defs)
+    nodes = np.array([[GROUND if name == "ground" else index[name] for name in d.nodes]
+                      for d in defs], dtype=np.int64)
+    kind = np.array([AXIAL if d.type == "axial" else BUSHING for d in defs])
+    stiffness = np.zeros((k, 6))
+    damping = np.zeros((k, 6))
+    for i, d in enumerate(defs):
+        stiffness[i, :len(d.stiffness)] = d.stiffness
+        damping[i, :len(d.damping)] = d.damping
+    rest = np.array([np.nan if d.rest_length is None else d.rest_length for d in defs])
+    ground = np.array([[np.nan] * 3 if d.ground is None else d.ground for d in defs], dtype=float)
+    offset = np.array([np.eye(3) if d.axes is None else np.array(d.axes, dtype=float)
+                       for d in defs])
+    tables = [None if d.table is None else np.array(d.table, dtype=float) for d in defs]
+    table = table_array(tables) if any(t is not None for t in tables) else None
+    return make_group(nodes, kind, x0, stiffness=stiffness, damping=damping, rest_length=rest,
+                      offset=offset, ground=ground, table=table)
 
 
 def _inertia(deck: Deck, index: dict[str, int], beams: list[BeamInfo], e_nodes: np.ndarray,

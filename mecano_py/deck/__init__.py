@@ -19,6 +19,7 @@ from mecano_py.deck.types import (
     PointMassDef,
     RigidBodyDef,
     Section,
+    SpringDef,
     SupportDef,
 )
 
@@ -38,6 +39,7 @@ __all__ = [
     "PointMassDef",
     "RigidBodyDef",
     "Section",
+    "SpringDef",
     "SupportDef",
     "load_deck",
     "loads_deck",

@@ -89,7 +89,9 @@ def mass_matrix(system, state):
         zero = np.zeros((ni.size, 3))
         res = inertia_forces(ni, state.rotation_matrices()[ni.node], zero, zero, zero)
         np.add.at(node_blocks, ni.node, res.mass)
-    e_blocks = model.element_mass if model.element_mass is not None else np.zeros((m, 12, 12))
+    e_blocks = np.zeros((model.block_nodes.shape[0], 12, 12))   # beams, then springs
+    if model.element_mass is not None:
+        e_blocks[:m] = model.element_mass
     return system.pattern.matrix(e_blocks, node_blocks)
 
 

@@ -177,6 +177,7 @@ def test_fifty_turns_about_a_principal_axis(h):
     assert len(r.t) == n + 1 and r.t[-1] * w >= 50 * 2 * np.pi
     turns = r.t * w / (2 * np.pi)
     assert np.all(np.diff(np.floor(2 * turns)) <= 1)     # every multiple of pi is stepped over
+    assert np.all(r.iterations == 0)    # the predictor d = h Omega is the exact increment
     np.testing.assert_allclose(r.omega, np.tile([0.0, 0.0, w], (len(r.t), 1)), atol=1e-12 * w)
     assert np.max(np.abs(np.diff(r.omega, axis=0))) <= 1e-12 * w
     assert np.max(np.abs(r.energy - r.energy[0])) <= 1e-12 * r.energy[0]
