@@ -1149,7 +1149,7 @@ class _Reader:
     COMMON_ANALYSIS_KEYS = ("tolerance", "max_iterations", "max_cuts", "line_search",
                             "retraction", "predictor", "max_rotation_step")
     STATIC_KEYS = ("steps", "times")
-    DYNAMIC_KEYS = ("step", "integrator", "beam_mass", "output_every")
+    DYNAMIC_KEYS = ("step", "integrator", "beam_mass", "output_every", "preload_steps")
     ANALYSIS_KEYS = ("type", *STATIC_KEYS, "end", *DYNAMIC_KEYS, *COMMON_ANALYSIS_KEYS)
 
     def read_analysis(self, m: _Map) -> AnalysisDef:
@@ -1241,6 +1241,8 @@ class _Reader:
             kw["beam_mass"] = self.choice(n_, _join(p, "beam_mass"), ("lumped", "consistent"))
         if (n_ := m.get("output_every")) is not None:
             kw["output_every"] = self.integer(n_, _join(p, "output_every"), ge=1)
+        if (n_ := m.get("preload_steps")) is not None:
+            kw["preload_steps"] = self.integer(n_, _join(p, "preload_steps"), ge=0)
 
     def read_integrator(self, node: Node, path: str) -> IntegratorDef:
         schemes = tuple(INTEGRATOR_KEYS)
