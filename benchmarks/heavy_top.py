@@ -12,9 +12,21 @@ finest steps). Then the Exudyn peer's numbers (shared/peers/exudyn/RESULTS.md, s
 same top, same initial state but for the rate -4.61538 instead of -60/13, which moves
 COM(5) by 1.1e-5) for its node-at-pivot and node-at-COM models, as reference rows.
 
-    cd /work/main && python benchmarks/heavy_top.py            # ~6 min
-    cd /work/main && python benchmarks/heavy_top.py --quick    # h >= 0.002 only, ~30 s
-    cd /work/main && python benchmarks/heavy_top.py --fine     # adds h = 0.000125 (+5 min)
+    cd /work/main && python benchmarks/heavy_top.py            # ~4-5 min
+    cd /work/main && python benchmarks/heavy_top.py --quick    # h >= 0.002 only, ~1 min
+    cd /work/main && python benchmarks/heavy_top.py --fine     # adds h = 0.000125 (+4 min)
+
+Measured (2 vCPU, 1.0-1.1 ms per step at 1 Newton iteration, 1.6-1.9 ms at 2): err_t5 for
+h = 0.002 / 0.001 / 0.0005 / 0.00025 is, newmark 1.41 / 0.448 / 0.114 / 0.0286 (order 2.00
+at the end, C = 4.6e5: 1e-3 needs h ~ 4.7e-5); generalized-alpha 0.9 1.41 / 0.455 / 0.116 /
+0.0290; hht 0.05 1.14 / 0.444 / 0.130 / 0.0347 (order 1.91); generalized-alpha 0.5 0.92 /
+0.441 / 0.151 / 0.0432 (order 1.81, energy loss 9e-5 at 0.00025); damped Newmark 0.05 stays
+at O(1) (0.77 / 0.88 / 0.88 / 0.40): first order, and its numerical damping ~ alpha
+omega^2 h / 2 acts on the body-frame nutation at ~145 rad/s, removing ~5 % of the energy
+over [0, 5] at every step down to 0.00025 (the top sinks towards hanging under the pivot).
+Exudyn's LG-pivot (its generalized-alpha 0.9, node at the pivot like here) gives 1.45 /
+0.506 / 0.130 at 0.002 / 0.001 / 0.0005, 10 % above ours; its COM-node models are 20-30x
+more accurate at equal h, and ~50-100x cheaper per step (compiled).
 """
 
 from __future__ import annotations
@@ -131,15 +143,20 @@ def measure(integrator: str, h: float, ref_com: np.ndarray) -> dict:
             "wall": statistics.median(walls), "repeats": len(walls)}
 
 
-def target_step(rows: list[dict]) -> str:
+def target_step(name: str, rows: list[dict]) -> str:
+    """The largest run step with err_t5 <= TARGET, else an extrapolation C h^p from the two
+    finest steps, p the scheme's order (1 for damped Newmark), flagged when the observed
+    order there is not yet p."""
     ok = [r["h"] for r in rows if r["err_t5"] <= TARGET]
     if ok:
         return f"h = {max(ok):g} (run)"
     a, b = rows[-2], rows[-1]
-    c = b["err_t5"] / b["h"] ** 2
+    p = 1.0 if name.startswith("damped") else 2.0
+    c = b["err_t5"] / b["h"] ** p
     order = np.log(a["err_t5"] / b["err_t5"]) / np.log(a["h"] / b["h"])
-    return (f"h ~ {np.sqrt(TARGET / c):.2g} (extrapolated: C = {c:.3g} from h = {b['h']:g}; "
-            f"last observed order {order:.2f})")
+    note = "" if abs(order - p) <= 0.25 else ", NOT yet asymptotic: a rough guess"
+    return (f"h ~ {(TARGET / c) ** (1 / p):.2g} (extrapolated: err = C h^{p:g}, C = {c:.3g} "
+            f"from h = {b['h']:g}; last observed order {order:.2f}{note})")
 
 
 def main() -> None:
@@ -177,7 +194,7 @@ def main() -> None:
             print(f"{name:<22}{h:>9g}{r['err_t5']:>11.3e}{r['err_max']:>11.3e}{r['dE']:>10.2e}"
                   f"{r['its']:>6.2f}{r['wall']:>9.3f}{'*' if r['repeats'] == 1 else ' '}"
                   f"{1e3 * r['wall'] * h / END:>9.3f}{order:>7}", flush=True)
-        summary.append((name, target_step(rows)))
+        summary.append((name, target_step(name, rows)))
     print("(* one run; otherwise the median of 3)")
     print()
     print(f"step for a COM error <= {TARGET:g} l at t = 5:")

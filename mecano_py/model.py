@@ -64,7 +64,8 @@ class Model:
     weight: NodalInertia = field(default_factory=NodalInertia.empty)    # carries gravity
     gravity: tuple[tuple[np.ndarray, int], ...] = ()    # (vector, function index)
     element_mass: np.ndarray | None = None   # (m, 12, 12) consistent translational beam mass
-    initial_velocity: np.ndarray | None = None   # (n, 6): v global, Omega material, t = 0
+    initial_velocity: np.ndarray | None = None   # (n, 6): v global, angular velocity as given
+    initial_spatial: np.ndarray | None = None    # (n,) bool: angular velocity given globally
     rigid_bodies: tuple[tuple[str, int], ...] = ()    # (name, node index)
     springs: SpringGroup | None = None        # springs, dampers and bushings
     spring_names: tuple[str, ...] = ()
@@ -252,9 +253,11 @@ def _build(deck: Deck) -> Model:
                      else fn_index[g.function])
                     for g in deck.loads if isinstance(g, GravityLoad))
     velocity = np.zeros((n, 6))
+    spatial = np.zeros(n, dtype=bool)
     for node, ini in deck.initial.items():
         velocity[index[node], :3] = ini.velocity
-        velocity[index[node], 3:] = ini.angular_velocity   # body = global frame at t = 0
+        velocity[index[node], 3:] = ini.angular_velocity
+        spatial[index[node]] = ini.frame == "global"
     dynamic = deck.analysis.type == "dynamic"
     if not dynamic and not fixed.any():
         raise ModelError("the model has no support: a static analysis needs at least one "
@@ -276,7 +279,7 @@ def _build(deck: Deck) -> Model:
                  functions=tuple(functions), length_scale=size, node_index=index,
                  inertia=inertia, weight=weight, gravity=gravity,
                  element_mass=element_mass if dynamic else None,
-                 initial_velocity=velocity,
+                 initial_velocity=velocity, initial_spatial=spatial,
                  rigid_bodies=tuple((b.name, index[b.node]) for b in deck.rigid_bodies.values()),
                  springs=springs, spring_names=tuple(deck.springs))
 

@@ -175,12 +175,12 @@ def _numbers(values: Sequence[float] | np.ndarray) -> str:
 
 
 def _round_divisor(end: float, step: float) -> float | None:
-    """The largest d 10^k (d = 5, 2.5, 2, 1) <= ``step`` that divides ``end``, if any."""
+    """The largest d 10^k (d = 5, 2.5, 2, 1) in [step/2, step] that divides ``end``, if any."""
     for e in range(math.floor(math.log10(step)), math.floor(math.log10(step)) - 7, -1):
         for d in (5.0, 2.5, 2.0, 1.0):
             h = float(f"{d}e{e}")
             n = round(end / h)
-            if h <= step and n >= 1 and abs(n * h - end) <= STEP_RTOL * end:
+            if 0.5 * step <= h <= step and n >= 1 and abs(n * h - end) <= STEP_RTOL * end:
                 return h
     return None
 

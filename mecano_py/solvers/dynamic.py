@@ -105,6 +105,11 @@ def initial_dynamic_state(system, state):
     st = state.copy()
     v0 = np.zeros((model.n_nodes, 6)) if model.initial_velocity is None else \
         model.initial_velocity.copy()
+    if model.initial_spatial is not None and model.initial_spatial.any():
+        # global angular velocities: Omega = R^T omega with the rotation the run starts from
+        # (the identity, unless a static pre-load has turned the node)
+        sel = model.initial_spatial
+        v0[sel, 3:] = np.einsum("nji,nj->ni", st.rotation_matrices()[sel], v0[sel, 3:])
     v0[model.fixed] = 0.0
     st.velocity = v0
     zero = np.zeros_like(v0)
