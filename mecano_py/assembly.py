@@ -10,12 +10,24 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from mecano_py.rotations import quat_to_matrix as so3_matrices
+
 
 class Pattern:
     """Maps element and nodal blocks of the full system to a CSR matrix over the free dofs."""
 
-    def __init__(self, n_nodes: int, element_nodes: np.ndarray, fixed: np.ndarray) -> None:
+    def __init__(self, n_nodes: int, element_nodes: np.ndarray, fixed: np.ndarray,
+                 node_map: np.ndarray | None = None) -> None:
+        """``fixed`` (n, 6): dofs not in the system (supports, eliminated nodes).
+
+        ``node_map`` (n,): where each node's matrix blocks go: itself, or, for a node
+        eliminated through a rigid body, the body's node (its blocks arrive already
+        transformed to that node's dofs). Vectors are assembled on the original nodes.
+        """
         n_dofs = 6 * n_nodes
+        original_nodes = element_nodes
+        if node_map is not None:
+            element_nodes = node_map[element_nodes]
         free_flat = ~fixed.reshape(n_dofs)
         self.n_dofs = n_dofs
         self.free = np.flatnonzero(free_flat)
@@ -67,10 +79,11 @@ class Pattern:
         e_i = np.repeat(element_nodes, 2, axis=1).ravel()          # (m, I, J) -> node I
         e_j = np.tile(element_nodes, (1, 2)).ravel()               # (m, I, J) -> node J
         e_slots = slots(e_i, e_j).reshape(m, 2, 2, 6, 6).transpose(0, 1, 3, 2, 4)
-        all_slots = np.concatenate([e_slots.ravel(), slots(diag, diag).ravel()])
+        target = diag if node_map is None else node_map
+        all_slots = np.concatenate([e_slots.ravel(), slots(target, target).ravel()])
         self._keep = all_slots >= 0
         self._slot = all_slots[self._keep]
-        self.element_dofs = (6 * element_nodes[:, :, None] + np.arange(6)).reshape(-1, 12)
+        self.element_dofs = (6 * original_nodes[:, :, None] + np.arange(6)).reshape(-1, 12)
 
     def matrix(self, element_blocks: np.ndarray, node_blocks: np.ndarray) -> sp.csr_matrix:
         """CSR matrix over free dofs from (m, 12, 12) element and (n, 6, 6) nodal blocks."""
@@ -143,13 +156,69 @@ class PreloadSystem:
     def evaluate(self, state, t: float, *, with_tangent: bool = True) -> Evaluation:
         return self._system.evaluate(state, 0.0, with_tangent=with_tangent, scale=t)
 
+    def move(self, state, dq, retraction: str = "se3"):
+        return self._system.move(state, dq, retraction)
+
 
 class System:
     """A model with its sparse pattern: evaluates residual and tangent at a state and time."""
 
     def __init__(self, model) -> None:
         self.model = model
-        self.pattern = Pattern(model.n_nodes, model.block_nodes, model.fixed)
+        self.pattern = Pattern(model.n_nodes, model.block_nodes, model.eliminated,
+                               model.node_map)
+
+    # -- nodes attached to rigid bodies (eliminated) -----------------------------------------
+
+    def enforce(self, state):
+        """Place attached nodes on their bodies: x_a = x_b + R_b p, q_a = q_b (in place)."""
+        m = self.model
+        if m.attached_node.size:
+            b = m.attached_body
+            rot = so3_matrices(state.q[b])
+            state.x[m.attached_node] = state.x[b] + np.einsum("kij,kj->ki", rot,
+                                                              m.attached_offset)
+            state.q[m.attached_node] = state.q[b]
+        return state
+
+    def move(self, state, dq, retraction: str = "se3"):
+        """``state.moved(dq, retraction)`` with the attached nodes following their bodies."""
+        return self.enforce(state.moved(dq, retraction))
+
+    def _attachment_maps(self, rot: np.ndarray) -> np.ndarray:
+        """T (n, 6, 6): d(node dofs)/d(carrying node dofs); identity except attached nodes,
+        where dx_a = dx_b - R_b hat(p) dtheta_b and dtheta_a = dtheta_b."""
+        from mecano_py.rotations import hat
+
+        m = self.model
+        t = np.broadcast_to(np.eye(6), (m.n_nodes, 6, 6)).copy()
+        t[m.attached_node, :3, 3:] = -rot[m.attached_body] @ hat(m.attached_offset)
+        return t
+
+    def condense_blocks(self, rot, e_tan, node_tan):
+        """Blocks of attached-node dofs turned into their body node's dofs: P^T K P."""
+        t = self._attachment_maps(rot)
+        ends = self.model.block_nodes
+        touch = np.flatnonzero(np.isin(ends, self.model.attached_node).any(axis=1))
+        if e_tan is not None and touch.size:
+            p = np.zeros((touch.size, 12, 12))
+            p[:, :6, :6] = t[ends[touch, 0]]
+            p[:, 6:, 6:] = t[ends[touch, 1]]
+            e_tan = e_tan.copy()
+            e_tan[touch] = np.swapaxes(p, 1, 2) @ e_tan[touch] @ p
+        a = self.model.attached_node
+        node_tan = node_tan.copy()
+        node_tan[a] = np.swapaxes(t[a], 1, 2) @ node_tan[a] @ t[a]
+        return e_tan, node_tan, t
+
+    def condense_vector(self, vector: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Forces at attached nodes moved to their body node (T^T f), zero where they were."""
+        m = self.model
+        v = vector.reshape(-1, 6).copy()
+        a = m.attached_node
+        np.add.at(v, m.attached_body, np.einsum("kji,kj->ki", t[a], v[a]))
+        v[a] = 0.0
+        return v.reshape(-1)
 
     def load_factors(self, t: float) -> np.ndarray:
         """Value of each load's time function at ``t``, (k,)."""
@@ -244,6 +313,18 @@ class System:
                 e_tan = np.concatenate([e_tan, s_tan])
         internal = self.pattern.vector(e_force, node_force)
         external = ext.reshape(-1)
+        if model.attached_node.size:
+            residual_a = (internal - external).reshape(-1, 6)[model.attached_node]
+            e_tan, node_tan, t = self.condense_blocks(rot, e_tan if with_tangent else None,
+                                                      node_tan)
+            if with_tangent:
+                # T^T r depends on R_b through hat(p) R_b^T f: d/dtheta_b = hat(p) hat(R^T f)
+                from mecano_py.rotations import hat
+
+                rf = np.einsum("kji,kj->ki", rot[model.attached_body], residual_a[:, :3])
+                node_tan[model.attached_node, 3:, 3:] += hat(model.attached_offset) @ hat(rf)
+            internal = self.condense_vector(internal, t)
+            external = self.condense_vector(external, t)
         tangent = self.pattern.matrix(e_tan, node_tan) if with_tangent else None
         return Evaluation(internal - external, internal, external, tangent, strain, resultant,
                           energy, results, g)

@@ -69,6 +69,26 @@ class Model:
     rigid_bodies: tuple[tuple[str, int], ...] = ()    # (name, node index)
     springs: SpringGroup | None = None        # springs, dampers and bushings
     spring_names: tuple[str, ...] = ()
+    # nodes attached to rigid bodies, eliminated: x_a = x_b + R_b p, R_a = R_b
+    attached_node: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    attached_body: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    attached_offset: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def eliminated(self) -> np.ndarray:
+        """(n, 6) bool: dofs that are not unknowns (supported, or of an attached node)."""
+        out = self.fixed.copy()
+        out[self.attached_node] = True
+        return out
+
+    @property
+    def node_map(self) -> np.ndarray | None:
+        """(n,) the node whose dofs carry each node (the body's node for attached ones)."""
+        if self.attached_node.size == 0:
+            return None
+        out = np.arange(self.n_nodes)
+        out[self.attached_node] = self.attached_body
+        return out
 
     @property
     def block_nodes(self) -> np.ndarray:
@@ -263,7 +283,9 @@ def _build(deck: Deck) -> Model:
         raise ModelError("the model has no support: a static analysis needs at least one "
                          "supported node (e.g. `supports: {root: clamp}`)")
     springs = _springs(deck, index, x0)
+    att_node, att_body, att_offset = _attachments(deck, index, x0, fixed)
     connected = np.zeros(n, dtype=bool)
+    connected[att_node] = True
     connected[e_nodes.ravel()] = True
     connected[inertia.node] = True
     if springs is not None:
@@ -281,7 +303,42 @@ def _build(deck: Deck) -> Model:
                  element_mass=element_mass if dynamic else None,
                  initial_velocity=velocity, initial_spatial=spatial,
                  rigid_bodies=tuple((b.name, index[b.node]) for b in deck.rigid_bodies.values()),
-                 springs=springs, spring_names=tuple(deck.springs))
+                 springs=springs, spring_names=tuple(deck.springs),
+                 attached_node=att_node, attached_body=att_body, attached_offset=att_offset)
+
+
+def _attachments(deck: Deck, index: dict[str, int], x0: np.ndarray, fixed: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Attached nodes, their body's node and their offset p (body frame = global at t = 0).
+
+    They are eliminated, not constrained: their dofs follow from the body's node, so a body
+    with many attachment points costs 6 unknowns and no multipliers (and no penalty that
+    would spoil conditioning).
+    """
+    nodes, bodies, offsets = [], [], []
+    owner: dict[str, str] = {}
+    body_nodes = {b.node: b.name for b in deck.rigid_bodies.values()}
+    for body in deck.rigid_bodies.values():
+        for name in body.attached:
+            if name in owner:
+                raise ModelError(f"node `{name}` is attached to both `{owner[name]}` and "
+                                 f"`{body.name}`; a node moves with one body")
+            if name in body_nodes:
+                raise ModelError(f"node `{name}` carries rigid body `{body_nodes[name]}` and is "
+                                 f"attached to `{body.name}`: merge the bodies, or connect "
+                                 "them with a joint")
+            if fixed[index[name]].any():
+                raise ModelError(f"node `{name}` is attached to `{body.name}` and supported: "
+                                 f"support the body's node `{body.node}` instead")
+            if name in deck.initial:
+                raise ModelError(f"node `{name}` is attached to `{body.name}`: its motion "
+                                 f"follows the body's; give initial conditions to `{body.node}`")
+            owner[name] = body.name
+            nodes.append(index[name])
+            bodies.append(index[body.node])
+            offsets.append(x0[index[name]] - x0[index[body.node]])
+    return (np.array(nodes, dtype=np.int64), np.array(bodies, dtype=np.int64),
+            np.array(offsets, dtype=float).reshape(-1, 3))
 
 
 def _springs(deck: Deck, index: dict[str, int], x0: np.ndarray) -> SpringGroup | None:

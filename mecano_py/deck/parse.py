@@ -757,11 +757,19 @@ class _Reader:
             path = _join("rigid_bodies", name)
             m = self.mapping(vnode, path)
             self.check_keys(m, self.RIGID_BODY_KEYS, required=("node", "mass", "inertia"))
-            if "attached" in m:
-                raise self.error("`attached` is not supported yet by this version (remove it; "
-                                 "it would not be applied)", m.key_node("attached"), path)
             nnode = m.get("node")
             node = self.node_ref(nnode, _join(path, "node"), generated=True)
+            attached: list[str] = []
+            if (anode := m.get("attached")) is not None:
+                apath = _join(path, "attached")
+                for i, item in enumerate(self.sequence(anode, apath)):
+                    other = self.node_ref(item, _join(apath, i), generated=True)
+                    if other == node:
+                        raise self.error(f"`{other}` is the body's own node", item,
+                                         _join(apath, i))
+                    if other in attached:
+                        raise self.error(f"node `{other}` listed twice", item, _join(apath, i))
+                    attached.append(other)
             if node in by_node:
                 raise self.error(f"node `{node}` already carries rigid body `{by_node[node]}`; "
                                  f"one rigid body per node (merge `{by_node[node]}` and "
@@ -773,7 +781,8 @@ class _Reader:
                 com = self.vec3(c, _join(path, "center_of_mass"))
             by_node[node] = name
             bodies[name] = RigidBodyDef(name=name, node=node, mass=mass, inertia=inertia,
-                                        center_of_mass=com, line=_line(knode))
+                                        center_of_mass=com, attached=tuple(attached),
+                                        line=_line(knode))
         return bodies
 
     def inertia_tensor(self, m: _Map, path: str) -> tuple[tuple[float, float, float], ...]:

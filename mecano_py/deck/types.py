@@ -131,6 +131,7 @@ class RigidBodyDef:
     mass: float
     inertia: tuple[tuple[float, float, float], ...]       # 3 x 3, symmetric, positive
     center_of_mass: Vector3 = (0.0, 0.0, 0.0)
+    attached: tuple[str, ...] = ()   # nodes that move rigidly with the body (eliminated)
     line: int | None = None
 
 

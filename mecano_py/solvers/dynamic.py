@@ -92,7 +92,30 @@ def mass_matrix(system, state):
     e_blocks = np.zeros((model.block_nodes.shape[0], 12, 12))   # beams, then springs
     if model.element_mass is not None:
         e_blocks[:m] = model.element_mass
+    if model.attached_node.size:
+        e_blocks, node_blocks, _ = system.condense_blocks(state.rotation_matrices(), e_blocks,
+                                                          node_blocks)
     return system.pattern.matrix(e_blocks, node_blocks)
+
+
+def _attached_motion(model, state, velocity, acceleration=None):
+    """Velocities (and accelerations) of attached nodes from their body's node, in place.
+
+    v_a = v_b + R (Omega x p), Omega_a = Omega_b; a_a = a_b + R (A x p + Omega x (Omega x p)),
+    A_a = A_b (material angular quantities; the node frames coincide).
+    """
+    a, b, p = model.attached_node, model.attached_body, model.attached_offset
+    if a.size == 0:
+        return
+    rot = state.rotation_matrices()[b]
+    om = velocity[b, 3:]
+    velocity[a, :3] = velocity[b, :3] + np.einsum("kij,kj->ki", rot, so3.cross(om, p))
+    velocity[a, 3:] = om
+    if acceleration is not None:
+        aa = acceleration[b, 3:]
+        rel = so3.cross(aa, p) + so3.cross(om, so3.cross(om, p))
+        acceleration[a, :3] = acceleration[b, :3] + np.einsum("kij,kj->ki", rot, rel)
+        acceleration[a, 3:] = aa
 
 
 def initial_dynamic_state(system, state):
@@ -111,8 +134,10 @@ def initial_dynamic_state(system, state):
         sel = model.initial_spatial
         v0[sel, 3:] = np.einsum("nji,nj->ni", st.rotation_matrices()[sel], v0[sel, 3:])
     v0[model.fixed] = 0.0
+    _attached_motion(model, st, v0)
     st.velocity = v0
     zero = np.zeros_like(v0)
+    _attached_motion(model, st, v0, zero)   # the centripetal part of attached accelerations
     dyn = DynamicTerms(v0, zero, 0.0, 0.0, np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
     ev = system.evaluate(st, st.time, with_tangent=False, dynamics=dyn)
     free = system.pattern.free
@@ -128,6 +153,7 @@ def initial_dynamic_state(system, state):
         log.warning("the mass matrix is singular (dofs without mass): initial accelerations "
                     "set to zero")
     st.acceleration = acc.reshape(-1, 6)
+    _attached_motion(model, st, v0, st.acceleration)
     st.pseudo = st.acceleration.copy()
     return st, ev
 
@@ -163,8 +189,13 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
         __slots__ = ("d", "cfg")
 
         def __init__(self, d):
+            self.cfg = system.enforce(_advance(base, d))
+            att = system.model.attached_node
+            if att.size:   # attached nodes: the increment that their enforced motion makes
+                d = d.copy()
+                d[att, :3] = self.cfg.x[att] - base.x[att]
+                d[att, 3:] = d[system.model.attached_body, 3:]
             self.d = d
-            self.cfg = _advance(base, d)
 
     def evaluate(it, with_tangent=True):
         _, v1, vd1 = motion(it.d)

@@ -85,7 +85,7 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
             return system.evaluate(st, t, with_tangent=with_tangent)
     if move is None:
         def move(st, dq):
-            return st.moved(dq, settings.retraction)
+            return system.move(st, dq, settings.retraction)
     model = system.model
     free = system.pattern.free
     r_w, d_w = _weights(model)

@@ -760,10 +760,14 @@ ERROR_CASES = {
         SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
         "    inertia: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n    axes: [1, 0, 0, 0]  #<\n",
         "rigid_bodies.hub", "`axes` goes with principal moments"),
-    "attached nodes": (
+    "attached: the body's own node": (
         SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
-        "    inertia: [1, 1, 1]\n    attached: [root]  #<\n",
-        "rigid_bodies.hub", "`attached` is not supported yet by this version"),
+        "    inertia: [1, 1, 1]\n    attached:\n      - tip  #<\n",
+        "rigid_bodies.hub.attached[0]", "is the body's own node"),
+    "attached: unknown node": (
+        SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
+        "    inertia: [1, 1, 1]\n    attached:\n      - rot  #<\n",
+        "rigid_bodies.hub.attached[0]", "unknown node `rot`"),
     "negative point mass": (
         SMALL + "masses:\n  payload: {node: tip, mass: -2}  #<\n",
         "masses.payload.mass", "must be > 0, got -2"),
