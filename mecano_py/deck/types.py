@@ -188,6 +188,46 @@ class SpringDef:
 
 
 @dataclass(frozen=True)
+class JointDef:
+    """A joint between two nodes, or a node and the ground (``"ground"`` in ``nodes``).
+
+    type: rigid | spherical | hinge | cylindrical | prismatic | universal. ``axis`` (unit
+    after parsing): the hinge / cylinder / slide axis, or the universal joint's axis on the
+    first end; ``axis_b``: the universal joint's axis on the second end (normal to ``axis``).
+    ``point``: where the joint is, global at t = 0 (None: the second node's position, or
+    the first's when the second is the ground). The joint frame: e1 = axis, e2, e3 normal
+    (e2 = axis_b for a universal joint); with no axis the global axes.
+    """
+
+    name: str
+    type: Literal["rigid", "spherical", "hinge", "cylindrical", "prismatic", "universal"]
+    nodes: tuple[str, str]
+    axis: Vector3 | None = None
+    axis_b: Vector3 | None = None
+    point: Vector3 | None = None
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class MotionDef:
+    """An imposed motion: amplitude times function(t) (default function: the ramp f = t).
+
+    kind "displacement": node ``node`` moves by ``vector`` f(t) along the direction of
+    ``vector`` (only that component is imposed; add one motion per direction);
+    "angle": the hinge (or cylindrical) joint ``joint`` turns by ``amplitude`` f(t) rad;
+    "travel": the prismatic (or cylindrical) joint ``joint`` slides by ``amplitude`` f(t).
+    """
+
+    kind: Literal["displacement", "angle", "travel"]
+    node: str | None = None
+    joint: str | None = None
+    vector: Vector3 | None = None
+    amplitude: float = 0.0
+    function: str | None = None
+    line: int | None = None
+
+
+@dataclass(frozen=True)
 class IntegratorDef:
     """Time integrator on SO(3) (docs/theory.md).
 
@@ -246,6 +286,8 @@ class Deck:
     loads: list[NodalLoad | DistributedLoad | GravityLoad]
     analysis: AnalysisDef
     output: OutputDef
+    joints: dict[str, JointDef] = field(default_factory=dict)
+    motions: list[MotionDef] = field(default_factory=list)
     rigid_bodies: dict[str, RigidBodyDef] = field(default_factory=dict)
     masses: dict[str, PointMassDef] = field(default_factory=dict)
     initial: dict[str, InitialDef] = field(default_factory=dict)

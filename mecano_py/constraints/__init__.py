@@ -1,0 +1,1 @@
+"""Joints and imposed motions: constraint equations Phi(q, t) = 0 with Lagrange multipliers."""

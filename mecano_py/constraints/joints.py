@@ -1,0 +1,214 @@
+"""Joints between two nodes (or a node and the ground), one generic kernel for all kinds.
+
+A joint has a frame F_A = R_A L_A carried by its first end A and a point carried by both
+ends (offsets c_A, c_B in the ends' body frames; the ground is an end with R = I, x = 0).
+It locks a chosen set of relative motions, measured in F_A:
+
+- translations: u = F_A^T (x_B + R_B c_B - x_A - R_A c_A), components chosen by ``lock_u``;
+- rotations, by ``rot_mode``: FREE; AXIS (hinge, cylindrical: B's axis e1 stays on A's
+  axis e1: e2A.e1B = e3A.e1B = 0, exact at any hinge angle); ALL (rigid, prismatic:
+  e2A.e3B = e3A.e1B = e1A.e2B = 0, the frames stay aligned); CROSS (universal: e1A.e2B = 0).
+
+The rows Phi (k, 6) are masked by ``active`` (k, 6). Their Jacobian B with respect to
+(dx_A, dtheta_A, dx_B, dtheta_B) (material spins) is analytic; the derivative of B^T lambda
+(the constraint's contribution to the tangent) is taken by complex step on the rotations,
+exact to round-off. Drivers add a time function to one row: the hinge angle (row 3 of a
+hinge reports and can drive theta = atan2(e3A.e2B, e2A.e2B)) or the slider travel u1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mecano_py import rotations as so3
+
+FREE, AXIS, ALL, CROSS = 0, 1, 2, 3
+GROUND = -1
+
+# kind -> (locked translations, rotation mode)
+KINDS = {
+    "rigid": ((True, True, True), ALL),
+    "spherical": ((True, True, True), FREE),
+    "hinge": ((True, True, True), AXIS),
+    "cylindrical": ((False, True, True), AXIS),
+    "prismatic": ((False, True, True), ALL),
+    "universal": ((True, True, True), CROSS),
+}
+
+
+@dataclass(frozen=True)
+class JointGroup:
+    nodes: np.ndarray        # (k, 2): ends A, B; GROUND (-1) for the ground
+    frame_a: np.ndarray      # (k, 3, 3) L_A: joint frame in A's body frame (columns e1 e2 e3)
+    frame_b: np.ndarray      # (k, 3, 3) L_B: the same frame in B's body frame at t = 0
+    offset_a: np.ndarray     # (k, 3) joint point in A's body frame (global for the ground)
+    offset_b: np.ndarray     # (k, 3)
+    lock_u: np.ndarray       # (k, 3) bool
+    rot_mode: np.ndarray     # (k,) FREE | AXIS | ALL | CROSS
+
+    @property
+    def size(self) -> int:
+        return int(self.nodes.shape[0])
+
+    @property
+    def active(self) -> np.ndarray:
+        """(k, 6) which rows are equations."""
+        act = np.zeros((self.size, 6), dtype=bool)
+        act[:, :3] = self.lock_u
+        m = self.rot_mode
+        act[:, 3] = m != FREE
+        act[:, 4] = (m == AXIS) | (m == ALL)
+        act[:, 5] = m == ALL
+        return act
+
+
+def _ends(g: JointGroup, x: np.ndarray, rot: np.ndarray):
+    """Positions (k, 3) and rotations (k, 3, 3) of both ends, the ground as identity at 0."""
+    out = []
+    dtype = np.result_type(x, rot)
+    for col in (0, 1):
+        idx = g.nodes[:, col]
+        ground = idx == GROUND
+        xe = np.where(ground[:, None], 0.0, x[np.maximum(idx, 0)]).astype(dtype)
+        re = np.where(ground[:, None, None], np.eye(3), rot[np.maximum(idx, 0)]).astype(dtype)
+        out.append((xe, re))
+    return out
+
+
+def _rows(g: JointGroup, xa, ra, xb, rb):
+    """Phi (k, 6) and the frame vectors used by the Jacobian."""
+    fa = ra @ g.frame_a                  # joint frame of A, global
+    fb = rb @ g.frame_b                  # B's copy of it, global
+    d = xb + np.einsum("kij,kj->ki", rb, g.offset_b) - xa - np.einsum("kij,kj->ki", ra,
+                                                                       g.offset_a)
+    u = np.einsum("kji,kj->ki", fa, d)
+    phi = np.zeros(u.shape[:-1] + (6,), dtype=u.dtype)
+    phi[:, :3] = u
+    m = g.rot_mode
+    e = [fa[:, :, i] for i in range(3)]
+    f = [fb[:, :, i] for i in range(3)]
+
+    def dot(a, b):
+        return np.einsum("ki,ki->k", a, b)
+
+    axis = (m == AXIS)
+    lock = (m == ALL)
+    cross = (m == CROSS)
+    phi[:, 3] = np.where(axis, dot(e[1], f[0]), np.where(lock, dot(e[1], f[2]),
+                                                          np.where(cross, dot(e[0], f[1]), 0)))
+    phi[:, 4] = np.where(axis, dot(e[2], f[0]), np.where(lock, dot(e[2], f[0]), 0))
+    phi[:, 5] = np.where(lock, dot(e[0], f[1]), 0)
+    return phi, u, d
+
+
+# which (A axis, B axis) each rotational row dots, per mode
+_PAIRS = {AXIS: ((1, 0), (2, 0), None), ALL: ((1, 2), (2, 0), (0, 1)), CROSS: ((0, 1), None,
+                                                                              None)}
+
+
+def joint_rows(g: JointGroup, x: np.ndarray, rot: np.ndarray):
+    """Phi (k, 6) and B (k, 6, 12) = d Phi / d (x_A, theta_A, x_B, theta_B)."""
+    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    return _rows_and_jacobian(g, xa, ra, xb, rb)
+
+
+def _rows_and_jacobian(g: JointGroup, xa, ra, xb, rb):
+    phi, u, d = _rows(g, xa, ra, xb, rb)
+    k = g.size
+    b = np.zeros((k, 6, 12), dtype=phi.dtype)
+    fa = ra @ g.frame_a
+    fat = np.swapaxes(fa, 1, 2)
+    # u = F_A^T d: dd = dx_B - R_B hat(c_B) dth_B - dx_A + R_A hat(c_A) dth_A;
+    # d(F_A^T) d = hat(u) L_A^T dth_A
+    b[:, :3, 0:3] = -fat
+    b[:, :3, 3:6] = fat @ ra @ so3.hat(g.offset_a) + so3.hat(u) @ np.swapaxes(g.frame_a, 1, 2)
+    b[:, :3, 6:9] = fat
+    b[:, :3, 9:12] = -fat @ rb @ so3.hat(g.offset_b)
+    fb = rb @ g.frame_b
+    for mode, pairs in _PAIRS.items():
+        sel = np.flatnonzero(g.rot_mode == mode)
+        if sel.size == 0:
+            continue
+        for row, pair in enumerate(pairs):
+            if pair is None:
+                continue
+            i, j = pair
+            a_i = g.frame_a[sel, :, i]                      # body-frame axes
+            b_j = g.frame_b[sel, :, j]
+            e_b = fb[sel, :, j]
+            e_a = fa[sel, :, i]
+            # d(e_iA . e_jB) = (a_i x R_A^T e_jB) . dth_A + (b_j x R_B^T e_iA) . dth_B
+            b[sel, 3 + row, 3:6] = so3.cross(a_i, np.einsum("kji,kj->ki", ra[sel], e_b))
+            b[sel, 3 + row, 9:12] = so3.cross(b_j, np.einsum("kji,kj->ki", rb[sel], e_a))
+    # the ground end has no dofs
+    b[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
+    b[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0
+    return phi, b
+
+
+def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
+                  ) -> np.ndarray:
+    """d (B^T lambda) / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step.
+
+    ``lam`` (k, 6) multipliers of the rows (0 where inactive). Each direction is a complex
+    perturbation x + i h e, R exp(i h hat(e)) of one end of every joint at once (the ends
+    are taken per joint, so a node shared by several joints is no trouble).
+    """
+    k = g.size
+    step = 1e-30
+    ends = _ends(g, x, rot)
+    out = np.zeros((k, 12, 12))
+    for end in (0, 1):
+        for c in range(6):
+            pe = [(xe.astype(complex), re.astype(complex)) for xe, re in ends]
+            e = np.zeros(3)
+            e[c % 3] = 1.0
+            xe, re = pe[end]
+            if c < 3:
+                pe[end] = (xe + 1j * step * e, re)
+            else:
+                pe[end] = (xe, re @ so3.exp(1j * step * e))
+            _, bz = _rows_and_jacobian(g, pe[0][0], pe[0][1], pe[1][0], pe[1][1])
+            out[:, :, 6 * end + c] = np.einsum("kri,kr->ki", bz, lam).imag / step
+    # the ground end has no dofs
+    out[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
+    out[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0
+    out[g.nodes[:, 0] == GROUND, 0:6, :] = 0.0
+    out[g.nodes[:, 1] == GROUND, 6:12, :] = 0.0
+    return out
+
+
+def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Relative rotation about the joint axis e1, atan2(e3A.e2B, e2A.e2B), in (-pi, pi]."""
+    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    fa = ra @ g.frame_a
+    fb = rb @ g.frame_b
+    s = np.einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
+    c = np.einsum("ki,ki->k", fa[:, :, 1], fb[:, :, 1])
+    return np.arctan2(s, c)
+
+
+def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """d theta / d (x_A, theta_A, x_B, theta_B), (k, 12)."""
+    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    fa = ra @ g.frame_a
+    fb = rb @ g.frame_b
+    s = np.einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
+    c = np.einsum("ki,ki->k", fa[:, :, 1], fb[:, :, 1])
+    out = np.zeros((g.size, 12))
+
+    def ddot(i, j):
+        da = so3.cross(g.frame_a[:, :, i], np.einsum("kji,kj->ki", ra, fb[:, :, j]))
+        db = so3.cross(g.frame_b[:, :, j], np.einsum("kji,kj->ki", rb, fa[:, :, i]))
+        return da, db
+
+    sa, sb = ddot(2, 1)
+    ca, cb = ddot(1, 1)
+    r2 = s * s + c * c
+    out[:, 3:6] = (c[:, None] * sa - s[:, None] * ca) / r2[:, None]
+    out[:, 9:12] = (c[:, None] * sb - s[:, None] * cb) / r2[:, None]
+    out[g.nodes[:, 0] == GROUND, 0:6] = 0.0
+    out[g.nodes[:, 1] == GROUND, 6:12] = 0.0
+    return out
