@@ -106,7 +106,8 @@ class Evaluation:
     """
 
     __slots__ = ("residual", "internal", "external", "tangent", "strain", "resultant",
-                 "energy", "group_results", "gravity")
+                 "energy", "group_results", "gravity", "constraint", "constraint_jacobian",
+                 "joint_force", "joint_angle", "joint_travel")
 
     def __init__(self, residual, internal, external, tangent, strain, resultant, energy,
                  group_results, gravity=None):
@@ -119,6 +120,11 @@ class Evaluation:
         self.energy = energy
         self.group_results = group_results
         self.gravity = gravity       # (3,) gravity vector at this time
+        self.constraint = None            # (c,) Phi of every constraint row
+        self.constraint_jacobian = None   # (c, free) sparse B
+        self.joint_force = None           # (k, 12) B^T lambda at both ends of each joint
+        self.joint_angle = None           # (k,) hinge angle, continuous across steps
+        self.joint_travel = None          # (k,) u1: travel along the joint axis
 
 
 class DynamicTerms:
@@ -311,8 +317,15 @@ class System:
                     damp[:, :, 9:12] = damp[:, :, 9:12] @ jac[:, 1]
                     s_tan = s_tan + damp
                 e_tan = np.concatenate([e_tan, s_tan])
+        joints = None
+        if model.joints is not None:
+            joints = self._constraints(state, t, rot, with_tangent)
+            e_force = np.concatenate([e_force, joints[0]])
+            if with_tangent:
+                e_tan = np.concatenate([e_tan, joints[1]])
         internal = self.pattern.vector(e_force, node_force)
         external = ext.reshape(-1)
+        t_maps = None
         if model.attached_node.size:
             residual_a = (internal - external).reshape(-1, 6)[model.attached_node]
             e_tan, node_tan, t = self.condense_blocks(rot, e_tan if with_tangent else None,
@@ -325,9 +338,71 @@ class System:
                 node_tan[model.attached_node, 3:, 3:] += hat(model.attached_offset) @ hat(rf)
             internal = self.condense_vector(internal, t)
             external = self.condense_vector(external, t)
+            t_maps = t
         tangent = self.pattern.matrix(e_tan, node_tan) if with_tangent else None
-        return Evaluation(internal - external, internal, external, tangent, strain, resultant,
-                          energy, results, g)
+        ev = Evaluation(internal - external, internal, external, tangent, strain, resultant,
+                        energy, results, g)
+        if joints is not None:
+            ev.joint_force, ev.constraint, rows_b, ev.joint_angle, ev.joint_travel = joints[:1] + \
+                joints[2:]
+            ev.constraint_jacobian = self._constraint_matrix(rows_b, rot, t_maps)
+        return ev
+
+    def _constraints(self, state, t, rot, with_tangent):
+        """Joint forces B^T lambda (k, 12), their tangent (k, 12, 12), Phi (c,), B rows (c, 12),
+        continuous hinge angles and travels (k,)."""
+        from mecano_py.constraints import joints as jk
+
+        model = self.model
+        g = model.joints
+        phi6, b6 = jk.joint_rows(g, state.x, rot)
+        raw = jk.hinge_angle(g, state.x, rot)
+        ref = state.joint_angle if state.joint_angle is not None else np.zeros(g.size)
+        angle = ref + np.mod(raw - ref + np.pi, 2 * np.pi) - np.pi    # continuous
+        travel = phi6[:, 0].copy()
+        phi = np.concatenate([phi6, angle[:, None]], axis=1)           # (k, 7)
+        brow = np.concatenate([b6, jk.hinge_angle_row(g, state.x, rot)[:, None]], axis=1)
+        driven = model.drive_function >= 0
+        if driven.any():
+            funcs = model.functions
+            values = np.zeros_like(phi)
+            for j, r in np.argwhere(driven):
+                values[j, r] = model.drive_amplitude[j, r] * float(
+                    funcs[model.drive_function[j, r]].value(float(t)))
+            phi = phi - values
+        rows = model.constraint_rows
+        lam = np.zeros((g.size, 7))
+        mult = state.multipliers
+        if mult is not None and mult.size:
+            lam[rows[:, 0], rows[:, 1]] = mult
+        force = np.einsum("kri,kr->ki", brow, lam)
+        tan = None
+        if with_tangent:
+            tan = jk.joint_hessian(g, state.x, rot, lam[:, :6])
+            if np.any(lam[:, 6]):    # only driven hinge angles have a multiplier
+                tan = tan + jk.angle_hessian(g, state.x, rot, lam[:, 6])
+        return (force, tan, phi[rows[:, 0], rows[:, 1]], brow[rows[:, 0], rows[:, 1]],
+                angle, travel)
+
+    def _constraint_matrix(self, rows_b: np.ndarray, rot: np.ndarray, t_maps):
+        """B (c, free) as CSR from the rows (c, 12) over each joint's two ends."""
+        model = self.model
+        jr = model.constraint_rows[:, 0]
+        ends = model.joints.nodes[jr]                                  # (c, 2)
+        ends = np.where(ends < 0, ends[:, ::-1], ends)                 # ground: zero columns
+        b = rows_b.copy()
+        if t_maps is not None:
+            for e in (0, 1):
+                b[:, 6 * e:6 * e + 6] = np.einsum("ci,cij->cj", b[:, 6 * e:6 * e + 6],
+                                                  t_maps[ends[:, e]])
+        node_map = model.node_map
+        carriers = ends if node_map is None else node_map[ends]
+        cols = self.pattern.free_index[(6 * carriers[:, :, None] + np.arange(6)).reshape(-1, 12)]
+        c = rows_b.shape[0]
+        r = np.repeat(np.arange(c), 12).reshape(c, 12)
+        keep = cols >= 0
+        return sp.csr_matrix((b[keep], (r[keep], cols[keep])),
+                             shape=(c, self.pattern.n_free))
 
     def _add_inertia(self, state, rot, dyn: DynamicTerms, node_force, node_tan, e_force,
                      e_tan, with_tangent, inertia_forces) -> None:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mecano_py.constraints.joints import JointGroup
 from mecano_py.deck.types import DOF_NAMES, Deck, DistributedLoad, GravityLoad, NodalLoad
 from mecano_py.elements.beam import FORMULATIONS, BeamGroup
 from mecano_py.elements.inertia import NodalInertia, combine, rigid_body_inertia
@@ -73,6 +74,26 @@ class Model:
     attached_node: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     attached_body: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     attached_offset: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # joints and imposed motions (mecano_py/constraints/joints.py)
+    joints: JointGroup | None = None
+    joint_names: tuple[str, ...] = ()          # hidden joints of node motions: `motions[i]`
+    joint_kinds: tuple[str, ...] = ()
+    drive_amplitude: np.ndarray | None = None  # (k, 7): rows 0..5 and the hinge angle
+    drive_function: np.ndarray | None = None   # (k, 7) int, -1: not driven
+
+    @property
+    def constraint_rows(self) -> np.ndarray:
+        """(c, 2) (joint, row) of every equation; row 6 is a driven hinge angle."""
+        if self.joints is None:
+            return np.zeros((0, 2), dtype=np.int64)
+        act = np.zeros((self.joints.size, 7), dtype=bool)
+        act[:, :6] = self.joints.active
+        act |= self.drive_function >= 0
+        return np.argwhere(act)
+
+    @property
+    def n_constraints(self) -> int:
+        return int(self.constraint_rows.shape[0])
 
     @property
     def eliminated(self) -> np.ndarray:
@@ -92,16 +113,17 @@ class Model:
 
     @property
     def block_nodes(self) -> np.ndarray:
-        """(m + k, 2) nodes of every two-node block: beam elements, then springs.
+        """(m + k + j, 2) nodes of every two-node block: beam elements, springs, joints.
 
-        A spring's ground end is mapped to its other node: the kernel's blocks for the
+        Then joints. A ground end is mapped to the other node: the kernels' blocks for the
         ground are zero, so they add nothing there.
         """
-        if self.springs is None:
-            return self.element_nodes
-        sn = self.springs.nodes
-        mapped = np.where(sn < 0, sn[:, ::-1], sn)
-        return np.concatenate([self.element_nodes, mapped])
+        parts = [self.element_nodes]
+        for group in (self.springs, self.joints):
+            if group is not None:
+                sn = group.nodes
+                parts.append(np.where(sn < 0, sn[:, ::-1], sn))
+        return np.concatenate(parts) if len(parts) > 1 else self.element_nodes
 
     @property
     def n_nodes(self) -> int:
@@ -279,17 +301,21 @@ def _build(deck: Deck) -> Model:
         velocity[index[node], 3:] = ini.angular_velocity
         spatial[index[node]] = ini.frame == "global"
     dynamic = deck.analysis.type == "dynamic"
-    if not dynamic and not fixed.any():
+    grounded = any("ground" in j.nodes for j in deck.joints.values()) or bool(deck.motions)
+    if not dynamic and not fixed.any() and not grounded:
         raise ModelError("the model has no support: a static analysis needs at least one "
                          "supported node (e.g. `supports: {root: clamp}`)")
     springs = _springs(deck, index, x0)
     att_node, att_body, att_offset = _attachments(deck, index, x0, fixed)
+    joints = _joints(deck, index, x0, fn_index)
     connected = np.zeros(n, dtype=bool)
     connected[att_node] = True
     connected[e_nodes.ravel()] = True
     connected[inertia.node] = True
     if springs is not None:
         connected[springs.nodes[springs.nodes >= 0]] = True
+    if joints[0] is not None:
+        connected[joints[0].nodes[joints[0].nodes >= 0]] = True
     unused = np.flatnonzero(~connected)
     if unused.size:
         raise ModelError("nodes connected to no element: "
@@ -304,7 +330,72 @@ def _build(deck: Deck) -> Model:
                  initial_velocity=velocity, initial_spatial=spatial,
                  rigid_bodies=tuple((b.name, index[b.node]) for b in deck.rigid_bodies.values()),
                  springs=springs, spring_names=tuple(deck.springs),
-                 attached_node=att_node, attached_body=att_body, attached_offset=att_offset)
+                 attached_node=att_node, attached_body=att_body, attached_offset=att_offset,
+                 joints=joints[0], joint_names=joints[1], joint_kinds=joints[2],
+                 drive_amplitude=joints[3], drive_function=joints[4])
+
+
+def _joint_frame(axis, axis_b) -> np.ndarray:
+    """Joint frame, columns e1 = axis, e2 (= axis_b if given), e3 = e1 x e2."""
+    if axis is None:
+        return np.eye(3)
+    e1 = np.asarray(axis, dtype=float)
+    e1 = e1 / np.linalg.norm(e1)
+    if axis_b is not None:
+        e2 = np.asarray(axis_b, dtype=float)
+        e2 = e2 - (e2 @ e1) * e1
+    else:   # any normal: the global axis least aligned with e1
+        trial = np.eye(3)[int(np.argmin(np.abs(e1)))]
+        e2 = trial - (trial @ e1) * e1
+    e2 = e2 / np.linalg.norm(e2)
+    return np.column_stack([e1, e2, np.cross(e1, e2)])
+
+
+def _joints(deck: Deck, index: dict[str, int], x0: np.ndarray, fn_index: dict[str, int]):
+    """JointGroup of the deck's joints and of the motions of nodes, with the drivers."""
+    from mecano_py.constraints.joints import GROUND, KINDS, JointGroup
+
+    if not deck.joints and not deck.motions:
+        return None, (), (), None, None
+    rows = []          # (a, b, frame, point, lock_u, rot_mode, name, kind)
+    for j in deck.joints.values():
+        a, b = (GROUND if n == "ground" else index[n] for n in j.nodes)
+        if j.point is not None:
+            point = np.array(j.point, dtype=float)
+        else:
+            point = x0[b] if b != GROUND else x0[a]
+        lock, mode = KINDS[j.type]
+        rows.append((a, b, _joint_frame(j.axis, j.axis_b), point, lock, mode, j.name, j.type))
+    names = [r[6] for r in rows]
+    drives = []        # (joint index, row, amplitude, function index)
+    for i, mo in enumerate(deck.motions):
+        f = 0 if mo.function is None else fn_index[mo.function]
+        if mo.kind == "displacement":
+            v = np.array(mo.vector, dtype=float)
+            node = index[mo.node]
+            rows.append((GROUND, node, _joint_frame(v, None), x0[node], (False, False, False),
+                         0, f"motions[{i}]", "displacement"))
+            drives.append((len(rows) - 1, 0, float(np.linalg.norm(v)), f))
+        else:
+            j = names.index(mo.joint)
+            drives.append((j, 6 if mo.kind == "angle" else 0, mo.amplitude, f))
+    k = len(rows)
+    nodes = np.array([[r[0], r[1]] for r in rows], dtype=np.int64)
+    frames = np.array([r[2] for r in rows])
+    points = np.array([r[3] for r in rows])
+    xa = np.where((nodes[:, 0] == GROUND)[:, None], 0.0, x0[np.maximum(nodes[:, 0], 0)])
+    xb = np.where((nodes[:, 1] == GROUND)[:, None], 0.0, x0[np.maximum(nodes[:, 1], 0)])
+    group = JointGroup(nodes=nodes, frame_a=frames, frame_b=frames.copy(),
+                       offset_a=points - xa, offset_b=points - xb,
+                       lock_u=np.array([r[4] for r in rows], dtype=bool).reshape(k, 3),
+                       rot_mode=np.array([r[5] for r in rows], dtype=np.int64))
+    amp = np.zeros((k, 7))
+    fun = np.full((k, 7), -1, dtype=np.int64)
+    for j, row, a, f in drives:
+        if fun[j, row] >= 0:
+            raise ModelError(f"joint `{rows[j][6]}` is driven twice in the same direction")
+        amp[j, row], fun[j, row] = a, f
+    return group, tuple(r[6] for r in rows), tuple(r[7] for r in rows), amp, fun
 
 
 def _attachments(deck: Deck, index: dict[str, int], x0: np.ndarray, fixed: np.ndarray

@@ -29,7 +29,11 @@ def model_arrays(model) -> dict[str, np.ndarray | list[str]]:
         "supports/node": sup.astype(np.int64),
         "supports/fixed": model.fixed[sup],
         "supports/dof_names": list(DOF_NAMES),
-    }
+    } | ({} if model.joints is None else {
+        "joints/name": list(model.joint_names),
+        "joints/type": list(model.joint_kinds),
+        "joints/nodes": model.joints.nodes,
+    })
 
 
 def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...], str]]:
@@ -43,6 +47,14 @@ def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...]
         "momentum/linear": ((3,), "f8"),
         "momentum/angular": ((3,), "f8"),
     }
+    for name, kind in _visible_joints(model):
+        extra[f"joints/{name}/reaction"] = ((6,), "f8")
+        if kind in ("hinge", "cylindrical"):
+            extra[f"joints/{name}/angle"] = ((), "f8")
+        if kind in ("prismatic", "cylindrical"):
+            extra[f"joints/{name}/travel"] = ((), "f8")
+    if model.joints is not None:
+        extra["steps/constraint_violation"] = ((), "f8")
     return extra | {
         "steps/time": ((), "f8"),
         "steps/step_size": ((), "f8"),
@@ -60,6 +72,11 @@ def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...]
         "energy/potential": ((), "f8"),
         "energy/external_work": ((), "f8"),
     }
+
+
+def _visible_joints(model):
+    return [(n, k) for n, k in zip(model.joint_names, model.joint_kinds, strict=True)
+            if not n.startswith("motions[")]
 
 
 class StepRecorder:
@@ -104,6 +121,7 @@ class StepRecorder:
                 "momentum/linear": p,
                 "momentum/angular": h,
             }
+        row |= self._joint_rows(state, evaluation, rot)
         return row | {
             "steps/time": record.time,
             "steps/step_size": record.step_size,
@@ -121,6 +139,38 @@ class StepRecorder:
             "energy/potential": potential,
             "energy/external_work": self.external_work,
         }
+
+    def _joint_rows(self, state, evaluation, rot) -> dict[str, np.ndarray | float]:
+        """Reaction (force, moment about the joint point) the joint exerts on its second end
+        (its first when the second is the ground), in the joint frame carried by the first
+        end; hinge angle (continuous) and travel along the axis."""
+        model = self.model
+        if model.joints is None:
+            return {}
+        g = model.joints
+        out: dict[str, np.ndarray | float] = {}
+        from mecano_py.solvers.newton import _violation
+
+        out["steps/constraint_violation"] = _violation(model, evaluation)
+        force = evaluation.joint_force
+        for j, (name, kind) in enumerate(zip(model.joint_names, model.joint_kinds, strict=True)):
+            if name.startswith("motions["):
+                continue
+            a, b = g.nodes[j]
+            end, node = (1, b) if b >= 0 else (0, a)
+            f = -force[j, 6 * end:6 * end + 6]
+            r_node = rot[node]
+            r_a = np.eye(3) if a < 0 else rot[a]
+            frame = r_a @ g.frame_a[j]
+            # the moment about the joint point (the node's moment less the force's lever)
+            arm = r_node @ (g.offset_b[j] if end == 1 else g.offset_a[j])
+            moment = r_node @ f[3:] - np.cross(arm, f[:3])
+            out[f"joints/{name}/reaction"] = np.concatenate([frame.T @ f[:3], frame.T @ moment])
+            if kind in ("hinge", "cylindrical"):
+                out[f"joints/{name}/angle"] = float(evaluation.joint_angle[j])
+            if kind in ("prismatic", "cylindrical"):
+                out[f"joints/{name}/travel"] = float(evaluation.joint_travel[j])
+        return out
 
     def _gravity_forces(self, state, evaluation) -> np.ndarray:
         out = np.zeros((self.model.n_nodes, 6))

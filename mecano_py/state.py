@@ -27,6 +27,8 @@ class State:
     velocity: np.ndarray | None = None       # (v, Omega)
     acceleration: np.ndarray | None = None   # (a, A), the true accelerations
     pseudo: np.ndarray | None = None         # generalized-alpha acceleration variable
+    multipliers: np.ndarray | None = None    # (c,) Lagrange multipliers of the constraints
+    joint_angle: np.ndarray | None = None    # (k,) continuous hinge angles, last converged
 
     def copy(self) -> State:
         def c(a):
@@ -34,7 +36,8 @@ class State:
 
         return State(self.time, self.x.copy(), self.q.copy(),
                      [None if h is None else h.copy() for h in self.histories],
-                     c(self.velocity), c(self.acceleration), c(self.pseudo))
+                     c(self.velocity), c(self.acceleration), c(self.pseudo),
+                     c(self.multipliers), c(self.joint_angle))
 
     def rotation_matrices(self) -> np.ndarray:
         return so3.quat_to_matrix(self.q)
@@ -59,7 +62,8 @@ class State:
         else:
             raise ValueError(f"unknown retraction `{retraction}`; valid: se3, additive")
         q = so3.quat_normalize(so3.quat_multiply(self.q, so3.quat_from_rotvec(dtheta)))
-        return State(self.time, self.x + dx, q, self.histories)
+        return State(self.time, self.x + dx, q, self.histories, multipliers=self.multipliers,
+                     joint_angle=self.joint_angle)
 
     def extrapolated(self, previous: State, factor: float) -> State:
         """Secant predictor: continue the motion from ``previous`` to ``self`` by ``factor``.
@@ -74,7 +78,7 @@ class State:
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything needed to restore this state exactly (restart)."""
         out = {"time": np.array(self.time), "x": self.x, "q": self.q}
-        for name in ("velocity", "acceleration", "pseudo"):
+        for name in ("velocity", "acceleration", "pseudo", "multipliers", "joint_angle"):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)
         for i, h in enumerate(self.histories):
@@ -93,4 +97,7 @@ def initial_state(model) -> State:
     rot = so3.quat_to_matrix(q)
     hist = [initial_history(g, model.x0, rot) if g.formulation == "paper" else None
             for g, _ in model.groups]
-    return State(0.0, model.x0.copy(), q, hist)
+    joints = model.joints
+    return State(0.0, model.x0.copy(), q, hist,
+                 multipliers=np.zeros(model.n_constraints) if joints is not None else None,
+                 joint_angle=np.zeros(joints.size) if joints is not None else None)

@@ -183,6 +183,10 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
 def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """Relative rotation about the joint axis e1, atan2(e3A.e2B, e2A.e2B), in (-pi, pi]."""
     (xa, ra), (xb, rb) = _ends(g, x, rot)
+    return _angle(g, ra, rb)
+
+
+def _angle(g: JointGroup, ra, rb):
     fa = ra @ g.frame_a
     fb = rb @ g.frame_b
     s = np.einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
@@ -193,11 +197,15 @@ def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
 def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """d theta / d (x_A, theta_A, x_B, theta_B), (k, 12)."""
     (xa, ra), (xb, rb) = _ends(g, x, rot)
+    return _angle_row(g, ra, rb)
+
+
+def _angle_row(g: JointGroup, ra, rb):
     fa = ra @ g.frame_a
     fb = rb @ g.frame_b
     s = np.einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
     c = np.einsum("ki,ki->k", fa[:, :, 1], fb[:, :, 1])
-    out = np.zeros((g.size, 12))
+    out = np.zeros((g.size, 12), dtype=s.dtype)
 
     def ddot(i, j):
         da = so3.cross(g.frame_a[:, :, i], np.einsum("kji,kj->ki", ra, fb[:, :, j]))
@@ -211,4 +219,45 @@ def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray
     out[:, 9:12] = (c[:, None] * sb - s[:, None] * cb) / r2[:, None]
     out[g.nodes[:, 0] == GROUND, 0:6] = 0.0
     out[g.nodes[:, 1] == GROUND, 6:12] = 0.0
+    return out
+
+
+def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
+                  ) -> np.ndarray:
+    """d (lam theta') / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step."""
+    step = 1e-30
+    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    out = np.zeros((g.size, 12, 12))
+    for end in (0, 1):
+        for c in range(3, 6):             # the angle does not depend on positions
+            e = np.zeros(3)
+            e[c % 3] = 1.0
+            pa, pb = ra.astype(complex), rb.astype(complex)
+            if end == 0:
+                pa = pa @ so3.exp(1j * step * e)
+            else:
+                pb = pb @ so3.exp(1j * step * e)
+            out[:, :, 6 * end + c] = (_angle_row(g, pa, pb) * lam[:, None]).imag / step
+    out[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
+    out[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0
+    out[g.nodes[:, 0] == GROUND, 0:6, :] = 0.0
+    out[g.nodes[:, 1] == GROUND, 6:12, :] = 0.0
+    return out
+
+
+def motion_term(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends_velocity: np.ndarray,
+                with_angle: np.ndarray) -> np.ndarray:
+    """(dB/dt) v per row, (k, 7): rows 0..5 and the hinge angle, for consistent initial
+    accelerations (B vdot + dB/dt v = 0). ``ends_velocity`` (k, 12): (v_A, Omega_A, v_B,
+    Omega_B); complex step along the motion x + i h v, R exp(i h hat(Omega))."""
+    step = 1e-30
+    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    va, wa, vb, wb = (ends_velocity[:, 3 * i:3 * i + 3] for i in range(4))
+    pa = (xa + 1j * step * va, ra @ so3.exp(1j * step * wa))
+    pb = (xb + 1j * step * vb, rb @ so3.exp(1j * step * wb))
+    _, bz = _rows_and_jacobian(g, pa[0], pa[1], pb[0], pb[1])
+    out = np.zeros((g.size, 7))
+    out[:, :6] = np.einsum("kri,ki->kr", bz, ends_velocity).imag / step
+    az = _angle_row(g, pa[1], pb[1])
+    out[:, 6] = np.where(with_angle, np.einsum("ki,ki->k", az, ends_velocity).imag / step, 0)
     return out

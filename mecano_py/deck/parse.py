@@ -32,7 +32,9 @@ from mecano_py.deck.types import (
     GravityLoad,
     InitialDef,
     IntegratorDef,
+    JointDef,
     Material,
+    MotionDef,
     NodalLoad,
     NodeDef,
     OutputDef,
@@ -53,13 +55,14 @@ log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 TOP_LEVEL_KEYS = ("mecano", "title", "materials", "sections", "nodes", "beams", "rigid_bodies",
-                  "masses", "springs", "supports", "initial", "functions", "loads", "analysis",
-                  "output")
+                  "masses", "springs", "joints", "supports", "initial", "functions", "loads",
+                  "motions", "analysis", "output")
 #: part of the deck format, not implemented yet: refused so nobody thinks they were applied
-UNSUPPORTED_KEYS = ("joints", "motions")
+UNSUPPORTED_KEYS: tuple[str, ...] = ()
 
 ARC_RADIUS_RTOL = 1e-4     # |r_from - r_to| <= this * r: decks type coordinates to ~5 digits
 PARALLEL_TOL = 1e-6        # |a x b| <= this |a||b| counts as parallel (or collinear)
+NORMAL_TOL = 1e-6          # |a . b| <= this for unit a, b counts as normal (universal joints)
 ZERO_LENGTH_TOL = 1e-12    # a beam shorter than this * model size has zero length
 INERTIA_RTOL = 1e-9        # triangle inequalities and tensor symmetry, relative
 ROTATION_TOL = 1e-6        # |A^T A - I|, |det A - 1| of a rotation matrix given as `axes`
@@ -462,10 +465,12 @@ class _Reader:
                                                            "rigid_bodies"))
         masses = self.read_masses(self.mapping(top.get("masses"), "masses"))
         springs = self.read_springs(self.mapping(top.get("springs"), "springs"))
+        joints = self.read_joints(self.mapping(top.get("joints"), "joints"))
         supports = self.read_supports(self.mapping(top.get("supports"), "supports"))
         initial = self.read_initial(self.mapping(top.get("initial"), "initial"), supports)
         self.read_functions(self.mapping(top.get("functions"), "functions"))
         loads = self.read_loads(self.sequence(top.get("loads"), "loads"))
+        motions = self.read_motions(self.sequence(top.get("motions"), "motions"), joints)
         analysis = self.read_analysis(self.mapping(top.get("analysis"), "analysis"))
         if initial and analysis.type == "static":
             raise self.error("initial conditions apply to dynamic analyses only (set "
@@ -476,7 +481,7 @@ class _Reader:
                     nodes=self.nodes, beams=self.beams, supports=supports,
                     functions=self.functions, loads=loads, analysis=analysis, output=output,
                     rigid_bodies=rigid_bodies, masses=masses, initial=initial,
-                    springs=springs, version=version)
+                    springs=springs, joints=joints, motions=motions, version=version)
 
     # -- materials --
     def read_materials(self, top: _Map) -> None:
@@ -927,15 +932,32 @@ class _Reader:
         v = np.cross(normal, u)
         return c + (na + s * (nb - na)) * (math.cos(s * angle) * u + math.sin(s * angle) * v)
 
-    def spring_end(self, node: Node, path: str) -> str:
+    def end_ref(self, node: Node, path: str, what: str) -> str:
+        """One end of a spring or joint (``what``): a node, generated `beam.i`, or `ground`."""
         name = self.ref(node, path)
         if name == "ground":
             if "ground" in self.nodes:
                 raise self.error("`ground` is ambiguous here: a node is named `ground` (rename "
-                                 "that node; `ground` in a spring means the fixed ground)",
+                                 f"that node; `ground` in a {what} means the fixed ground)",
                                  node, path)
             return name
         return self.node_ref(node, path, generated=True)
+
+    def two_ends(self, m: _Map, path: str, what: str) -> tuple[str, str]:
+        """`nodes: [end1, end2]` of a spring or joint: two different ends, at most one ground."""
+        npath = _join(path, "nodes")
+        nnode = m.get("nodes")
+        if not isinstance(nnode, SequenceNode) or len(nnode.value) != 2:
+            got = (f"{len(nnode.value)}" if isinstance(nnode, SequenceNode)
+                   else self.show(nnode))
+            raise self.error(f"expected 2 node names (one may be `ground`), got {got}",
+                             nnode, npath)
+        a, b = (self.end_ref(v, _join(npath, i), what) for i, v in enumerate(nnode.value))
+        if a == b:
+            problem = (f"a {what} needs at least one node" if a == "ground"
+                       else f"a {what} joins two different nodes")
+            raise self.error(f"both ends are `{a}`: {problem}", nnode.value[1], _join(npath, 1))
+        return a, b
 
     def nonnegative(self, node: Node, path: str, n: int) -> tuple[float, ...]:
         return tuple(self.bounded(v, _join(path, i), ge=0)
@@ -971,19 +993,7 @@ class _Reader:
             kind = "axial"
             if (tnode := m.get("type")) is not None:
                 kind = self.choice(tnode, _join(path, "type"), ("axial", "bushing"))
-            npath = _join(path, "nodes")
-            nnode = m.get("nodes")
-            if not isinstance(nnode, SequenceNode) or len(nnode.value) != 2:
-                got = (f"{len(nnode.value)}" if isinstance(nnode, SequenceNode)
-                       else self.show(nnode))
-                raise self.error(f"expected 2 node names (one may be `ground`), got {got}",
-                                 nnode, npath)
-            ends = tuple(self.spring_end(v, _join(npath, i)) for i, v in enumerate(nnode.value))
-            if ends[0] == ends[1]:
-                what = ("a spring needs at least one node" if ends[0] == "ground"
-                        else "a spring joins two different nodes")
-                raise self.error(f"both ends are `{ends[0]}`: {what}", nnode.value[1],
-                                 _join(npath, 1))
+            ends = self.two_ends(m, path, "spring")
             grounded = "ground" in ends
             ground: Vector3 | None = None
             if (gnode := m.get("ground")) is not None:
@@ -1054,6 +1064,65 @@ class _Reader:
             axes = tuple((float(r[0]), float(r[1]), float(r[2])) for r in a)
         return SpringDef(name=name, type="bushing", nodes=(ends[0], ends[1]),
                          stiffness=stiffness, damping=damping, ground=ground, axes=axes)
+
+    # -- joints --
+    JOINT_KEYS = ("type", "nodes", "axis", "axis_b", "point")
+    JOINT_TYPES = ("rigid", "spherical", "hinge", "cylindrical", "prismatic", "universal")
+    AXIS_REQUIRED = ("hinge", "cylindrical", "prismatic", "universal")
+    AXIS_MEANING = {"hinge": "the hinge axis", "cylindrical": "the cylinder axis",
+                    "prismatic": "the slide axis", "universal": "the axis on the first end"}
+
+    def unit(self, node: Node, path: str) -> Vector3:
+        """A non-zero 3-vector, normalised."""
+        v = self.vec3(node, path)
+        norm = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+        if norm == 0.0:
+            raise self.error("must not be the zero vector (it gives a direction)", node, path)
+        return (v[0] / norm, v[1] / norm, v[2] / norm)
+
+    def read_joints(self, top: _Map) -> dict[str, JointDef]:
+        joints: dict[str, JointDef] = {}
+        for name, knode, vnode in top.items():
+            self.name(knode, name, "joints")
+            path = _join("joints", name)
+            m = self.mapping(vnode, path)
+            self.check_keys(m, self.JOINT_KEYS, required=("type", "nodes"))
+            kind = self.choice(m.get("type"), _join(path, "type"), self.JOINT_TYPES)
+            ends = self.two_ends(m, path, "joint")
+            axis: Vector3 | None = None
+            if (anode := m.get("axis")) is not None:
+                if kind == "spherical":
+                    raise self.error("`axis` does not apply to a spherical joint (it locks the "
+                                     "3 translations and leaves every rotation free)",
+                                     m.key_node("axis"), path)
+                axis = self.unit(anode, _join(path, "axis"))
+            elif kind in self.AXIS_REQUIRED:
+                raise self.error(f"missing `axis` (a {kind} joint needs "
+                                 f"{self.AXIS_MEANING[kind]})", m.node, path)
+            axis_b: Vector3 | None = None
+            if (bnode := m.get("axis_b")) is not None:
+                if kind != "universal":
+                    raise self.error(f"`axis_b` applies to universal joints only, not to a "
+                                     f"{kind} joint", m.key_node("axis_b"), path)
+                bpath = _join(path, "axis_b")
+                axis_b = self.unit(bnode, bpath)
+                assert axis is not None
+                cos = sum(a * b for a, b in zip(axis, axis_b, strict=True))
+                if abs(cos) > NORMAL_TOL:
+                    angle = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+                    raise self.error(f"axis_b {_numbers(axis_b)} is not normal to axis "
+                                     f"{_numbers(axis)} (cos = {cos:.6g}, angle {angle:.6g} "
+                                     f"degrees; |cos| must be <= {NORMAL_TOL:g})", bnode, bpath)
+            elif kind == "universal":
+                raise self.error("missing `axis_b` (a universal joint needs the axis on the "
+                                 "second end, normal to `axis`)", m.node, path)
+            point: Vector3 | None = None
+            if (pnode := m.get("point")) is not None:
+                point = self.vec3(pnode, _join(path, "point"))
+            joints[name] = JointDef(name=name, type=kind,  # type: ignore[arg-type]
+                                    nodes=ends, axis=axis, axis_b=axis_b, point=point,
+                                    line=_line(knode))
+        return joints
 
     # -- initial conditions --
     def read_initial(self, top: _Map, supports: dict[str, SupportDef]) -> dict[str, InitialDef]:
@@ -1153,6 +1222,59 @@ class _Reader:
             else:
                 loads.append(GravityLoad(vector=vector, function=function, line=line))
         return loads
+
+    # -- imposed motions --
+    MOTION_KINDS = {
+        "displacement": ("node", "displacement", "function"),
+        "angle": ("joint", "angle", "function"),
+        "travel": ("joint", "travel", "function"),
+    }
+    MOTION_JOINTS = {"angle": ("hinge", "cylindrical"), "travel": ("prismatic", "cylindrical")}
+
+    def read_motions(self, items: list[Node], joints: dict[str, JointDef]) -> list[MotionDef]:
+        motions: list[MotionDef] = []
+        for i, item in enumerate(items):
+            path = _join("motions", i)
+            m = self.mapping(item, path)
+            self.check_keys(m, tuple(dict.fromkeys(k for v in self.MOTION_KINDS.values()
+                                                   for k in v)))
+            kind = self.exactly_one(m, tuple(self.MOTION_KINDS))
+            valid = self.MOTION_KINDS[kind]
+            self.check_keys(m, valid, required=valid[:2])
+            function = None
+            if (fnode := m.get("function")) is not None:
+                function = self.function_ref(fnode, _join(path, "function"), path)
+            line = _line(item)
+            if kind == "displacement":
+                node = self.node_ref(m.get("node"), _join(path, "node"), generated=True)
+                vector = self.nonzero_vector(m.get(kind), _join(path, kind))
+                motions.append(MotionDef(kind="displacement", node=node, vector=vector,
+                                         function=function, line=line))
+                continue
+            jnode = m.get("joint")
+            jpath = _join(path, "joint")
+            joint = self.ref(jnode, jpath)
+            if joint not in joints:
+                raise self.error(f"unknown joint `{joint}`{_suggest(joint, joints)}; known: "
+                                 f"{_listing(list(joints))}", jnode, jpath)
+            types = self.MOTION_JOINTS[kind]
+            if (jtype := joints[joint].type) not in types:
+                other = [k for k, t in self.MOTION_JOINTS.items() if jtype in t]
+                hint = f" (use `{other[0]}` for a {jtype} joint)" if other else ""
+                raise self.error(f"joint `{joint}` is a {jtype} joint; `{kind}` drives a "
+                                 f"{' or '.join(types)} joint{hint}", jnode, jpath)
+            amplitude = self.number(m.get(kind), _join(path, kind))
+            motions.append(MotionDef(kind=kind, joint=joint,  # type: ignore[arg-type]
+                                     amplitude=amplitude, function=function, line=line))
+        return motions
+
+    def nonzero_vector(self, node: Node, path: str) -> Vector3:
+        """A non-zero 3-vector, kept as given (its length is the amplitude)."""
+        v = self.vec3(node, path)
+        if v == (0.0, 0.0, 0.0):
+            raise self.error("must not be the zero vector (it gives the direction and the "
+                             "amplitude of the motion)", node, path)
+        return v
 
     # -- analysis, output --
     COMMON_ANALYSIS_KEYS = ("tolerance", "max_iterations", "max_cuts", "line_search",

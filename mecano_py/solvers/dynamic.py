@@ -98,6 +98,24 @@ def mass_matrix(system, state):
     return system.pattern.matrix(e_blocks, node_blocks)
 
 
+def _constraint_acceleration_rhs(system, state, velocity) -> np.ndarray:
+    """-(dB/dt) v + amplitude f''(t) of every constraint row at ``state``."""
+    from mecano_py.constraints.joints import motion_term
+
+    model = system.model
+    g = model.joints
+    ends = np.where(g.nodes < 0, 0, g.nodes)
+    ev12 = velocity[ends].reshape(-1, 12) * np.repeat(g.nodes >= 0, 6, axis=1)
+    with_angle = (model.drive_function[:, 6] >= 0)
+    term = motion_term(g, state.x, state.rotation_matrices(), ev12, with_angle)
+    drive = np.zeros_like(term)
+    for j, r in np.argwhere(model.drive_function >= 0):
+        f = model.functions[model.drive_function[j, r]]
+        drive[j, r] = model.drive_amplitude[j, r] * float(f.acceleration(float(state.time)))
+    rows = model.constraint_rows
+    return (-term + drive)[rows[:, 0], rows[:, 1]]
+
+
 def _attached_motion(model, state, velocity, acceleration=None):
     """Velocities (and accelerations) of attached nodes from their body's node, in place.
 
@@ -143,10 +161,22 @@ def initial_dynamic_state(system, state):
     free = system.pattern.free
     acc = np.zeros(model.n_dofs)
     try:
-        lu = spla.splu(mass_matrix(system, st).tocsc())
-        sol = lu.solve(-ev.residual[free])
+        mass = mass_matrix(system, st)
+        rhs = -ev.residual[free]
+        if ev.constraint_jacobian is not None:
+            # consistent accelerations and multipliers: [[M, B^T], [B, 0]] [vdot; lambda]
+            # = [-g; -dB/dt v + (drivers' second derivatives)]
+            import scipy.sparse as sp
+
+            b = ev.constraint_jacobian
+            mass = sp.bmat([[mass, b.T], [b, None]], format="csc")
+            rhs = np.concatenate([rhs, _constraint_acceleration_rhs(system, st, v0)])
+        lu = spla.splu(mass.tocsc())
+        sol = lu.solve(rhs)
         if np.all(np.isfinite(sol)):
-            acc[free] = sol
+            acc[free] = sol[:free.size]
+            if ev.constraint_jacobian is not None:
+                st.multipliers = sol[free.size:]
         else:
             raise RuntimeError("non-finite")
     except RuntimeError:
@@ -161,7 +191,8 @@ def initial_dynamic_state(system, state):
 def _advance(base, d):
     """Configuration q_n exp(d)."""
     q = so3.quat_normalize(so3.quat_multiply(base.q, so3.quat_from_rotvec(d[:, 3:])))
-    return type(base)(base.time, base.x + d[:, :3], q, base.histories)
+    return type(base)(base.time, base.x + d[:, :3], q, base.histories,
+                      multipliers=base.multipliers, joint_angle=base.joint_angle)
 
 
 def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSettings,
@@ -187,6 +218,14 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
     # t_{n+1}) changes d by T(d)^-1 dtheta, exactly to first order.
     class Iterate:
         __slots__ = ("d", "cfg")
+
+        @property
+        def multipliers(self):
+            return self.cfg.multipliers
+
+        @multipliers.setter
+        def multipliers(self, value):
+            self.cfg.multipliers = value
 
         def __init__(self, d):
             self.cfg = system.enforce(_advance(base, d))
@@ -222,7 +261,9 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
         histories = [None if hist is None else advance_history(g, res, rot)
                      for (g, _), hist, res in zip(system.model.groups, base.histories,
                                                   ev.group_results, strict=True)]
-        new = type(base)(t1, new.x, new.q, histories, v1, vd1, a1)
+        new = type(base)(t1, new.x, new.q, histories, v1, vd1, a1,
+                         multipliers=it.multipliers,
+                         joint_angle=None if ev.joint_angle is None else ev.joint_angle.copy())
     return new, ev, report
 
 

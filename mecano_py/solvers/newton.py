@@ -18,11 +18,21 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 LINE_SEARCH_ETA = 0.5   # accepted |g(alpha)| / |g(0)| in the energy line search
 ROUNDOFF_FACTOR = 4.0    # residual round-off floor, in units of eps |diag K| |x|
 STAGNATION_WINDOW = 8    # iterations without halving the best residual -> give up early
+
+
+def _violation(model, ev) -> float:
+    """max |Phi|: translational rows divided by the model size, angular rows as they are."""
+    if ev.constraint is None or ev.constraint.size == 0:
+        return 0.0
+    translational = model.constraint_rows[:, 1] < 3
+    phi = np.abs(ev.constraint)
+    return float(np.max(np.where(translational, phi / model.length_scale, phi)))
 
 
 def _stagnated(residuals: list[float]) -> bool:
@@ -40,6 +50,7 @@ class NewtonSettings:
     line_search: bool = True
     max_backtracks: int = 8
     retraction: str = "se3"      # see State.moved
+    constraint_tolerance: float = 1e-10   # |Phi| (lengths / L, angles in rad)
     max_rotation_step: float = 0.25  # rad: a correction turning a node more is scaled down
 
     @property
@@ -57,6 +68,7 @@ class NewtonReport:
     factorizations: int = 0
     reason: str = ""
     reference: float = 0.0   # force scale the residual was divided by
+    violation: float = 0.0   # largest constraint violation (lengths / L, angles)
 
 
 def _weights(model) -> tuple[np.ndarray, np.ndarray]:
@@ -109,10 +121,13 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         floor = ROUNDOFF_FACTOR * np.finfo(float).eps * np.linalg.norm(
             r_w_free * np.abs(ev.tangent.diagonal()) * d_scale[free])
         ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
+        violation = _violation(model, ev)
         report.residuals.append(ratio)
         report.iterations, report.residual, report.increment = it, ratio, last_inc
+        report.violation = violation
         if (ratio <= settings.tolerance or res <= floor) and (
-                it == 0 or last_inc <= settings.increment_tolerance):
+                it == 0 or last_inc <= settings.increment_tolerance) and (
+                violation <= settings.constraint_tolerance):
             report.converged = True
             return state, ev, report
         if it == settings.max_iterations:
@@ -121,16 +136,31 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         if _stagnated(report.residuals):
             report.reason = f"no progress in the last {STAGNATION_WINDOW} iterations"
             break
+        constrained = ev.constraint_jacobian is not None
+        matrix, rhs, scale = ev.tangent, -ev.residual[free], 1.0
+        if constrained:
+            # Lagrange multipliers, scaled (Bottasso, Bauchau & Cardona 2007): the rows s B
+            # and unknowns lambda / s with s the mean of |diag K| keep the saddle-point
+            # matrix's conditioning independent of the step size (K carries M / (beta h^2))
+            diag = np.abs(ev.tangent.diagonal())
+            scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
+            b = ev.constraint_jacobian
+            matrix = sp.bmat([[ev.tangent, scale * b.T], [scale * b, None]], format="csc")
+            rhs = np.concatenate([rhs, -scale * ev.constraint])
         try:
-            lu = spla.splu(ev.tangent.tocsc())
+            lu = spla.splu(matrix.tocsc())
         except RuntimeError as exc:
-            report.reason = f"singular tangent ({exc}): a mechanism, or a load it cannot carry"
+            report.reason = (f"singular iteration matrix ({exc}): a mechanism, a load it "
+                             "cannot carry" + (", or redundant constraints" if constrained
+                                              else ""))
             break
         report.factorizations += 1
-        dq_free = lu.solve(-ev.residual[free])
-        if not np.all(np.isfinite(dq_free)):
-            report.reason = "the linear solve gave non-finite values (singular tangent)"
+        solution = lu.solve(rhs)
+        if not np.all(np.isfinite(solution)):
+            report.reason = "the linear solve gave non-finite values (singular matrix)"
             break
+        dq_free = solution[:free.size]
+        dlam = scale * solution[free.size:] if constrained else None
         dq = np.zeros(system.pattern.n_dofs)
         dq[free] = dq_free
         # trust region on rotations: far from the solution a Newton correction can turn
@@ -142,13 +172,29 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
             turn_limit = max(settings.max_rotation_step, turn)
         elif turn > turn_limit:
             dq *= turn_limit / turn
-        alpha, trial, trial_ev = _line_search(evaluate, move, state, dq, ev, settings)
+            if dlam is not None:
+                dlam *= turn_limit / turn
+        if dlam is not None:
+            lam0 = state.multipliers
+
+            def move_with(st, v, _move=move, _lam0=lam0, _dq=dq, _dlam=dlam):
+                # the fraction of the correction taken applies to the multipliers too
+                alpha = float(v @ _dq) / float(_dq @ _dq) if _dq.any() else 1.0
+                out = _move(st, v)
+                out.multipliers = _lam0 + alpha * _dlam
+                return out
+
+            alpha, trial, trial_ev = _line_search(evaluate, move_with, state, dq, ev,
+                                                  settings, constrained=True)
+        else:
+            alpha, trial, trial_ev = _line_search(evaluate, move, state, dq, ev, settings)
         state, ev = trial, trial_ev
         last_inc = float(np.max(np.abs(alpha * dq * d_w))) if dq.size else 0.0
     return state, ev, report
 
 
-def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings):
+def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings,
+                 constrained: bool = False):
     """Energy line search along R exp(alpha dtheta), x + alpha dx (Crisfield 1991, section 9.3).
 
     ``g(alpha) = dq . r(alpha)`` is the exact derivative of the potential energy along that
@@ -161,7 +207,6 @@ def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings):
     trial_ev = evaluate(trial, True)
     if not settings.line_search:
         return 1.0, trial, trial_ev
-    g0 = float(dq @ ev.residual)
     alpha = 1.0
     k = 0
     while not np.all(np.isfinite(trial_ev.residual)) and k < settings.max_backtracks:
@@ -169,6 +214,9 @@ def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings):
         k += 1
         trial = move(state, alpha * dq)
         trial_ev = evaluate(trial, True)
+    if constrained:   # the energy argument does not hold for the saddle point: full steps
+        return alpha, trial, trial_ev
+    g0 = float(dq @ ev.residual)
     g1 = float(dq @ trial_ev.residual)
     if g0 >= 0 or not np.isfinite(g1) or g1 <= 0 or abs(g1) <= LINE_SEARCH_ETA * abs(g0):
         return alpha, trial, trial_ev

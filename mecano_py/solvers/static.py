@@ -82,6 +82,8 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                 h = 0.5 * (t_next - t)
                 continue
             new_state.time = t_next
+            if ev.joint_angle is not None:   # the reference for tracking hinge angles
+                new_state.joint_angle = ev.joint_angle.copy()
             force_scale = max(force_scale, report.reference)
             new_state.histories = [
                 None if hist is None else advance_history(g, res, new_state.rotation_matrices())

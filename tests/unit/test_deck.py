@@ -14,6 +14,8 @@ from mecano_py.deck import (
     GravityLoad,
     InitialDef,
     IntegratorDef,
+    JointDef,
+    MotionDef,
     NodalLoad,
     PointMassDef,
     RigidBodyDef,
@@ -480,6 +482,73 @@ def test_spring_axes_matrix_and_ground_point() -> None:
     assert m.axes == ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
 
+JOINTS = SMALL + """\
+joints:
+  weld: {type: rigid, nodes: [root, arm.1]}
+  framed: {type: rigid, nodes: [arm.1, arm.2], axis: [0, 2, 0], point: [0.3, 0, 0]}
+  ball: {type: spherical, nodes: [ground, tip]}
+  pin: {type: hinge, nodes: [arm.2, arm.3], axis: [0, 0, 3]}
+  tube: {type: cylindrical, nodes: [tip, ground], axis: [1, 1, 0]}
+  slide: {type: prismatic, nodes: [ground, arm.3], axis: [-2, 0, 0]}
+  cross: {type: universal, nodes: [root, tip], axis: [0, 0, 5], axis_b: [0, -1, 0]}
+functions:
+  ramp: {table: [[0, 0], [1, 1]]}
+motions:
+  - {node: arm.1, displacement: [0, 0, 0.01], function: ramp}
+  - {joint: pin, angle: -1.5}
+  - {joint: tube, angle: 3.0, function: {constant: 1}}
+  - {joint: tube, travel: 0.25}
+  - {joint: slide, travel: 0.5, function: ramp}
+"""
+
+
+def test_joints_of_each_type() -> None:
+    deck = loads_deck(JOINTS)
+    r = 1 / math.sqrt(2)           # 1 / |[1, 1, 0]|
+    line = {name: i for i, text in enumerate(JOINTS.splitlines(), 1)
+            for name in deck.joints if text.startswith(f"  {name}:")}
+    assert deck.joints == {
+        "weld": JointDef("weld", "rigid", ("root", "arm.1"), line=line["weld"]),
+        "framed": JointDef("framed", "rigid", ("arm.1", "arm.2"), axis=(0.0, 1.0, 0.0),
+                           point=(0.3, 0.0, 0.0), line=line["framed"]),
+        "ball": JointDef("ball", "spherical", ("ground", "tip"), line=line["ball"]),
+        "pin": JointDef("pin", "hinge", ("arm.2", "arm.3"), axis=(0.0, 0.0, 1.0),
+                        line=line["pin"]),
+        "tube": JointDef("tube", "cylindrical", ("tip", "ground"), axis=(r, r, 0.0),
+                         line=line["tube"]),
+        "slide": JointDef("slide", "prismatic", ("ground", "arm.3"), axis=(-1.0, 0.0, 0.0),
+                          line=line["slide"]),
+        "cross": JointDef("cross", "universal", ("root", "tip"), axis=(0.0, 0.0, 1.0),
+                          axis_b=(0.0, -1.0, 0.0), line=line["cross"]),
+    }
+    assert list(deck.joints) == ["weld", "framed", "ball", "pin", "tube", "slide", "cross"]
+    assert loads_deck(SMALL).joints == {} and loads_deck(SMALL).motions == []
+
+
+def test_motions() -> None:
+    deck = loads_deck(JOINTS)
+    first = next(i for i, text in enumerate(JOINTS.splitlines(), 1) if text == "motions:") + 1
+    assert deck.motions == [
+        MotionDef("displacement", node="arm.1", vector=(0.0, 0.0, 0.01), function="ramp",
+                  line=first),
+        MotionDef("angle", joint="pin", amplitude=-1.5, line=first + 1),
+        MotionDef("angle", joint="tube", amplitude=3.0, function="motions[2]", line=first + 2),
+        MotionDef("travel", joint="tube", amplitude=0.25, line=first + 3),
+        MotionDef("travel", joint="slide", amplitude=0.5, function="ramp", line=first + 4),
+    ]
+    assert deck.functions["motions[2]"].value(0.7) == 1.0
+
+
+def test_joint_between_the_same_ends_twice_and_universal_tolerance() -> None:
+    deck = loads_deck(SMALL + "joints:\n"
+                      "  a: {type: hinge, nodes: [root, tip], axis: [0, 0, 1]}\n"
+                      "  b: {type: hinge, nodes: [tip, root], axis: [0, 0, 1]}\n"
+                      "  u: {type: universal, nodes: [root, tip], axis: [1, 0, 0],"
+                      " axis_b: [1.0e-7, 1, 0]}\n")
+    assert set(deck.joints) == {"a", "b", "u"}
+    assert deck.joints["u"].axis_b == pytest.approx((1e-7, 1.0, 0.0))
+
+
 # ---------------------------------------------------------------------------------------------
 # errors: file, line, entity path and key
 # ---------------------------------------------------------------------------------------------
@@ -524,9 +593,6 @@ ERROR_CASES = {
                       "  - {node: tip, force: [0, 0, -10]}\n  - {node: tip, force: [1, 2, 3]}\n"
                       "  - {node: tip, force: [0, 0, 1, 0]}  #<"),
         "loads[2].force", "expected 3 numbers, got 4"),
-    "unsupported joints": (
-        SMALL + "joints:  #<\n  pivot: {type: spherical, nodes: [root, tip]}\n",
-        "joints", "`joints` is not supported yet by this version"),
     "bool where a number is expected": (
         SMALL.replace("  tip: [1, 0, 0]", "  tip: [1, true, 0]  #<"),
         "nodes.tip[1]", "expected a number, got `true`"),
@@ -777,6 +843,82 @@ ERROR_CASES = {
     "unknown point-mass node": (
         SMALL + "masses:\n  payload: {node: top, mass: 2}  #<\n",
         "masses.payload.node", "unknown node `top`"),
+    "unknown joint type": (
+        SMALL + "joints:\n  j: {type: hing, nodes: [root, tip], axis: [0, 0, 1]}  #<\n",
+        "joints.j.type", "unknown value `hing` (did you mean `hinge`?); valid: rigid, spherical, "
+        "hinge, cylindrical, prismatic, universal"),
+    "unknown joint node": (
+        SMALL + "joints:\n  j: {type: spherical, nodes: [ground, tp]}  #<\n",
+        "joints.j.nodes[1]", "unknown node `tp` (did you mean `tip`?)"),
+    "joint ground to ground": (
+        SMALL + "joints:\n  j: {type: spherical, nodes: [ground, ground]}  #<\n",
+        "joints.j.nodes[1]", "both ends are `ground`: a joint needs at least one node"),
+    "joint to itself": (
+        SMALL + "joints:\n  j: {type: rigid, nodes: [tip, tip]}  #<\n",
+        "joints.j.nodes[1]", "both ends are `tip`: a joint joins two different nodes"),
+    "joint to a node named ground": (
+        SMALL.replace("  tip: [1, 0, 0]", "  tip: [1, 0, 0]\n  ground: [2, 0, 0]")
+        + "joints:\n  j: {type: spherical, nodes: [tip, ground]}  #<\n",
+        "joints.j.nodes[1]", "`ground` is ambiguous here: a node is named `ground` (rename that "
+        "node; `ground` in a joint means the fixed ground)"),
+    "joint without type": (
+        SMALL + "joints:\n  j: {nodes: [root, tip]}  #<\n",
+        "joints.j", "missing `type`"),
+    "hinge without axis": (
+        SMALL + "joints:\n  j: {type: hinge, nodes: [root, tip]}  #<\n",
+        "joints.j", "missing `axis` (a hinge joint needs the hinge axis)"),
+    "axis on a spherical joint": (
+        SMALL + "joints:\n  j:\n    type: spherical\n    nodes: [root, tip]\n"
+        "    axis: [0, 0, 1]  #<\n",
+        "joints.j", "`axis` does not apply to a spherical joint"),
+    "zero joint axis": (
+        SMALL + "joints:\n  j: {type: prismatic, nodes: [root, tip], axis: [0, 0, 0]}  #<\n",
+        "joints.j.axis", "must not be the zero vector"),
+    "axis_b not normal": (
+        SMALL + "joints:\n  j:\n    type: universal\n    nodes: [root, tip]\n"
+        "    axis: [0, 0, 2]\n    axis_b: [0, 1, 1]  #<\n",
+        "joints.j.axis_b", "axis_b [0, 0.707107, 0.707107] is not normal to axis [0, 0, 1] "
+        "(cos = 0.707107"),
+    "universal without axis_b": (
+        SMALL + "joints:\n  j: {type: universal, nodes: [root, tip], axis: [0, 0, 1]}  #<\n",
+        "joints.j", "missing `axis_b`"),
+    "axis_b on a hinge": (
+        SMALL + "joints:\n  j:\n    type: hinge\n    nodes: [root, tip]\n"
+        "    axis: [0, 0, 1]\n    axis_b: [0, 1, 0]  #<\n",
+        "joints.j", "`axis_b` applies to universal joints only, not to a hinge joint"),
+    "unknown joint key": (
+        SMALL + "joints:\n  j: {type: hinge, nodes: [root, tip], axes: [0, 0, 1]}  #<\n",
+        "joints.j", "unknown key `axes` (did you mean `axis`?)"),
+    "angle motion on a prismatic joint": (
+        SMALL + "joints:\n  s: {type: prismatic, nodes: [ground, tip], axis: [1, 0, 0]}\n"
+        "motions:\n  - {joint: s, angle: 1.0}  #<\n",
+        "motions[0].joint", "joint `s` is a prismatic joint; `angle` drives a hinge or "
+        "cylindrical joint (use `travel` for a prismatic joint)"),
+    "travel motion on a hinge": (
+        SMALL + "joints:\n  h: {type: hinge, nodes: [ground, tip], axis: [1, 0, 0]}\n"
+        "motions:\n  - {joint: h, travel: 1.0}  #<\n",
+        "motions[0].joint", "joint `h` is a hinge joint; `travel` drives a prismatic or "
+        "cylindrical joint (use `angle` for a hinge joint)"),
+    "unknown joint in a motion": (
+        SMALL + "joints:\n  elbow: {type: hinge, nodes: [ground, tip], axis: [0, 0, 1]}\n"
+        "motions:\n  - {joint: elbw, angle: 1.0}  #<\n",
+        "motions[0].joint", "unknown joint `elbw` (did you mean `elbow`?); known: elbow"),
+    "unknown node in a motion": (
+        SMALL + "motions:\n  - {node: tp, displacement: [0, 0, 1]}  #<\n",
+        "motions[0].node", "unknown node `tp` (did you mean `tip`?)"),
+    "zero displacement motion": (
+        SMALL + "motions:\n  - {node: tip, displacement: [0, 0, 0]}  #<\n",
+        "motions[0].displacement", "must not be the zero vector"),
+    "motion with two kinds": (
+        SMALL + "joints:\n  c: {type: cylindrical, nodes: [ground, tip], axis: [1, 0, 0]}\n"
+        "motions:\n  - {joint: c, angle: 1.0, travel: 2.0}  #<\n",
+        "motions[0]", "give only one of angle, travel"),
+    "motion key of another kind": (
+        SMALL + "motions:\n  - {node: tip, angle: 1.0}  #<\n",
+        "motions[0]", "unknown key `node`; valid: joint, angle, function"),
+    "unknown function in a motion": (
+        SMALL + "motions:\n  - {node: tip, displacement: [0, 0, 1], function: rmp}  #<\n",
+        "motions[0].function", "unknown function `rmp`"),
     "unknown initial node": (
         SMALL + "initial:\n  tap: {velocity: [1, 0, 0]}  #<\n",
         "initial", "unknown node `tap` (did you mean `tip`?)"),
@@ -922,5 +1064,13 @@ def test_docs_examples_are_valid() -> None:
     springs = next(b for b in blocks if b.startswith("springs:"))
     deck = loads_deck("nodes: {a: [0, 0, 0], b: [0.1, 0, 0], m0: [1, 1, 1]}\n" + springs)
     assert deck.springs["mount"].type == "bushing" and deck.springs["anchor"].ground is not None
+    joints = next(b for b in blocks if b.startswith("joints:"))
+    motions = next(b for b in blocks if b.startswith("motions:"))
+    deck = loads_deck("nodes: {a: [0, 0, 0], b: [1, 0, 0], m1: [2, 0, 0]}\n"
+                      "functions: {ramp: {ramp: {}}, spin: {constant: 1}}\n" + joints + motions)
+    assert deck.joints["cross"].axis_b == (0.0, 1.0, 0.0) and len(deck.motions) == 3
+    four_bar = loads_deck(next(b for b in blocks if b.startswith("# four-bar")))
+    assert [j.type for j in four_bar.joints.values()] == ["hinge"] * 4
+    assert four_bar.motions[0].kind == "angle" and four_bar.motions[0].joint == "A"
     static = next(b for b in blocks if b.startswith("analysis:") and "static" in b)
     assert loads_deck(static).analysis.steps == 6
