@@ -18,6 +18,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from mecano_py.deck import Deck, load_deck, loads_deck
 from mecano_py.errors import ConvergenceError, OptionError
 from mecano_py.model import Model, build_model
@@ -43,6 +45,7 @@ class RunResult:
     model: Model
     state: object = None            # final converged State
     records: list = field(default_factory=list)   # StepRecord of every converged increment
+    redundant: list = field(default_factory=list)  # constraint rows dropped as redundant
 
     @property
     def ok(self) -> bool:
@@ -132,6 +135,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     settings = dynamic_settings(deck) if dynamic else static_settings(deck)
     system = System(model)
     state = initial_state(model)
+    if model.joints is not None:
+        state.multipliers = np.zeros(system.rows.shape[0])
+        for name in system.redundant:
+            log.info("redundant constraint dropped: %s", name)
     recorder = StepRecorder(model, dynamic=dynamic)
     writer = None
     start = time.perf_counter()
@@ -140,7 +147,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         if not out.parent.exists():
             raise OptionError(f"output folder {out.parent} does not exist")
         attrs = {"title": deck.title, "deck": deck.text, "deck_file": str(deck.path or ""),
-                 "analysis": json.dumps(asdict(deck.analysis))}
+                 "analysis": json.dumps(asdict(deck.analysis)),
+                 "redundant_constraints": "; ".join(system.redundant)}
         # dynamics: buffer the steps of half a second of wall time per write (HDF5 costs
         # ~0.3 ms per dataset and step otherwise, more than a small model's step)
         writer = ResultWriter(out, attrs=attrs, model=model_arrays(model),
@@ -194,7 +202,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     return RunResult(status=status, message=message,
                      output=None if output is None else Path(output), steps=len(records),
                      iterations=iterations, wall_time=time.perf_counter() - start,
-                     model=model, state=final, records=records)
+                     model=model, state=final, records=records, redundant=system.redundant)
 
 
 def run(deck_path: str | Path, *, output: str | Path | None = None,

@@ -107,7 +107,7 @@ class Evaluation:
 
     __slots__ = ("residual", "internal", "external", "tangent", "strain", "resultant",
                  "energy", "group_results", "gravity", "constraint", "constraint_jacobian",
-                 "joint_force", "joint_angle", "joint_travel")
+                 "joint_force", "joint_angle", "joint_travel", "constraint_rows")
 
     def __init__(self, residual, internal, external, tangent, strain, resultant, energy,
                  group_results, gravity=None):
@@ -125,6 +125,7 @@ class Evaluation:
         self.joint_force = None           # (k, 12) B^T lambda at both ends of each joint
         self.joint_angle = None           # (k,) hinge angle, continuous across steps
         self.joint_travel = None          # (k,) u1: travel along the joint axis
+        self.constraint_rows = None       # (c, 2) (joint, row) of the rows in `constraint`
 
 
 class DynamicTerms:
@@ -173,6 +174,38 @@ class System:
         self.model = model
         self.pattern = Pattern(model.n_nodes, model.block_nodes, model.eliminated,
                                model.node_map)
+        self.rows = model.constraint_rows        # the constraint rows solved for
+        self.redundant: list[str] = []
+        if model.joints is not None and self.rows.size:
+            self._drop_redundant_rows()
+
+    ROW_NAMES = ("translation along e1", "translation along e2", "translation along e3",
+                 "rotation lock 1", "rotation lock 2", "rotation lock 3", "driven angle")
+
+    def _drop_redundant_rows(self, rtol: float = 1e-9) -> None:
+        """Find constraint rows that depend on others (or on supports) at the reference
+        configuration, by a rank-revealing QR of B over the free dofs; keep a maximal
+        independent set, so the run goes on in the least-squares sense, and name the rest.
+        """
+        import scipy.linalg as sla
+
+        from mecano_py.state import initial_state
+
+        state = initial_state(self.model)
+        state.multipliers = np.zeros(self.rows.shape[0])
+        b = self.evaluate(state, 0.0, with_tangent=False).constraint_jacobian.toarray()
+        # scale rows so that lengths and angles weigh alike
+        b = b / np.maximum(np.abs(b).max(axis=1, keepdims=True), 1e-300)
+        _, r, perm = sla.qr(b.T, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(r)) if r.size else np.zeros(0)
+        rank = int(np.sum(diag > rtol * (diag[0] if diag.size else 1.0)))
+        if rank == self.rows.shape[0]:
+            return
+        keep = np.sort(perm[:rank])
+        dropped = np.setdiff1d(np.arange(self.rows.shape[0]), keep)
+        names = self.model.joint_names
+        self.redundant = [f"{names[j]}: {self.ROW_NAMES[r_]}" for j, r_ in self.rows[dropped]]
+        self.rows = self.rows[keep]
 
     # -- nodes attached to rigid bodies (eliminated) -----------------------------------------
 
@@ -346,6 +379,7 @@ class System:
             ev.joint_force, ev.constraint, rows_b, ev.joint_angle, ev.joint_travel = joints[:1] + \
                 joints[2:]
             ev.constraint_jacobian = self._constraint_matrix(rows_b, rot, t_maps)
+            ev.constraint_rows = self.rows
         return ev
 
     def _constraints(self, state, t, rot, with_tangent):
@@ -370,7 +404,7 @@ class System:
                 values[j, r] = model.drive_amplitude[j, r] * float(
                     funcs[model.drive_function[j, r]].value(float(t)))
             phi = phi - values
-        rows = model.constraint_rows
+        rows = self.rows
         lam = np.zeros((g.size, 7))
         mult = state.multipliers
         if mult is not None and mult.size:
@@ -387,7 +421,7 @@ class System:
     def _constraint_matrix(self, rows_b: np.ndarray, rot: np.ndarray, t_maps):
         """B (c, free) as CSR from the rows (c, 12) over each joint's two ends."""
         model = self.model
-        jr = model.constraint_rows[:, 0]
+        jr = self.rows[:, 0]
         ends = model.joints.nodes[jr]                                  # (c, 2)
         ends = np.where(ends < 0, ends[:, ::-1], ends)                 # ground: zero columns
         b = rows_b.copy()

@@ -65,6 +65,9 @@ def run(deck: Path, output: Path | None, quiet: bool) -> None:
             click.echo(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
                        f"{s['free dofs']} free dofs -> {target}")
         result = api.solve(model, d, output=target, progress=None if quiet else progress)
+        for name in result.redundant:
+            click.echo(f"warning: redundant constraint dropped (the others carry its "
+                       f"reaction): {name}", err=True)
         if not quiet and isinstance(progress, DynamicProgress):
             progress.finish()
     except MecanoError as exc:

@@ -112,7 +112,7 @@ def _constraint_acceleration_rhs(system, state, velocity) -> np.ndarray:
     for j, r in np.argwhere(model.drive_function >= 0):
         f = model.functions[model.drive_function[j, r]]
         drive[j, r] = model.drive_amplitude[j, r] * float(f.acceleration(float(state.time)))
-    rows = model.constraint_rows
+    rows = system.rows
     return (-term + drive)[rows[:, 0], rows[:, 1]]
 
 

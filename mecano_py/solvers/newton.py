@@ -30,7 +30,7 @@ def _violation(model, ev) -> float:
     """max |Phi|: translational rows divided by the model size, angular rows as they are."""
     if ev.constraint is None or ev.constraint.size == 0:
         return 0.0
-    translational = model.constraint_rows[:, 1] < 3
+    translational = ev.constraint_rows[:, 1] < 3
     phi = np.abs(ev.constraint)
     return float(np.max(np.where(translational, phi / model.length_scale, phi)))
 
