@@ -160,18 +160,23 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
     step = 1e-30
     ends = _ends(g, x, rot)
     out = np.zeros((k, 12, 12))
+    # positions enter B only through u in the theta_A rows: f_thA = L_A hat(lam_u) u, so
+    # d f_thA / dx_A = -L_A hat(lam_u) F_A^T and d f_thA / dx_B = +L_A hat(lam_u) F_A^T
+    fat = np.swapaxes(ends[0][1] @ g.frame_a, 1, 2)
+    lu = g.frame_a @ so3.hat(lam[:, :3])
+    out[:, 3:6, 0:3] = -lu @ fat
+    out[:, 3:6, 6:9] = lu @ fat
     for end in (0, 1):
-        for c in range(6):
+        if np.all(g.nodes[:, end] == GROUND):
+            continue
+        for c in range(3):            # rotations, by complex step
             pe = [(xe.astype(complex), re.astype(complex)) for xe, re in ends]
             e = np.zeros(3)
-            e[c % 3] = 1.0
+            e[c] = 1.0
             xe, re = pe[end]
-            if c < 3:
-                pe[end] = (xe + 1j * step * e, re)
-            else:
-                pe[end] = (xe, re @ so3.exp(1j * step * e))
+            pe[end] = (xe, re @ so3.exp(1j * step * e))
             _, bz = _rows_and_jacobian(g, pe[0][0], pe[0][1], pe[1][0], pe[1][1])
-            out[:, :, 6 * end + c] = np.einsum("kri,kr->ki", bz, lam).imag / step
+            out[:, :, 6 * end + 3 + c] = np.einsum("kri,kr->ki", bz, lam).imag / step
     # the ground end has no dofs
     out[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
     out[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0

@@ -26,6 +26,18 @@ ROUNDOFF_FACTOR = 4.0    # residual round-off floor, in units of eps |diag K| |x
 STAGNATION_WINDOW = 8    # iterations without halving the best residual -> give up early
 
 
+def _saddle_point(k, b, scale: float) -> sp.csc_matrix:
+    """[[K, s B^T], [s B, 0]] as CSC, built from coordinates (sparse.bmat costs ~1 ms)."""
+    kc = k.tocoo()
+    bc = b.tocoo()
+    n = k.shape[0]
+    rows = np.concatenate([kc.row, bc.col, bc.row + n])
+    cols = np.concatenate([kc.col, bc.row + n, bc.col])
+    data = np.concatenate([kc.data, scale * bc.data, scale * bc.data])
+    size = n + b.shape[0]
+    return sp.csc_matrix((data, (rows, cols)), shape=(size, size))
+
+
 def _violation(model, ev) -> float:
     """max |Phi|: translational rows divided by the model size, angular rows as they are."""
     if ev.constraint is None or ev.constraint.size == 0:
@@ -144,8 +156,7 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
             # matrix's conditioning independent of the step size (K carries M / (beta h^2))
             diag = np.abs(ev.tangent.diagonal())
             scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
-            b = ev.constraint_jacobian
-            matrix = sp.bmat([[ev.tangent, scale * b.T], [scale * b, None]], format="csc")
+            matrix = _saddle_point(ev.tangent, ev.constraint_jacobian, scale)
             rhs = np.concatenate([rhs, -scale * ev.constraint])
         try:
             lu = spla.splu(matrix.tocsc())
