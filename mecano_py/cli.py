@@ -151,9 +151,19 @@ def check(deck: Path) -> None:
     for key in ("nodes", "beams", "elements", "supports", "loads", "dofs", "free dofs"):
         click.echo(f"  {key:<10} {s[key]}")
     a = d.analysis
-    times = api.static_settings(d).times
-    click.echo(f"  analysis   {a.type}, {len(times)} increments to t = {times[-1]:g}, "
-               f"tolerance {a.tolerance:g}")
+    if a.type == "dynamic":
+        scheme = a.integrator.scheme
+        click.echo(f"  analysis   dynamic, {round(a.end / a.step)} steps of {a.step:g} to "
+                   f"t = {a.end:g}, {scheme}, tolerance {a.tolerance:g}")
+    else:
+        times = api.static_settings(d).times
+        click.echo(f"  analysis   {a.type}, {len(times)} increments to t = {times[-1]:g}, "
+                   f"tolerance {a.tolerance:g}")
+    if model.joints is not None:
+        click.echo(f"  joints     {len(model.joint_names)} "
+                   f"({model.n_constraints} constraint equations)")
+    if d.rigid_bodies:
+        click.echo(f"  bodies     {len(d.rigid_bodies)} rigid")
     click.echo(f"  output     {api.output_path(d)}")
 
 

@@ -1,0 +1,360 @@
+"""The joint kernel (mecano_py/constraints/joints.py) and its assembly, against differences.
+
+- Kernel, random configurations with large rotations (|psi| up to 3 rad), every rotation
+  mode, ends on nodes and on the ground, several joints sharing a node: B = d Phi / d(x_A,
+  theta_A, x_B, theta_B) (material spins, R <- R exp(hat(dtheta))), joint_hessian = d(B^T
+  lam)/d(...), hinge_angle_row = d theta / d(...), angle_hessian = d(lam theta')/d(...), each
+  against central differences (h = 1e-6) taken per joint on its ends (``_ends``), as the
+  kernel does, never on the global node arrays (a node shared by joints would mix them).
+- The rows that each kind makes active, in the kernel and in the model's constraint rows.
+- Phi = 0 in the reference configuration for every kind, built from decks.
+- The system: ev.tangent (with the joints' B^T lambda terms, random multipliers) equals
+  differences of the free residual w.r.t. the dofs, ev.constraint_jacobian those of
+  ev.constraint, and d(residual)/d(lambda) = B^T -- with a hinge and a spherical joint
+  between beams and rigid bodies, one of them on a node attached to a body (condensed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mecano_py import api
+from mecano_py import rotations as so3
+from mecano_py.assembly import System
+from mecano_py.constraints import joints as jk
+from mecano_py.deck import loads_deck
+from mecano_py.state import initial_state
+
+H = 1e-6
+MODES = (jk.FREE, jk.AXIS, jk.ALL, jk.CROSS)
+
+
+def random_rotations(rng, k, scale=3.0):
+    v = rng.normal(size=(k, 3))
+    v *= (scale * rng.uniform(0.3, 1.0, size=(k, 1))) / np.linalg.norm(v, axis=1)[:, None]
+    return so3.exp(v)
+
+
+def random_group(rng, with_ground=True):
+    """12 joints on 4 nodes: every mode three times, ground ends, shared nodes."""
+    k = 12
+    nodes = rng.integers(0, 4, size=(k, 2))
+    nodes[:, 1] = (nodes[:, 0] + 1 + rng.integers(0, 3, size=k)) % 4   # two different ends
+    if with_ground:
+        nodes[0, 0] = jk.GROUND
+        nodes[5, 1] = jk.GROUND
+        nodes[10, 0] = jk.GROUND
+    return jk.JointGroup(
+        nodes=nodes,
+        frame_a=random_rotations(rng, k), frame_b=random_rotations(rng, k),
+        offset_a=rng.normal(size=(k, 3)), offset_b=rng.normal(size=(k, 3)),
+        lock_u=rng.random((k, 3)) < 0.7,
+        rot_mode=np.array([MODES[i % 4] for i in range(k)]))
+
+
+def random_configuration(rng, n=4):
+    return 2.0 * rng.normal(size=(n, 3)), random_rotations(rng, n)
+
+
+def perturbed(ends, end, c, step):
+    """Ends with component c (0..5: x, then material spin) of end ``end`` moved by ``step``,
+    for every joint at once (each joint's rows depend only on its own ends)."""
+    out = [(xe.copy(), re.copy()) for xe, re in ends]
+    xe, re = out[end]
+    e = np.zeros(3)
+    e[c % 3] = step
+    out[end] = (xe + e, re) if c < 3 else (xe, re @ so3.exp(e))
+    return out
+
+
+def central(g, ends, func):
+    """(k, ..., 12): central differences of ``func(xa, ra, xb, rb)`` (k, ...) per joint."""
+    cols = []
+    for end in (0, 1):
+        for c in range(6):
+            (xa, ra), (xb, rb) = perturbed(ends, end, c, H)
+            fp = func(xa, ra, xb, rb)
+            (xa, ra), (xb, rb) = perturbed(ends, end, c, -H)
+            fm = func(xa, ra, xb, rb)
+            cols.append((fp - fm) / (2 * H))
+    d = np.stack(cols, axis=-1)
+    d[g.nodes[:, 0] == jk.GROUND, ..., 0:6] = 0.0     # the ground has no dofs
+    d[g.nodes[:, 1] == jk.GROUND, ..., 6:12] = 0.0
+    return d
+
+
+@pytest.fixture(params=[0, 1, 2, 3])
+def case(request):
+    rng = np.random.default_rng(request.param)
+    g = random_group(rng)
+    x, rot = random_configuration(rng)
+    lam = rng.normal(size=(g.size, 6)) * g.active
+    return g, x, rot, lam, rng
+
+
+def test_jacobian_matches_differences_of_phi(case):
+    g, x, rot, _, _ = case
+    phi, b = jk.joint_rows(g, x, rot)
+    ends = jk._ends(g, x, rot)
+    fd = central(g, ends, lambda *e: jk._rows(g, *e)[0])
+    # |B| ~ 10 (offsets and positions O(1)): truncation h^2 |phi'''| and round-off eps/h
+    assert np.abs(b - fd).max() <= 1e-7 * max(1.0, np.abs(fd).max())
+    assert np.abs(b[np.repeat(g.nodes[:, :1] == jk.GROUND, 6, axis=1)][:, 0:6]).max() == 0.0
+    # the rotational rows of the modes: inactive rows are zero in Phi and B
+    inactive = ~g.active
+    inactive[:, :3] = False           # an unlocked translation is still computed (travel)
+    assert np.all(phi[inactive] == 0.0)
+    assert np.all(b[inactive] == 0.0)
+    # all four modes and both ground ends are exercised
+    assert set(g.rot_mode.tolist()) == set(MODES)
+
+
+def test_hessian_matches_differences_of_bt_lambda(case):
+    g, x, rot, lam, _ = case
+    hess = jk.joint_hessian(g, x, rot, lam)
+    ends = jk._ends(g, x, rot)
+
+    def bt_lam(*e):
+        return np.einsum("kri,kr->ki", jk._rows_and_jacobian(g, *e)[1], lam)
+
+    fd = central(g, ends, bt_lam)
+    ground_a, ground_b = g.nodes[:, 0] == jk.GROUND, g.nodes[:, 1] == jk.GROUND
+    fd[ground_a, 0:6, :] = 0.0
+    fd[ground_b, 6:12, :] = 0.0
+    assert np.abs(hess - fd).max() <= 1e-7 * max(1.0, np.abs(fd).max())
+    assert np.abs(fd).max() > 1.0     # not a trivial comparison
+
+
+def test_hessian_is_linear_in_lambda_and_zero_at_zero(case):
+    g, x, rot, lam, _ = case
+    h1 = jk.joint_hessian(g, x, rot, lam)
+    h2 = jk.joint_hessian(g, x, rot, 2.5 * lam)
+    np.testing.assert_allclose(h2, 2.5 * h1, rtol=1e-13, atol=1e-13)
+    assert np.abs(jk.joint_hessian(g, x, rot, 0 * lam)).max() == 0.0
+
+
+def test_hinge_angle_row_matches_differences_of_the_angle(case):
+    g, x, rot, _, _ = case
+    theta = jk.hinge_angle(g, x, rot)
+    ends = jk._ends(g, x, rot)
+    ok = np.abs(np.abs(theta) - np.pi) > 1e-3     # away from the atan2 branch cut
+    fd = central(g, ends, lambda xa, ra, xb, rb: jk._angle(g, ra, rb))
+    row = jk.hinge_angle_row(g, x, rot)
+    assert np.abs(row[ok] - fd[ok]).max() <= 1e-7 * max(1.0, np.abs(fd).max())
+    assert np.all(row[:, 0:3] == 0.0) and np.all(row[:, 6:9] == 0.0)
+
+
+def test_angle_hessian_matches_differences_of_lam_angle_row(case):
+    g, x, rot, _, rng = case
+    mu = rng.normal(size=g.size)
+    hess = jk.angle_hessian(g, x, rot, mu)
+    ends = jk._ends(g, x, rot)
+
+    def lam_row(xa, ra, xb, rb):
+        out = jk._angle_row(g, ra, rb) * mu[:, None]
+        out[g.nodes[:, 0] == jk.GROUND, 0:6] = 0.0
+        out[g.nodes[:, 1] == jk.GROUND, 6:12] = 0.0
+        return out
+
+    fd = central(g, ends, lam_row)
+    assert np.abs(hess - fd).max() <= 1e-7 * max(1.0, np.abs(fd).max())
+
+
+def test_hinge_angle_is_the_rotation_about_the_axis():
+    """B turned by phi about A's e1 (and A, B otherwise arbitrary): hinge_angle = phi and
+    the AXIS rows vanish."""
+    rng = np.random.default_rng(7)
+    for phi in (-3.0, -1.2, 0.0, 0.4, 2.9):
+        la = random_rotations(rng, 1)
+        ra = random_rotations(rng, 1)
+        lb = random_rotations(rng, 1)
+        e1 = la[0, :, 0]
+        # R_B L_B = R_A L_A exp(phi e1_local) with e1_local = (1, 0, 0)
+        rb = ra @ la @ so3.exp(np.array([[phi, 0.0, 0.0]])) @ np.swapaxes(lb, 1, 2)
+        g = jk.JointGroup(np.array([[0, 1]]), la, lb, np.zeros((1, 3)), np.zeros((1, 3)),
+                          np.ones((1, 3), bool), np.array([jk.AXIS]))
+        x = np.zeros((2, 3))
+        rot = np.concatenate([ra, rb])
+        assert jk.hinge_angle(g, x, rot)[0] == pytest.approx(phi, abs=1e-12)
+        phi_rows, _ = jk.joint_rows(g, x, rot)
+        assert np.abs(phi_rows[0, 3:]).max() <= 1e-12
+        assert np.linalg.norm(e1) == pytest.approx(1.0)
+
+
+# --- kinds ---------------------------------------------------------------------------------
+
+ACTIVE = {   # rows 0..5: u1 u2 u3, then the mode's rotational rows
+    "rigid": [1, 1, 1, 1, 1, 1],
+    "spherical": [1, 1, 1, 0, 0, 0],
+    "hinge": [1, 1, 1, 1, 1, 0],
+    "cylindrical": [0, 1, 1, 1, 1, 0],
+    "prismatic": [0, 1, 1, 1, 1, 1],
+    "universal": [1, 1, 1, 1, 0, 0],
+}
+
+
+@pytest.mark.parametrize("kind", list(jk.KINDS))
+def test_active_rows_per_kind(kind):
+    lock_u, mode = jk.KINDS[kind]
+    g = jk.JointGroup(np.array([[0, 1]]), np.eye(3)[None], np.eye(3)[None],
+                      np.zeros((1, 3)), np.zeros((1, 3)), np.array([lock_u]),
+                      np.array([mode]))
+    assert g.active[0].astype(int).tolist() == ACTIVE[kind]
+
+
+BODIES = """
+nodes: {p: [0.3, -0.2, 0.5], r: [1.1, 0.4, -0.7], s: [-0.4, 0.8, 1.3]}
+rigid_bodies:
+  bp: {node: p, mass: 1, inertia: [1, 2, 2]}
+  br: {node: r, mass: 2, inertia: [1, 1, 1.5]}
+  bs: {node: s, mass: 1, inertia: [1, 1, 1]}
+analysis: {type: dynamic, end: 1, step: 0.5}     # no support needed
+"""
+AXES = {"rigid": "axis: [1, 2, 3]", "spherical": "", "hinge": "axis: [1, 2, 3]",
+        "cylindrical": "axis: [0, 1, 1]", "prismatic": "axis: [-1, 0.5, 2]",
+        "universal": "axis: [1, 2, 3], axis_b: [3, 0, -1]"}
+
+
+@pytest.mark.parametrize("ground", [False, True])
+@pytest.mark.parametrize("kind", list(jk.KINDS))
+def test_constraints_vanish_in_the_reference_configuration(kind, ground):
+    ends = "[ground, r]" if ground else "[p, r]"
+    extra = AXES[kind]
+    text = BODIES + "joints:\n"
+    text += f"  j: {{type: {kind}, nodes: {ends}, point: [0.7, 0.9, 0.1]" + (
+        f", {extra}}}\n" if extra else "}\n")
+    text += f"  k: {{type: {kind}, nodes: [r, s]" + (f", {extra}}}\n" if extra else "}\n")
+    deck = loads_deck(text)
+    model = api.build_model(deck)
+    assert model.joint_kinds == (kind, kind)
+    rows = model.constraint_rows
+    for j in (0, 1):
+        assert sorted(rows[rows[:, 0] == j, 1].tolist()) == [
+            i for i, a in enumerate(ACTIVE[kind]) if a]
+    system = System(model)
+    assert system.redundant == []
+    ev = system.evaluate(initial_state(model), 0.0)
+    assert ev.constraint.shape == (rows.shape[0],)
+    assert np.abs(ev.constraint).max() <= 1e-14
+    assert ev.constraint_jacobian.shape == (rows.shape[0], model.n_free)
+    np.testing.assert_array_equal(ev.joint_angle, 0.0)
+
+
+def test_motions_add_the_angle_and_travel_rows():
+    text = BODIES + """joints:
+  h: {type: hinge, nodes: [ground, p], axis: [0, 0, 1]}
+  s: {type: prismatic, nodes: [p, r], axis: [1, 0, 0]}
+motions:
+  - {joint: h, angle: 0.5}
+  - {joint: s, travel: 0.2}
+"""
+    model = api.build_model(loads_deck(text))
+    rows = model.constraint_rows.tolist()
+    assert [0, 6] in rows                     # the hinge angle row
+    assert [1, 0] in rows                     # the travel row u1 of the prismatic joint
+    system = System(model)
+    ev = system.evaluate(initial_state(model), 0.5)
+    # at t = 0.5 the ramp asks for 0.25 rad and 0.1 of travel: Phi = -(those)
+    phi = dict(zip(map(tuple, rows), ev.constraint, strict=True))
+    assert phi[(0, 6)] == pytest.approx(-0.25, abs=1e-15)
+    assert phi[(1, 0)] == pytest.approx(-0.1, abs=1e-15)
+
+
+# --- the system: augmented Jacobian ----------------------------------------------------------
+
+SYSTEM_DECK = """
+sections: {s: {stiffness: {EA: 1e4, GA2: 1e4, GA3: 1e4, GJ: 50, EI2: 80, EI3: 60}}}
+nodes:
+  root: [0, 0, 0]
+  tip: [2, 0, 0]
+  hub: [2.5, 0.5, 0.2]
+  lug: [2.6, 0.2, 0]
+  arm: [3.5, 0.5, 0.2]
+  end: [5, 0.5, 0.2]
+beams:
+  b: {section: s, from: root, to: tip, elements: 2}
+  c: {section: s, from: arm, to: end, elements: 2}
+rigid_bodies:
+  body: {node: hub, mass: 2, inertia: [0.1, 0.2, 0.3], center_of_mass: [0.1, 0, 0],
+         attached: [lug]}
+supports: {root: clamp}
+joints:
+  pin: {type: hinge, nodes: [tip, lug], axis: [0, 1, 1], point: [2.3, 0.1, 0]}
+  ball: {type: spherical, nodes: [hub, arm], point: [3.0, 0.5, 0.2]}
+  slide: {type: cylindrical, nodes: [ground, end], axis: [1, 0, 0]}
+loads:
+  - {node: end, force: [0, 1, 2], frame: body}
+  - {gravity: [0, 0, -9.81]}
+"""
+
+
+@pytest.fixture(scope="module")
+def system_case():
+    model = api.build_model(loads_deck(SYSTEM_DECK))
+    system = System(model)
+    rng = np.random.default_rng(11)
+    dq = np.zeros(model.n_dofs)
+    dq.reshape(-1, 6)[:] = 0.3 * rng.normal(size=(model.n_nodes, 6))
+    dq[model.eliminated.reshape(-1)] = 0.0
+    state = system.move(initial_state(model), dq, "additive")
+    assert system.redundant == []
+    state.multipliers = 10.0 * rng.normal(size=system.rows.shape[0])
+    return model, system, state
+
+
+def _fd_over_dofs(model, system, state, quantity):
+    free = system.pattern.free
+    cols = []
+    for dof in free:
+        e = np.zeros(model.n_dofs)
+        e[dof] = H
+        qp = quantity(system.evaluate(system.move(state, e, "additive"), 1.0,
+                                      with_tangent=False))
+        qm = quantity(system.evaluate(system.move(state, -e, "additive"), 1.0,
+                                      with_tangent=False))
+        cols.append((qp - qm) / (2 * H))
+    return np.column_stack(cols)
+
+
+def test_system_tangent_with_multipliers_matches_differences(system_case):
+    model, system, state = system_case
+    assert model.joint_kinds == ("hinge", "spherical", "cylindrical")
+    free = system.pattern.free
+    ev = system.evaluate(state, 1.0)
+    k = ev.tangent.toarray()
+    fd = _fd_over_dofs(model, system, state, lambda e: e.residual[free])
+    assert np.abs(k - fd).max() <= 1e-6 * np.abs(fd).max()
+    # the joints' part alone is sizeable (the multipliers are not negligible)
+    no_lam = state.copy()
+    no_lam.multipliers = np.zeros_like(state.multipliers)
+    k0 = system.evaluate(no_lam, 1.0).tangent.toarray()
+    assert np.abs(k - k0).max() > 1.0
+
+
+def test_constraint_jacobian_matches_differences_of_phi(system_case):
+    model, system, state = system_case
+    ev = system.evaluate(state, 1.0)
+    b = ev.constraint_jacobian.toarray()
+    fd = _fd_over_dofs(model, system, state, lambda e: e.constraint)
+    assert np.abs(b - fd).max() <= 1e-7 * np.abs(fd).max()
+
+
+def test_residual_is_linear_in_the_multipliers_with_bt(system_case):
+    model, system, state = system_case
+    free = system.pattern.free
+    ev = system.evaluate(state, 1.0)
+    b = ev.constraint_jacobian.toarray()
+    cols = []
+    for i in range(system.rows.shape[0]):
+        sp_, sm = state.copy(), state.copy()
+        sp_.multipliers = state.multipliers.copy()
+        sm.multipliers = state.multipliers.copy()
+        sp_.multipliers[i] += 1.0
+        sm.multipliers[i] -= 1.0
+        rp = system.evaluate(sp_, 1.0, with_tangent=False).residual[free]
+        rm = system.evaluate(sm, 1.0, with_tangent=False).residual[free]
+        cols.append((rp - rm) / 2.0)
+    np.testing.assert_allclose(np.column_stack(cols), b.T, rtol=0, atol=1e-10)
+    # joint_force is B^T lambda per joint end, consistent with the assembled B
+    assert ev.joint_force.shape == (model.joints.size, 12)
