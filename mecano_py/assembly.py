@@ -407,8 +407,10 @@ class System:
         rows = self.rows
         lam = np.zeros((g.size, 7))
         mult = state.multipliers
-        if mult is not None and mult.size:
+        if mult is not None and mult.size == rows.shape[0]:
             lam[rows[:, 0], rows[:, 1]] = mult
+        elif mult is not None and np.any(mult):
+            raise ValueError(f"{mult.size} multipliers for {rows.shape[0]} constraint rows")
         force = np.einsum("kri,kr->ki", brow, lam)
         tan = None
         if with_tangent:
