@@ -28,6 +28,10 @@ Tip displacement in the hub frame (w transverse, u axial), measured:
     run              min w (at t)        |w| after Ts   mean w after Ts   u after Ts
     h = 0.01, T 30   -0.40245 (6.96)     3.998e-3       -3.3e-5           2.29e-4
     h = 0.02, T 20   -0.40284 (6.96)     3.951e-3        2.7e-4           2.29e-4
+    h = 0.025, T 20  -0.40312 (6.98)     3.908e-3        2.8e-4           2.29e-4   (tests)
+
+    max constraint violation 1.9e-11 (h = 0.01: the first step, where the drive is
+    1.9e-11 rad and Newton stops at 0 iterations), 7e-15 otherwise; 1.8 / 2.5 its/step.
 
 Independent estimates (no mecano code):
 
