@@ -57,9 +57,8 @@ joints:
   guide: {type: prismatic, nodes: [ground, S], axis: [1, 0, 0]}
 
 # The drive starts at full speed (f'(0) = omega), so the initial velocities must agree with
-# it: the solver makes the initial accelerations consistent, not the velocities (a deck at
-# rest would start with a velocity jump that shakes the rod, measured: the slider off the
-# kinematics by 2.4 mm within 5 ms, and the run diverging at t = 0.0047). At theta = 0: the
+# it. The solver would correct inconsistent ones (with a warning); giving them here says
+# what they are. At theta = 0: the
 # crank turns at omega about z, the pin A moves at omega r = 23.562 m/s along +y, the rod
 # turns about the (momentarily still) slider at -omega r / l = -78.540 rad/s, its nodes move
 # along y at omega r (1 - s/l). The slider is at rest. A follows O (attached: no entry).

@@ -153,6 +153,8 @@ def initial_dynamic_state(system, state):
         v0[sel, 3:] = np.einsum("nji,nj->ni", st.rotation_matrices()[sel], v0[sel, 3:])
     v0[model.fixed] = 0.0
     _attached_motion(model, st, v0)
+    if model.joints is not None:
+        v0 = _consistent_velocity(system, st, v0)
     st.velocity = v0
     zero = np.zeros_like(v0)
     _attached_motion(model, st, v0, zero)   # the centripetal part of attached accelerations
@@ -185,7 +187,51 @@ def initial_dynamic_state(system, state):
     st.acceleration = acc.reshape(-1, 6)
     _attached_motion(model, st, v0, st.acceleration)
     st.pseudo = st.acceleration.copy()
+    if model.joints is not None:   # the initial state's reactions, with lambda_0
+        dyn = DynamicTerms(v0, st.acceleration, 0.0, 0.0,
+                           np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
+        ev = system.evaluate(st, st.time, with_tangent=False, dynamics=dyn)
     return st, ev
+
+
+def _consistent_velocity(system, state, v0: np.ndarray) -> np.ndarray:
+    """The velocity nearest to ``v0`` in the kinetic-energy norm with B v = a f'(0).
+
+    [[M, B^T], [B, 0]] [v; mu] = [M v0; rates]. Initial velocities that violate the joints
+    (or a motion's initial rate) would otherwise make the first step jump; a warning says by
+    how much they were changed.
+    """
+    import scipy.sparse as sp
+
+    model = system.model
+    dyn = DynamicTerms(v0, np.zeros_like(v0), 0.0, 0.0,
+                       np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
+    ev = system.evaluate(state, state.time, with_tangent=False, dynamics=dyn)
+    b = ev.constraint_jacobian
+    free = system.pattern.free
+    rates = np.zeros((model.joints.size, 7))
+    for j, r in np.argwhere(model.drive_function >= 0):
+        f = model.functions[model.drive_function[j, r]]
+        rates[j, r] = model.drive_amplitude[j, r] * float(f.rate(float(state.time)))
+    c = rates[system.rows[:, 0], system.rows[:, 1]]
+    vf = v0.reshape(-1)[free]
+    if np.abs(b @ vf - c).max(initial=0.0) <= 1e-12 * max(1.0, np.abs(vf).max(initial=0.0)):
+        return v0
+    m = mass_matrix(system, state)
+    try:
+        lu = spla.splu(sp.bmat([[m, b.T], [b, None]], format="csc"))
+        sol = lu.solve(np.concatenate([m @ vf, c]))
+    except RuntimeError:
+        log.warning("initial velocities violate the joints and could not be corrected "
+                    "(singular mass matrix)")
+        return v0
+    out = v0.copy().reshape(-1)
+    out[free] = sol[:free.size]
+    out = out.reshape(-1, 6)
+    _attached_motion(model, state, out)
+    log.warning("initial velocities made consistent with the joints and motions: largest "
+                "change %.3g", float(np.abs(out - v0).max()))
+    return out
 
 
 def _advance(base, d):
