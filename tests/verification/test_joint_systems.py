@@ -314,3 +314,18 @@ def test_four_bar_rocker_follows_the_position_solution():
     # a full turn of the crank brings the rocker back; its swing is Grashof's
     assert abs(rocker[-1]) <= 1e-9
     assert rocker.max() == pytest.approx(0.5692, abs=5e-3)
+
+
+def test_heavy_top_accuracy_target():
+    """The accuracy asked of the top (issue 3): centre-of-mass error below 1e-3 l.
+
+    With C = 5.4e3 (measured above) the error is ~3.4e-4 at h = 2.5e-4 over T = 0.5: the
+    step is chosen as the largest power-of-two fraction of 1e-3 that meets 1e-3 with a
+    factor 3 to spare. (At t = 5 the same model needs h ~ 1.6e-4 by the C h^2 law; that
+    run, ~30 000 steps, is in benchmarks/heavy_top.py, not in the test suite.)
+    """
+    st, viol = final_state(com_top(2.5e-4))
+    error = np.linalg.norm(st.x[0] - reference_com())
+    print(f"COM error at h = 2.5e-4, T = {T_ORDER}: {error:.3g}")
+    assert error < 1e-3 * 1.0        # l = 1
+    assert viol <= 1e-10
