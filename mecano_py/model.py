@@ -370,6 +370,11 @@ def _joints(deck: Deck, index: dict[str, int], x0: np.ndarray, fn_index: dict[st
     drives = []        # (joint index, row, amplitude, function index)
     for i, mo in enumerate(deck.motions):
         f = 0 if mo.function is None else fn_index[mo.function]
+        if mo.kind == "equal":
+            a, b = index[mo.node], index[mo.other]
+            rows.append((a, b, _joint_frame(mo.vector, None), x0[b], (True, False, False), 0,
+                         f"motions[{i}]", "equal"))
+            continue
         if mo.kind == "displacement":
             v = np.array(mo.vector, dtype=float)
             node = index[mo.node]
@@ -385,10 +390,17 @@ def _joints(deck: Deck, index: dict[str, int], x0: np.ndarray, fn_index: dict[st
     points = np.array([r[3] for r in rows])
     xa = np.where((nodes[:, 0] == GROUND)[:, None], 0.0, x0[np.maximum(nodes[:, 0], 0)])
     xb = np.where((nodes[:, 1] == GROUND)[:, None], 0.0, x0[np.maximum(nodes[:, 1], 0)])
+    equal = np.array([r[7] == "equal" for r in rows])
+    offset_a = np.where(equal[:, None], 0.0, points - xa)     # equal: the nodes themselves
+    offset_b = np.where(equal[:, None], 0.0, points - xb)
+    phi0 = np.zeros((k, 6))
+    phi0[:, 0] = np.where(equal, np.einsum("ki,ki->k", frames[:, :, 0], xb - xa), 0.0)
     group = JointGroup(nodes=nodes, frame_a=frames, frame_b=frames.copy(),
-                       offset_a=points - xa, offset_b=points - xb,
+                       offset_a=offset_a, offset_b=offset_b,
                        lock_u=np.array([r[4] for r in rows], dtype=bool).reshape(k, 3),
-                       rot_mode=np.array([r[5] for r in rows], dtype=np.int64))
+                       rot_mode=np.array([r[5] for r in rows], dtype=np.int64),
+                       global_frame=equal if equal.any() else None,
+                       phi0=phi0 if equal.any() else None)
     amp = np.zeros((k, 7))
     fun = np.full((k, 7), -1, dtype=np.int64)
     for j, row, a, f in drives:

@@ -47,6 +47,10 @@ class JointGroup:
     offset_b: np.ndarray     # (k, 3)
     lock_u: np.ndarray       # (k, 3) bool
     rot_mode: np.ndarray     # (k,) FREE | AXIS | ALL | CROSS
+    # (k,) bool: the frame is fixed in the global frame instead of carried by A (equality
+    # of displacements of two nodes along a global direction); None: carried by A
+    global_frame: np.ndarray | None = None
+    phi0: np.ndarray | None = None   # (k, 6) reference values subtracted from the rows
 
     @property
     def size(self) -> int:
@@ -77,15 +81,25 @@ def _ends(g: JointGroup, x: np.ndarray, rot: np.ndarray):
     return out
 
 
+def _frame_a(g: JointGroup, ra):
+    """The joint frame of end A in the global frame: R_A L_A, or L_A where it is global."""
+    fa = ra @ g.frame_a
+    if g.global_frame is not None and g.global_frame.any():
+        fa = np.where(g.global_frame[:, None, None], g.frame_a, fa)
+    return fa
+
+
 def _rows(g: JointGroup, xa, ra, xb, rb):
     """Phi (k, 6) and the frame vectors used by the Jacobian."""
-    fa = ra @ g.frame_a                  # joint frame of A, global
+    fa = _frame_a(g, ra)                 # joint frame of A, global
     fb = rb @ g.frame_b                  # B's copy of it, global
     d = xb + np.einsum("kij,kj->ki", rb, g.offset_b) - xa - np.einsum("kij,kj->ki", ra,
                                                                        g.offset_a)
     u = np.einsum("kji,kj->ki", fa, d)
     phi = np.zeros(u.shape[:-1] + (6,), dtype=u.dtype)
     phi[:, :3] = u
+    if g.phi0 is not None:
+        phi[:, :3] -= g.phi0[:, :3]
     m = g.rot_mode
     e = [fa[:, :, i] for i in range(3)]
     f = [fb[:, :, i] for i in range(3)]
@@ -118,12 +132,15 @@ def _rows_and_jacobian(g: JointGroup, xa, ra, xb, rb):
     phi, u, d = _rows(g, xa, ra, xb, rb)
     k = g.size
     b = np.zeros((k, 6, 12), dtype=phi.dtype)
-    fa = ra @ g.frame_a
+    fa = _frame_a(g, ra)
     fat = np.swapaxes(fa, 1, 2)
     # u = F_A^T d: dd = dx_B - R_B hat(c_B) dth_B - dx_A + R_A hat(c_A) dth_A;
     # d(F_A^T) d = hat(u) L_A^T dth_A
     b[:, :3, 0:3] = -fat
-    b[:, :3, 3:6] = fat @ ra @ so3.hat(g.offset_a) + so3.hat(u) @ np.swapaxes(g.frame_a, 1, 2)
+    turning = so3.hat(u) @ np.swapaxes(g.frame_a, 1, 2)      # F_A turns with A
+    if g.global_frame is not None:
+        turning = np.where(g.global_frame[:, None, None], 0.0, turning)
+    b[:, :3, 3:6] = fat @ ra @ so3.hat(g.offset_a) + turning
     b[:, :3, 6:9] = fat
     b[:, :3, 9:12] = -fat @ rb @ so3.hat(g.offset_b)
     fb = rb @ g.frame_b
@@ -162,8 +179,10 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
     out = np.zeros((k, 12, 12))
     # positions enter B only through u in the theta_A rows: f_thA = L_A hat(lam_u) u, so
     # d f_thA / dx_A = -L_A hat(lam_u) F_A^T and d f_thA / dx_B = +L_A hat(lam_u) F_A^T
-    fat = np.swapaxes(ends[0][1] @ g.frame_a, 1, 2)
+    fat = np.swapaxes(_frame_a(g, ends[0][1]), 1, 2)
     lu = g.frame_a @ so3.hat(lam[:, :3])
+    if g.global_frame is not None:
+        lu = np.where(g.global_frame[:, None, None], 0.0, lu)
     out[:, 3:6, 0:3] = -lu @ fat
     out[:, 3:6, 6:9] = lu @ fat
     for end in (0, 1):

@@ -1228,6 +1228,7 @@ class _Reader:
         "displacement": ("node", "displacement", "function"),
         "angle": ("joint", "angle", "function"),
         "travel": ("joint", "travel", "function"),
+        "equal": ("equal", "direction"),
     }
     MOTION_JOINTS = {"angle": ("hinge", "cylindrical"), "travel": ("prismatic", "cylindrical")}
 
@@ -1245,6 +1246,20 @@ class _Reader:
             if (fnode := m.get("function")) is not None:
                 function = self.function_ref(fnode, _join(path, "function"), path)
             line = _line(item)
+            if kind == "equal":
+                enode = m.get("equal")
+                epath = _join(path, "equal")
+                ends = self.sequence(enode, epath)
+                if len(ends) != 2:
+                    raise self.error(f"expected two nodes, got {len(ends)}", enode, epath)
+                a, b = (self.node_ref(e, _join(epath, k), generated=True)
+                        for k, e in enumerate(ends))
+                if a == b:
+                    raise self.error(f"the two nodes are the same (`{a}`)", enode, epath)
+                direction = self.nonzero_vector(m.get("direction"), _join(path, "direction"))
+                motions.append(MotionDef(kind="equal", node=a, other=b, vector=direction,
+                                         line=line))
+                continue
             if kind == "displacement":
                 node = self.node_ref(m.get("node"), _join(path, "node"), generated=True)
                 vector = self.nonzero_vector(m.get(kind), _join(path, kind))

@@ -215,11 +215,14 @@ class MotionDef:
     kind "displacement": node ``node`` moves by ``vector`` f(t) along the direction of
     ``vector`` (only that component is imposed; add one motion per direction);
     "angle": the hinge (or cylindrical) joint ``joint`` turns by ``amplitude`` f(t) rad;
-    "travel": the prismatic (or cylindrical) joint ``joint`` slides by ``amplitude`` f(t).
+    "travel": the prismatic (or cylindrical) joint ``joint`` slides by ``amplitude`` f(t);
+    "equal": nodes ``node`` and ``other`` keep equal displacements along the global direction
+    ``vector`` (the paper's equal vertical positions of several nodes).
     """
 
-    kind: Literal["displacement", "angle", "travel"]
+    kind: Literal["displacement", "angle", "travel", "equal"]
     node: str | None = None
+    other: str | None = None
     joint: str | None = None
     vector: Vector3 | None = None
     amplitude: float = 0.0

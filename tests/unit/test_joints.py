@@ -358,3 +358,66 @@ def test_residual_is_linear_in_the_multipliers_with_bt(system_case):
     np.testing.assert_allclose(np.column_stack(cols), b.T, rtol=0, atol=1e-10)
     # joint_force is B^T lambda per joint end, consistent with the assembled B
     assert ev.joint_force.shape == (model.joints.size, 12)
+
+
+def test_global_frame_rows_match_fd():
+    """Equality joints (frame fixed in the global frame, reference values subtracted)."""
+    from mecano_py import rotations as rot3
+    from mecano_py.constraints import joints as jk
+
+    rng = np.random.default_rng(11)
+    k = 3
+    frames = rot3.exp(rng.normal(size=(k, 3)))
+    g = jk.JointGroup(nodes=np.array([[0, 1], [1, 2], [2, 0]]), frame_a=frames,
+                      frame_b=frames.copy(), offset_a=np.zeros((k, 3)),
+                      offset_b=np.zeros((k, 3)), lock_u=np.array([[True, False, False]] * k),
+                      rot_mode=np.zeros(k, dtype=np.int64),
+                      global_frame=np.array([True, True, False]), phi0=rng.normal(size=(k, 6)))
+    x = rng.normal(size=(3, 3))
+    r = rot3.exp(rng.normal(size=(3, 3)))
+    lam = rng.normal(size=(k, 6)) * g.active
+    ends = jk._ends(g, x, r)
+    phi, b = jk._rows_and_jacobian(g, *ends[0], *ends[1])
+    hess = jk.joint_hessian(g, x, r, lam)
+    h = 1e-6
+    for end in (0, 1):
+        for c in range(6):
+            def perturbed(sign, end=end, c=c):
+                pe = [(a.copy(), m.copy()) for a, m in ends]
+                e = np.zeros(3)
+                e[c % 3] = sign * h
+                xa, ra = pe[end]
+                pe[end] = (xa + e, ra) if c < 3 else (xa, ra @ rot3.exp(e))
+                return jk._rows_and_jacobian(g, *pe[0], *pe[1])
+            (pp, bp), (pm, bm) = perturbed(1), perturbed(-1)
+            # h = 1e-6: truncation ~ h^2, round-off ~ eps / h ~ 1e-10
+            assert np.abs((pp - pm) / (2 * h) - b[:, :, 6 * end + c]).max() < 1e-7
+            fd = np.einsum("kri,kr->ki", (bp - bm) / (2 * h), lam)
+            assert np.abs(fd - hess[:, :, 6 * end + c]).max() < 1e-7
+    # the global-frame rows do not depend on the first end's rotation at all
+    assert np.abs(b[:2, 0, 3:6]).max() == 0.0
+
+
+def test_equal_motion_shares_a_load_between_two_cantilevers():
+    """Two identical cantilevers whose tips keep equal vertical displacements: a load on
+    one tip is shared half and half (multiplier = P / 2), small-load linear regime."""
+    from mecano_py import api
+    from mecano_py.deck import loads_deck
+
+    text = """
+sections: {s: {stiffness: {EA: 1e6, GA2: 1e6, GA3: 1e6, GJ: 1e3, EI2: 1e3, EI3: 1e3}}}
+nodes: {r1: [0, 0, 0], t1: [10, 0, 0], r2: [0, 5, 0], t2: [10, 5, 0]}
+beams:
+  b1: {section: s, from: r1, to: t1, elements: 4}
+  b2: {section: s, from: r2, to: t2, elements: 4}
+supports: {r1: clamp, r2: clamp}
+motions: [{equal: [t1, t2], direction: [0, 0, 1]}]
+loads: [{node: t1, force: [0, 0, -1.0e-3]}]
+"""
+    deck = loads_deck(text)
+    model = api.build_model(deck)
+    result = api.solve(model, deck)
+    t1, t2 = (result.state.x[model.node_index[n]] for n in ("t1", "t2"))
+    assert t1[2] == pytest.approx(t2[2], abs=1e-14)
+    # reaction = P / 2 up to the geometric nonlinearity, O((w / L)^2) ~ 1e-9 here
+    assert abs(result.state.multipliers[0]) == pytest.approx(0.5e-3, rel=1e-6)
