@@ -82,7 +82,10 @@ def _chunk_shape(step_shape: tuple[int, ...], itemsize: int) -> tuple[int, ...]:
 
 
 def _as_model_array(key: str, value: np.ndarray | list[str]) -> np.ndarray:
-    """Model value as an array; strings become variable-length UTF-8."""
+    """Model value as an array; strings become variable-length UTF-8 (an empty list too:
+    lists are how names are given)."""
+    if isinstance(value, list) and not value:
+        return np.zeros(0, dtype=h5py.string_dtype())
     array = np.asarray(value)
     if array.dtype.kind in "UOS":
         if array.dtype.kind == "S":
