@@ -196,12 +196,16 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
             pe[end] = (xe, re @ so3.exp(1j * step * e))
             _, bz = _rows_and_jacobian(g, pe[0][0], pe[0][1], pe[1][0], pe[1][1])
             out[:, :, 6 * end + 3 + c] = np.einsum("kri,kr->ki", bz, lam).imag / step
-    # the ground end has no dofs
-    out[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
-    out[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0
-    out[g.nodes[:, 0] == GROUND, 0:6, :] = 0.0
-    out[g.nodes[:, 1] == GROUND, 6:12, :] = 0.0
-    return out
+    return _without_ground(g, out)
+
+
+def _without_ground(g: JointGroup, blocks: np.ndarray) -> np.ndarray:
+    """Zero the rows and columns of ground ends in (k, 12, 12) blocks (no dofs there)."""
+    for end in (0, 1):
+        ground = g.nodes[:, end] == GROUND
+        blocks[ground, :, 6 * end:6 * end + 6] = 0.0
+        blocks[ground, 6 * end:6 * end + 6, :] = 0.0
+    return blocks
 
 
 def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -210,11 +214,17 @@ def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
     return _angle(g, ra, rb)
 
 
-def _angle(g: JointGroup, ra, rb):
+def _angle_terms(g: JointGroup, ra, rb):
+    """Both frames (global) and (s, c) = (e3A.e2B, e2A.e2B) of the hinge angle."""
     fa = ra @ g.frame_a
     fb = rb @ g.frame_b
     s = np.einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
     c = np.einsum("ki,ki->k", fa[:, :, 1], fb[:, :, 1])
+    return fa, fb, s, c
+
+
+def _angle(g: JointGroup, ra, rb):
+    _, _, s, c = _angle_terms(g, ra, rb)
     return np.arctan2(s, c)
 
 
@@ -225,10 +235,7 @@ def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray
 
 
 def _angle_row(g: JointGroup, ra, rb):
-    fa = ra @ g.frame_a
-    fb = rb @ g.frame_b
-    s = np.einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
-    c = np.einsum("ki,ki->k", fa[:, :, 1], fb[:, :, 1])
+    fa, fb, s, c = _angle_terms(g, ra, rb)
     out = np.zeros((g.size, 12), dtype=s.dtype)
 
     def ddot(i, j):
@@ -262,11 +269,7 @@ def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
             else:
                 pb = pb @ so3.exp(1j * step * e)
             out[:, :, 6 * end + c] = (_angle_row(g, pa, pb) * lam[:, None]).imag / step
-    out[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
-    out[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0
-    out[g.nodes[:, 0] == GROUND, 0:6, :] = 0.0
-    out[g.nodes[:, 1] == GROUND, 6:12, :] = 0.0
-    return out
+    return _without_ground(g, out)
 
 
 def motion_term(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends_velocity: np.ndarray,
