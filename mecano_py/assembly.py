@@ -388,7 +388,7 @@ class System:
         from mecano_py.constraints import joints as jk
 
         model = self.model
-        g = model.joints
+        g = self.joint_group(t)
         phi6, b6 = jk.joint_rows(g, state.x, rot)
         raw = jk.hinge_angle(g, state.x, rot)
         ref = state.joint_angle if state.joint_angle is not None else np.zeros(g.size)
@@ -419,6 +419,22 @@ class System:
                 tan = tan + jk.angle_hessian(g, state.x, rot, lam[:, 6])
         return (force, tan, phi[rows[:, 0], rows[:, 1]], brow[rows[:, 0], rows[:, 1]],
                 angle, travel)
+
+    def joint_group(self, t: float):
+        """The model's joints at time ``t``: ground frames turned by rotation motions."""
+        from dataclasses import replace
+
+        from mecano_py.rotations import exp as so3_exp
+
+        model = self.model
+        g = model.joints
+        if model.turn_function is None or not np.any(model.turn_function >= 0):
+            return g
+        psi = np.zeros((g.size, 3))
+        for j in np.flatnonzero(model.turn_function >= 0):
+            f = model.functions[model.turn_function[j]]
+            psi[j] = model.turn_vector[j] * float(f.value(float(t)))
+        return replace(g, ground_rotation=so3_exp(psi))
 
     def _constraint_matrix(self, rows_b: np.ndarray, rot: np.ndarray, t_maps):
         """B (c, free) as CSR from the rows (c, 12) over each joint's two ends."""

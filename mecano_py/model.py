@@ -80,6 +80,8 @@ class Model:
     joint_kinds: tuple[str, ...] = ()
     drive_amplitude: np.ndarray | None = None  # (k, 7): rows 0..5 and the hinge angle
     drive_function: np.ndarray | None = None   # (k, 7) int, -1: not driven
+    turn_vector: np.ndarray | None = None      # (k, 3) rotation motions: axis * amplitude
+    turn_function: np.ndarray | None = None    # (k,) int, -1: the ground does not turn
 
     @property
     def constraint_rows(self) -> np.ndarray:
@@ -332,7 +334,8 @@ def _build(deck: Deck) -> Model:
                  springs=springs, spring_names=tuple(deck.springs),
                  attached_node=att_node, attached_body=att_body, attached_offset=att_offset,
                  joints=joints[0], joint_names=joints[1], joint_kinds=joints[2],
-                 drive_amplitude=joints[3], drive_function=joints[4])
+                 drive_amplitude=joints[3], drive_function=joints[4],
+                 turn_vector=joints[5], turn_function=joints[6])
 
 
 def _joint_frame(axis, axis_b) -> np.ndarray:
@@ -356,7 +359,7 @@ def _joints(deck: Deck, index: dict[str, int], x0: np.ndarray, fn_index: dict[st
     from mecano_py.constraints.joints import GROUND, KINDS, JointGroup
 
     if not deck.joints and not deck.motions:
-        return None, (), (), None, None
+        return None, (), (), None, None, None, None
     rows = []          # (a, b, frame, point, lock_u, rot_mode, name, kind)
     for j in deck.joints.values():
         a, b = (GROUND if n == "ground" else index[n] for n in j.nodes)
@@ -368,12 +371,19 @@ def _joints(deck: Deck, index: dict[str, int], x0: np.ndarray, fn_index: dict[st
         rows.append((a, b, _joint_frame(j.axis, j.axis_b), point, lock, mode, j.name, j.type))
     names = [r[6] for r in rows]
     drives = []        # (joint index, row, amplitude, function index)
+    turns = []         # (joint index, rotation vector, function index) of rotation motions
     for i, mo in enumerate(deck.motions):
         f = 0 if mo.function is None else fn_index[mo.function]
         if mo.kind == "equal":
             a, b = index[mo.node], index[mo.other]
             rows.append((a, b, _joint_frame(mo.vector, None), x0[b], (True, False, False), 0,
                          f"motions[{i}]", "equal"))
+            continue
+        if mo.kind == "rotation":
+            node = index[mo.node]
+            rows.append((GROUND, node, np.eye(3), x0[node], (False, False, False), 2,
+                         f"motions[{i}]", "rotation"))
+            turns.append((len(rows) - 1, np.array(mo.vector, dtype=float), f))
             continue
         if mo.kind == "displacement":
             v = np.array(mo.vector, dtype=float)
@@ -407,7 +417,12 @@ def _joints(deck: Deck, index: dict[str, int], x0: np.ndarray, fn_index: dict[st
         if fun[j, row] >= 0:
             raise ModelError(f"joint `{rows[j][6]}` is driven twice in the same direction")
         amp[j, row], fun[j, row] = a, f
-    return group, tuple(r[6] for r in rows), tuple(r[7] for r in rows), amp, fun
+    turn_vector = np.zeros((k, 3))
+    turn_function = np.full(k, -1, dtype=np.int64)
+    for j, v, f in turns:
+        turn_vector[j], turn_function[j] = v, f
+    return (group, tuple(r[6] for r in rows), tuple(r[7] for r in rows), amp, fun,
+            turn_vector, turn_function)
 
 
 def _attachments(deck: Deck, index: dict[str, int], x0: np.ndarray, fixed: np.ndarray

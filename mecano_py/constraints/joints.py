@@ -51,6 +51,9 @@ class JointGroup:
     # of displacements of two nodes along a global direction); None: carried by A
     global_frame: np.ndarray | None = None
     phi0: np.ndarray | None = None   # (k, 6) reference values subtracted from the rows
+    # (k, 3, 3) rotation of each joint's ground end at the current time (a node rotation
+    # motion turns its ground frame); None: the ground does not turn
+    ground_rotation: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -76,7 +79,8 @@ def _ends(g: JointGroup, x: np.ndarray, rot: np.ndarray):
         idx = g.nodes[:, col]
         ground = idx == GROUND
         xe = np.where(ground[:, None], 0.0, x[np.maximum(idx, 0)]).astype(dtype)
-        re = np.where(ground[:, None, None], np.eye(3), rot[np.maximum(idx, 0)]).astype(dtype)
+        turned = np.eye(3) if g.ground_rotation is None else g.ground_rotation
+        re = np.where(ground[:, None, None], turned, rot[np.maximum(idx, 0)]).astype(dtype)
         out.append((xe, re))
     return out
 

@@ -1229,6 +1229,7 @@ class _Reader:
         "angle": ("joint", "angle", "function"),
         "travel": ("joint", "travel", "function"),
         "equal": ("equal", "direction"),
+        "rotation": ("node", "rotation", "function"),
     }
     MOTION_JOINTS = {"angle": ("hinge", "cylindrical"), "travel": ("prismatic", "cylindrical")}
 
@@ -1260,10 +1261,10 @@ class _Reader:
                 motions.append(MotionDef(kind="equal", node=a, other=b, vector=direction,
                                          line=line))
                 continue
-            if kind == "displacement":
+            if kind in ("displacement", "rotation"):
                 node = self.node_ref(m.get("node"), _join(path, "node"), generated=True)
                 vector = self.nonzero_vector(m.get(kind), _join(path, kind))
-                motions.append(MotionDef(kind="displacement", node=node, vector=vector,
+                motions.append(MotionDef(kind=kind, node=node, vector=vector,
                                          function=function, line=line))
                 continue
             jnode = m.get("joint")

@@ -217,10 +217,12 @@ class MotionDef:
     "angle": the hinge (or cylindrical) joint ``joint`` turns by ``amplitude`` f(t) rad;
     "travel": the prismatic (or cylindrical) joint ``joint`` slides by ``amplitude`` f(t);
     "equal": nodes ``node`` and ``other`` keep equal displacements along the global direction
-    ``vector`` (the paper's equal vertical positions of several nodes).
+    ``vector`` (the paper's equal vertical positions of several nodes);
+    "rotation": node ``node`` turns about the global axis of ``vector`` by |vector| f(t) rad
+    (its whole rotation is imposed: R(t) = exp(hat(vector) f(t)) R(0)).
     """
 
-    kind: Literal["displacement", "angle", "travel", "equal"]
+    kind: Literal["displacement", "angle", "travel", "equal", "rotation"]
     node: str | None = None
     other: str | None = None
     joint: str | None = None

@@ -113,7 +113,37 @@ def _constraint_acceleration_rhs(system, state, velocity) -> np.ndarray:
         f = model.functions[model.drive_function[j, r]]
         drive[j, r] = model.drive_amplitude[j, r] * float(f.acceleration(float(state.time)))
     rows = system.rows
-    return (-term + drive)[rows[:, 0], rows[:, 1]]
+    out = (-term + drive)[rows[:, 0], rows[:, 1]]
+    if model.turn_function is not None and np.any(model.turn_function >= 0):
+        _, d2, db = _turning_ground_terms(system, state, ev12)
+        out = out - d2 - 2.0 * db
+    return out
+
+
+def _turning_ground_terms(system, state, ends_velocity):
+    """Time derivatives of the rows of rotation motions at fixed configuration, by central
+    differences in t: (dPhi/dt, d2Phi/dt2, (dB/dt) v) per constraint row (0 elsewhere).
+    Steps 1e-5 for first derivatives (error ~1e-10) and 1e-3 for the second (~1e-6)."""
+    from mecano_py.constraints import joints as jk
+
+    model = system.model
+    rows = system.rows
+    turning = model.turn_function[rows[:, 0]] >= 0
+    rot = state.rotation_matrices()
+    t = float(state.time)
+    r6 = (rows[:, 0], np.minimum(rows[:, 1], 5))
+
+    def at(tt):
+        p6, b6 = jk.joint_rows(system.joint_group(tt), state.x, rot)
+        return p6[r6], np.einsum("ci,ci->c", b6[r6], ends_velocity[rows[:, 0]])
+
+    h1, h2 = 1e-5 * max(1.0, abs(t)), 1e-3 * max(1.0, abs(t))
+    (p_m, b_m), (p_p, b_p) = at(t - h1), at(t + h1)
+    (q_m, _), (q_0, _), (q_p, _) = at(t - h2), at(t), at(t + h2)
+    d1 = np.where(turning, (p_p - p_m) / (2 * h1), 0.0)
+    d2 = np.where(turning, (q_p - 2 * q_0 + q_m) / h2**2, 0.0)
+    db = np.where(turning, (b_p - b_m) / (2 * h1), 0.0)
+    return d1, d2, db
 
 
 def _attached_motion(model, state, velocity, acceleration=None):
@@ -214,6 +244,12 @@ def _consistent_velocity(system, state, v0: np.ndarray) -> np.ndarray:
         f = model.functions[model.drive_function[j, r]]
         rates[j, r] = model.drive_amplitude[j, r] * float(f.rate(float(state.time)))
     c = rates[system.rows[:, 0], system.rows[:, 1]]
+    if model.turn_function is not None and np.any(model.turn_function >= 0):
+        g = model.joints
+        ends = np.where(g.nodes < 0, 0, g.nodes)
+        ev12 = v0[ends].reshape(-1, 12) * np.repeat(g.nodes >= 0, 6, axis=1)
+        d1, _, _ = _turning_ground_terms(system, state, ev12)
+        c = c - d1            # B v + dPhi/dt = 0
     vf = v0.reshape(-1)[free]
     if np.abs(b @ vf - c).max(initial=0.0) <= 1e-12 * max(1.0, np.abs(vf).max(initial=0.0)):
         return v0

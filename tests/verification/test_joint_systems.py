@@ -329,3 +329,58 @@ def test_heavy_top_accuracy_target():
     print(f"COM error at h = 2.5e-4, T = {T_ORDER}: {error:.3g}")
     assert error < 1e-3 * 1.0        # l = 1
     assert viol <= 1e-10
+
+
+def test_node_rotation_motion_statics_full_turn():
+    """A beam on a hub whose rotation is imposed turns rigidly through a full turn."""
+    text = """
+sections: {s: {stiffness: {EA: 1e6, GA2: 1e6, GA3: 1e6, GJ: 1e3, EI2: 1e3, EI3: 1e3}}}
+nodes: {hub: [0, 0, 0], tip: [10, 0, 0]}
+beams: {b: {section: s, from: hub, to: tip, elements: 4}}
+supports: {hub: [x, y, z]}
+motions: [{node: hub, rotation: [0, 0, 1], function: {expression: "2*pi*t"}}]
+analysis: {steps: 8}
+"""
+    deck = api.loads_deck(text)
+    model = api.build_model(deck)
+    result = api.solve(model, deck)
+    assert result.status == "completed", result.message
+    tip = model.node_index["tip"]
+    # a rigid rotation: no strain, the tip back after 2 pi, the quaternion at -1
+    assert np.abs(result.state.x[tip] - [10, 0, 0]).max() < 1e-9
+    assert result.state.q[tip][0] == pytest.approx(-1.0, abs=1e-12)
+
+
+def test_node_rotation_motion_dynamics_follows_the_law():
+    """A wheel whose rotation follows theta = 3 t + t^2: angle to the Newton tolerance,
+    angular velocity 3 + 2 t (consistent start from the drive's rate), the reaction torque
+    about the axis J_zz theta'' = 0.3 * 2."""
+    text = """
+nodes: {hub: [0, 0, 0]}
+rigid_bodies: {wheel: {node: hub, mass: 1, inertia: [0.1, 0.2, 0.3]}}
+supports: {hub: [x, y, z]}
+motions: [{node: hub, rotation: [0, 0, 1], function: {expression: "3*t + t^2"}}]
+analysis: {type: dynamic, end: 1.0, step: 0.01}
+"""
+    deck = api.loads_deck(text)
+    model = api.build_model(deck)
+    system = System(model)
+    state, _ = initial_dynamic_state(system, initial_state(model))
+    assert state.velocity[0, 5] == pytest.approx(3.0, rel=1e-8)   # from the drive's rate
+    angles, omegas, times = [], [], []
+
+    def record(st, ev, rec):
+        q = st.q[0]
+        angles.append(2 * np.arctan2(q[3], q[0]))
+        omegas.append(st.velocity[0, 5])
+        times.append(st.time)
+
+    final = solve_dynamic(system, state, api.dynamic_settings(deck), record)
+    t = np.array(times)
+    angle = np.unwrap(np.array(angles))
+    assert np.abs(angle - (3 * t + t * t)).max() < 1e-8
+    assert np.abs(np.array(omegas) - (3 + 2 * t)).max() < 1e-6
+    # the torque the drive applies: J_zz * theta'' (multiplier of the rotation rows); the
+    # scheme's acceleration is second order accurate (measured 6.5e-6 relative at h = 0.01)
+    torque = np.abs(final.multipliers).max()
+    assert torque == pytest.approx(0.3 * 2.0, rel=1e-4)
