@@ -104,13 +104,19 @@ def radial(rows):
     return x, w, force, tension, pred
 
 
-def test_pendulum_reaction_at_the_bottom():
-    h = 0.002
+@pytest.mark.parametrize("h, bound", [(0.002, 1.5e-5), (0.0005, 1e-6)])
+def test_pendulum_reaction_at_the_bottom(h, bound):
+    """Relative error of the reaction at the bottom against m (g + l thetadot^2); it is the
+    integrator's (second order): measured 6.1e-6 at h = 0.002 and 6.3e-7 at h = 0.0005, the
+    step at which the issue's 1e-6 is met."""
     model, rows = run_dynamic(pendulum(h, 0.76))
     x, w, force, tension, pred = radial(rows)
     assert max(violation(model, ev) for _, _, ev, _ in rows) <= 1e-10
-    # the radial relation at every step (the reaction is along the rod up to O(h^2))
-    assert np.max(np.abs(tension - pred)) <= 5e-4 * M * G
+    # the radial relation at every step (the reaction is along the rod up to O(h^2)); its
+    # start-up ripple is set by the Newton tolerance on Phi (1e-10 L) turned into a force by
+    # m / (beta h^2), which grows as h shrinks: bounded by that, plus 5e-4 m g
+    ripple = 1e-10 * L * M / (0.25 * h * h)
+    assert np.max(np.abs(tension - pred)) <= 5e-4 * M * G + 20 * ripple
     # the bottom: x changes sign between steps k and k + 1
     k = int(np.flatnonzero(x[:-1, 0] * x[1:, 0] <= 0)[0])
     s = x[k, 0] / (x[k, 0] - x[k + 1, 0])
@@ -121,7 +127,7 @@ def test_pendulum_reaction_at_the_bottom():
     rel = abs(fy - expected) / expected
     print(f"bottom at t = {rows[k][0] + s * h:.5f}: reaction {fy:.10f}, m (g + l w^2) = "
           f"{expected:.10f}, relative {rel:.2e}, horizontal {fx:.1e}")
-    assert rel <= 1.5e-5                   # measured 6.1e-6 (6.3e-7 at h = 0.0005)
+    assert rel <= bound
     assert abs(fx) <= 1e-4 * expected      # no tangential force at the bottom
     # energy: (m + J / l^2) l^2 w^2 / 2 = m g l, to the integrator's accuracy
     w2 = 2 * M * G * L / (M * L**2 + J)
@@ -384,3 +390,55 @@ analysis: {type: dynamic, end: 1.0, step: 0.01}
     # scheme's acceleration is second order accurate (measured 6.5e-6 relative at h = 0.01)
     torque = np.abs(final.multipliers).max()
     assert torque == pytest.approx(0.3 * 2.0, rel=1e-4)
+
+
+def four_bar_free(h: float) -> float:
+    """The four-bar of inputs/four_bar.yaml released with its crank turning at 3 rad/s, no
+    drive, no damping: largest relative energy error (kinetic + gravity) over 2 s."""
+    text = (REPO / "inputs" / "four_bar.yaml").read_text()
+    drive = ("motions:\n  - {joint: A, angle: 6.283185307179586, function: turn}"
+             "   # one turn, anticlockwise from +z\n")
+    static = ("analysis:\n  type: static\n  steps: 36          "
+              "# 10 degrees of crank per increment")
+    assert text.count(drive) == 1 and text.count(static) == 1
+    text = text.replace(drive, "initial:\n  a: {angular_velocity: [0, 0, 3]}\n")
+    text = text.replace(static, f"analysis:\n  type: dynamic\n  end: 2.0\n  step: {h}\n"
+                                "  integrator: {scheme: generalized-alpha, rho_inf: 0.9}")
+    deck = api.loads_deck(text)
+    model = api.build_model(deck)
+    system = System(model)
+    state, _ = initial_dynamic_state(system, initial_state(model))
+    from mecano_py.recording import StepRecorder
+
+    recorder = StepRecorder(model, dynamic=True)
+    energies, worst = [], [0.0]
+
+    def record(st, ev, rec):
+        row = recorder.row(st, ev, rec)
+        energies.append(row["energy/kinetic"] + row["energy/potential"])
+        worst[0] = max(worst[0], violation(model, ev))
+
+    # the initial energy (the solver reports the steps after the initial state)
+    e0 = recorder._kinetic_and_momentum(state, state.rotation_matrices())[0] + \
+        _potential(model, state)
+    solve_dynamic(system, state, api.dynamic_settings(deck), record)
+    e = np.array(energies)
+    assert worst[0] <= 1e-10
+    return float(np.abs(e - e0).max() / abs(e0))
+
+
+def _potential(model, state):
+    from mecano_py.elements.inertia import gravity_potential
+
+    w = model.weight
+    return gravity_potential(w, state.x[w.node], state.rotation_matrices()[w.node],
+                             np.array([0.0, -9.81, 0.0]))
+
+
+def test_four_bar_free_dynamics_conserves_energy_to_the_integrator_accuracy():
+    """Energy error of the free four-bar (generalized-alpha 0.9): second order in h, so
+    energy is conserved to the scheme's accuracy (measured 2.5e-3 and 6.2e-4)."""
+    errors = [four_bar_free(h) for h in (0.01, 0.005)]
+    print(f"four-bar free dynamics: energy errors {errors}")
+    assert errors[1] < 1e-3
+    assert 3.5 < errors[0] / errors[1] < 4.5
