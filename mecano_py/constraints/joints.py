@@ -189,18 +189,41 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
         lu = np.where(g.global_frame[:, None, None], 0.0, lu)
     out[:, 3:6, 0:3] = -lu @ fat
     out[:, 3:6, 6:9] = lu @ fat
-    for end in (0, 1):
-        if np.all(g.nodes[:, end] == GROUND):
-            continue
-        for c in range(3):            # rotations, by complex step
-            pe = [(xe.astype(complex), re.astype(complex)) for xe, re in ends]
-            e = np.zeros(3)
-            e[c] = 1.0
-            xe, re = pe[end]
-            pe[end] = (xe, re @ so3.exp(1j * step * e))
-            _, bz = _rows_and_jacobian(g, pe[0][0], pe[0][1], pe[1][0], pe[1][1])
-            out[:, :, 6 * end + 3 + c] = np.einsum("kri,kr->ki", bz, lam).imag / step
+    # rotations, by complex step: every direction (end, component) at once, as one call on
+    # the joints repeated per direction; R exp(i h hat(e)) = R (I + i h hat(e)) to round-off
+    dirs = [(end, c) for end in (0, 1) if not np.all(g.nodes[:, end] == GROUND)
+            for c in range(3)]
+    if dirs:
+        gt, pa, pb = _perturbed(g, ends[0][1], ends[1][1], dirs, step)
+        n = len(dirs)
+        xa = np.tile(ends[0][0], (n, 1)).astype(complex)
+        xb = np.tile(ends[1][0], (n, 1)).astype(complex)
+        _, bz = _rows_and_jacobian(gt, xa, pa, xb, pb)
+        vals = np.einsum("kri,kr->ki", bz, np.tile(lam, (n, 1))).imag / step
+        for d, (end, c) in enumerate(dirs):
+            out[:, :, 6 * end + 3 + c] = vals[d * k:(d + 1) * k]
     return _without_ground(g, out)
+
+
+def _tiled(g: JointGroup, n: int) -> JointGroup:
+    """The joints of ``g`` repeated ``n`` times (block d holds copy d)."""
+    from dataclasses import fields, replace
+
+    def rep(a):
+        return None if a is None else np.concatenate([a] * n, axis=0)
+    return replace(g, **{f.name: rep(getattr(g, f.name)) for f in fields(g)})
+
+
+def _perturbed(g: JointGroup, ra, rb, dirs, step: float):
+    """Repeated joints and end rotations, block d turned by i step about axis c of end e
+    for (e, c) = dirs[d] (material spin, first order: exact for the complex step)."""
+    gens = so3.hat(np.eye(3))                              # hat(e_c), (3, 3, 3)
+    pa, pb = [], []
+    for end, c in dirs:
+        turn = np.eye(3) + 1j * step * gens[c]
+        pa.append(ra @ turn if end == 0 else ra.astype(complex))
+        pb.append(rb @ turn if end == 1 else rb.astype(complex))
+    return _tiled(g, len(dirs)), np.concatenate(pa), np.concatenate(pb)
 
 
 def _without_ground(g: JointGroup, blocks: np.ndarray) -> np.ndarray:
@@ -262,17 +285,13 @@ def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
     """d (lam theta') / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step."""
     step = 1e-30
     (xa, ra), (xb, rb) = _ends(g, x, rot)
-    out = np.zeros((g.size, 12, 12))
-    for end in (0, 1):
-        for c in range(3, 6):             # the angle does not depend on positions
-            e = np.zeros(3)
-            e[c % 3] = 1.0
-            pa, pb = ra.astype(complex), rb.astype(complex)
-            if end == 0:
-                pa = pa @ so3.exp(1j * step * e)
-            else:
-                pb = pb @ so3.exp(1j * step * e)
-            out[:, :, 6 * end + c] = (_angle_row(g, pa, pb) * lam[:, None]).imag / step
+    k = g.size
+    out = np.zeros((k, 12, 12))
+    dirs = [(end, c) for end in (0, 1) for c in range(3)]   # the angle needs no positions
+    gt, pa, pb = _perturbed(g, ra, rb, dirs, step)
+    vals = (_angle_row(gt, pa, pb) * np.tile(lam, len(dirs))[:, None]).imag / step
+    for d, (end, c) in enumerate(dirs):
+        out[:, :, 6 * end + 3 + c] = vals[d * k:(d + 1) * k]
     return _without_ground(g, out)
 
 

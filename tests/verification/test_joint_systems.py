@@ -14,15 +14,17 @@ joint, and the kinematics of a four-bar linkage.
       bottom     1.5e-4   3.1e-5   6.1e-6   3.0e-6   6.3e-7     (about O(h^2))
 
   so 1e-6 is reached at h = 5e-4 (1450 steps, ~15 s alone: outside this file's budget);
-  h = 0.002 is run here and asserted <= 1.5e-5. Away from the bottom, the early steps
-  carry a period-2 oscillation of the reaction (sign alternating each step, decaying
-  slowly with rho_inf = 0.9) of 1.1e-3 / 1.8e-4 / 2.6e-4 / 1.7e-3 m g for h = 0.01 /
-  0.004 / 0.001 / 0.0005 -- it does not shrink with h (see the report); at h = 0.002 the
-  radial relation holds at every step to <= 5e-4 m g.
+  h = 0.002 is run here and asserted <= 1.5e-5. The early steps used to carry a
+  period-2 oscillation of the reaction (sign alternating each step) of 1.7e-3 m g at
+  h = 5e-4 and 0.12 m g at h = 1e-4: Newton's tolerance on Phi (1e-10 L) turned into a
+  force by m / (beta h^2). Converged rows above round-off now get one more correction, and
+  the ripple is 7.8e-7 / 2.1e-6 m g (test_pendulum_reaction_has_no_start_up_ripple); at
+  h = 0.002 the radial relation holds at every step to <= 5e-4 m g.
 - Conditioning: the same body hung below a spherical joint, moving at 3 through the
-  bottom, three steps of h = 1e-2 ... 1e-6. Measured Newton iterations per step: 1-2
-  (h = 1e-2), 1 (1e-3 ... 1e-5), 0 (1e-6: the predictor is within the round-off floor of
-  the residual, M / (beta h^2) ~ 1e13); |Phi| <= 1.2e-11; the tension matches m (g.n + l
+  bottom, three steps of h = 1e-2 ... 1e-6. Measured Newton iterations per step: 2
+  (h = 1e-2), at most 2 at every h (the last iteration takes Phi from <= 1e-10 to
+  round-off; before it, 1-2 / 1 / 0 at h = 1e-2 / 1e-3 ... 1e-5 / 1e-6); |Phi| <= 1e-15;
+  the tension matches m (g.n + l
   thetadot^2) to 3e-4 (h = 1e-2, the O(h^2) error above), 3e-6 (1e-3), 2e-8 (1e-4), 2e-6
   (1e-5: positions known to eps L give accelerations to eps L / (beta h^2), i.e. a force
   error ~ m eps L / (beta h^2) = 3e-5 -- the index-3 formulation's floor, not the linear
@@ -112,11 +114,9 @@ def test_pendulum_reaction_at_the_bottom(h, bound):
     model, rows = run_dynamic(pendulum(h, 0.76))
     x, w, force, tension, pred = radial(rows)
     assert max(violation(model, ev) for _, _, ev, _ in rows) <= 1e-10
-    # the radial relation at every step (the reaction is along the rod up to O(h^2)); its
-    # start-up ripple is set by the Newton tolerance on Phi (1e-10 L) turned into a force by
-    # m / (beta h^2), which grows as h shrinks: bounded by that, plus 5e-4 m g
-    ripple = 1e-10 * L * M / (0.25 * h * h)
-    assert np.max(np.abs(tension - pred)) <= 5e-4 * M * G + 20 * ripple
+    # the radial relation at every step (the reaction is along the rod up to O(h^2); the
+    # start-up ripple of a Phi left at 1e-10 L is gone, see the next test)
+    assert np.max(np.abs(tension - pred)) <= 5e-4 * M * G
     # the bottom: x changes sign between steps k and k + 1
     k = int(np.flatnonzero(x[:-1, 0] * x[1:, 0] <= 0)[0])
     s = x[k, 0] / (x[k, 0] - x[k + 1, 0])
@@ -133,6 +133,27 @@ def test_pendulum_reaction_at_the_bottom(h, bound):
     w2 = 2 * M * G * L / (M * L**2 + J)
     assert wb**2 == pytest.approx(w2, rel=1e-4)
     assert wb < 0                          # swinging clockwise, down from +x
+
+
+@pytest.mark.parametrize("h", [5e-4, 1e-4])
+def test_pendulum_reaction_has_no_start_up_ripple(h):
+    """The reaction's step-to-step (sign-alternating) ripple in the first 0.02 s.
+
+    It used to be Newton's tolerance on Phi (1e-10 L) turned into a force by m / (beta h^2):
+    1.7e-3 m g at h = 5e-4 and 0.12 m g at h = 1e-4, growing as h shrinks. Converged rows
+    above round-off now get one more correction (solvers/newton.py, CONSTRAINT_ROUNDOFF);
+    measured 7.8e-7 m g (h = 5e-4) and 2.1e-6 m g (h = 1e-4). Bound: 1e-5 m g, 170 times
+    below the old ripple at h = 5e-4; a Phi of 1e-10 L would put it back at 1e-3 m g or more.
+    """
+    model, rows = run_dynamic(pendulum(h, 0.02))
+    _, _, tension, pred = radial(rows)[1:]
+    err = (tension - pred)[1:]
+    # the alternating part: a sequence +-a has |second difference| / 4 = a; the smooth O(h^2)
+    # error contributes h^2 times its second derivative, far below the bound
+    ripple = np.abs(err[2:] - 2 * err[1:-1] + err[:-2]).max() / 4
+    print(f"h = {h:.0e}: ripple {ripple / (M * G):.2e} m g")
+    assert ripple <= 1e-5 * M * G
+    assert max(violation(model, ev) for _, _, ev, _ in rows) <= 1e-13
 
 
 # --- conditioning in h -----------------------------------------------------------------------
@@ -160,7 +181,7 @@ def test_conditioning_does_not_degrade_with_small_steps(h):
     rel = np.abs(tension - pred) / pred
     worst = max(violation(model, ev) for _, _, ev, _ in rows[1:])
     print(f"h = {h:.0e}: iterations {its}, |Phi| {worst:.1e}, tension error {rel.max():.1e}")
-    assert max(its) <= 2 and sum(its) <= 4
+    assert max(its) <= 2      # the same count at every h (the last one polishes Phi)
     assert worst <= 1e-10
     # O(h^2) physics error plus the index-3 round-off floor m eps L / (beta h^2) / T
     floor = 10 * M * np.finfo(float).eps * L / (0.25 * h**2) / pred.min()
