@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from mecano_py.deck.overrides import OverrideError
 from mecano_py.deck.parse import load_deck, loads_deck
 from mecano_py.deck.types import (
     DOF_NAMES,
@@ -39,6 +40,7 @@ __all__ = [
     "MotionDef",
     "NodalLoad",
     "NodeDef",
+    "OverrideError",
     "OutputDef",
     "PointMassDef",
     "RigidBodyDef",

@@ -14,7 +14,7 @@ import difflib
 import logging
 import math
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +25,7 @@ from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from mecano_py.deck.types import (
     DOF_NAMES,
+    AccuracyDef,
     AnalysisDef,
     BeamDef,
     Deck,
@@ -79,8 +80,9 @@ _MERGE_TAG = "tag:yaml.org,2002:merge"
 _FLOAT_RE = re.compile(r"[-+]?(?:\d[\d_]*\.?[\d_]*|\.\d[\d_]*)(?:[eE][-+]?\d+)?\Z")
 
 
-def load_deck(path: str | Path) -> Deck:
-    """Read and validate the deck file at ``path``."""
+def load_deck(path: str | Path, *, overrides: Mapping[str, str] | None = None) -> Deck:
+    """Read and validate the deck file at ``path``, with ``overrides`` applied (see
+    :mod:`mecano_py.deck.overrides`: dotted key -> YAML flow text)."""
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -88,13 +90,15 @@ def load_deck(path: str | Path) -> Deck:
         raise DeckError("deck file not found", file=source) from None
     except (OSError, UnicodeDecodeError) as err:
         raise DeckError(f"cannot read the deck: {err}", file=source) from None
-    deck = loads_deck(text, source=source)
+    deck = loads_deck(text, source=source, overrides=overrides)
     deck.path = source
     return deck
 
 
-def loads_deck(text: str, *, source: str = "<string>") -> Deck:
-    """Validate the deck given as YAML ``text``; ``source`` names it in error messages."""
+def loads_deck(text: str, *, source: str = "<string>",
+               overrides: Mapping[str, str] | None = None) -> Deck:
+    """Validate the deck given as YAML ``text``; ``source`` names it in error messages;
+    ``overrides`` (dotted key -> YAML flow text) are applied to the tree before validation."""
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as err:
@@ -110,9 +114,17 @@ def loads_deck(text: str, *, source: str = "<string>") -> Deck:
             context = f" ({err.context}{started})"
         raise DeckError(f"YAML syntax error: {problem}{context}", file=source,
                         line=line) from None
-    except yaml.YAMLError as err:
-        raise DeckError(f"YAML error: {err}", file=source) from None
-    deck = _Reader(source).deck(root)
+    except yaml.YAMLError as err:   # e.g. a control character: the message on one line
+        raise DeckError(f"YAML error: {' '.join(str(err).split())}", file=source) from None
+    except RecursionError:
+        raise DeckError("YAML structure nested too deeply (no deck needs more than a few "
+                        "levels)", file=source) from None
+    if overrides:
+        from mecano_py.deck.overrides import read_overridden
+        deck = read_overridden(root, overrides, source)
+        deck.overrides = {str(k): str(v) for k, v in overrides.items()}
+    else:
+        deck = _Reader(source).deck(root)
     deck.text = text
     log.info("deck %s: %d nodes, %d beams, %d loads", source, len(deck.nodes), len(deck.beams),
              len(deck.loads))
@@ -231,7 +243,12 @@ class _Reader:
 
     # -- errors --
     def error(self, message: str, node: Node | None, path: str | None) -> DeckError:
-        return DeckError(message, file=self.source, line=_line(node), path=path or None)
+        def one_line(text: str) -> str:   # deck text quoted in it: keep the message one line
+            return text if text.isprintable() else "".join(
+                c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
+
+        return DeckError(one_line(message), file=self.source, line=_line(node),
+                         path=one_line(path) if path else None)
 
     # -- scalars --
     def scalar(self, node: Node, path: str) -> Any:
@@ -253,7 +270,8 @@ class _Reader:
             return "a mapping"
         if node.tag == "tag:yaml.org,2002:null":
             return "nothing (null)"
-        return f"`{node.value}`"
+        value = str(node.value)
+        return f"`{value if len(value) <= 60 else value[:57] + '...'}`"
 
     def number(self, node: Node, path: str) -> float:
         value = self.scalar(node, path) if isinstance(node, ScalarNode) else None
@@ -390,6 +408,9 @@ class _Reader:
     def name(self, knode: Node, key: str, path: str, *, dotted: bool = True) -> str:
         if not key.strip():
             raise self.error("names must not be empty", knode, path)
+        if not key.isprintable():   # a line break or control character: no name has one
+            raise self.error(f"name `{key}` must not contain control characters or line "
+                             "breaks", knode, path)
         if not dotted and "." in key:
             raise self.error(f"name `{key}` must not contain `.` (reserved for generated "
                              "nodes such as `beam.1`)", knode, _join(path, key))
@@ -523,7 +544,17 @@ class _Reader:
             if kind == "stiffness":
                 self.sections[name] = self.resultant_section(name, m)
             else:
-                self.sections[name] = self.shape_section(name, kind, m)
+                try:
+                    section = self.shape_section(name, kind, m)
+                except OverflowError:
+                    section = None
+                values = () if section is None else (section.EA, section.GA2, section.GA3,
+                                                     section.GJ, section.EI2, section.EI3,
+                                                     section.mass, section.J2, section.J3)
+                if section is None or not all(math.isfinite(v) for v in values):
+                    raise self.error(f"the {kind}'s size gives section properties beyond "
+                                     "floating point (overflow)", m.get(kind), _join(path, kind))
+                self.sections[name] = section
 
     def resultant_section(self, name: str, m: _Map) -> Section:
         for key in ("material", "shear_factor", "torsion_constant"):
@@ -1075,6 +1106,9 @@ class _Reader:
     def unit(self, node: Node, path: str) -> Vector3:
         """A non-zero 3-vector, normalised."""
         v = self.vec3(node, path)
+        big = max(abs(c) for c in v)
+        if big > 1e150:   # the squares would overflow: scale it first
+            v = (v[0] / big, v[1] / big, v[2] / big)
         norm = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
         if norm == 0.0:
             raise self.error("must not be the zero vector (it gives a direction)", node, path)
@@ -1294,9 +1328,11 @@ class _Reader:
 
     # -- analysis, output --
     COMMON_ANALYSIS_KEYS = ("tolerance", "max_iterations", "max_cuts", "line_search",
-                            "retraction", "predictor", "max_rotation_step")
+                            "retraction", "predictor", "max_rotation_step", "newton",
+                            "jacobian")
     STATIC_KEYS = ("steps", "times")
-    DYNAMIC_KEYS = ("step", "integrator", "beam_mass", "output_every", "preload_steps")
+    DYNAMIC_KEYS = ("step", "integrator", "beam_mass", "output_every", "preload_steps",
+                    "accuracy")
     ANALYSIS_KEYS = ("type", *STATIC_KEYS, "end", *DYNAMIC_KEYS, *COMMON_ANALYSIS_KEYS)
 
     def read_analysis(self, m: _Map) -> AnalysisDef:
@@ -1332,7 +1368,69 @@ class _Reader:
             kw["predictor"] = self.boolean(n, _join(p, "predictor"))
         if (n := m.get("max_rotation_step")) is not None:
             kw["max_rotation_step"] = self.bounded(n, _join(p, "max_rotation_step"), gt=0)
+        self.read_newton(m, kw)
         return AnalysisDef(**kw)
+
+    NEWTON_KEYS = ("jacobian", "contraction", "line_search", "tolerance", "max_iterations")
+
+    def read_newton(self, m: _Map, kw: dict[str, Any]) -> None:
+        """``analysis.jacobian`` and the ``analysis.newton`` mapping (the same knobs as the
+        analysis keys of the same names; giving one in both places is an error)."""
+        p = "analysis"
+        if (n := m.get("jacobian")) is not None:
+            kw["jacobian"] = self.choice(n, _join(p, "jacobian"), ("full", "reuse"))
+        if (nnode := m.get("newton")) is None:
+            return
+        np_ = _join(p, "newton")
+        nm = self.mapping(nnode, np_)
+        self.check_keys(nm, self.NEWTON_KEYS)
+        for key, knode, _ in nm.items():
+            if key in m:
+                raise self.error(f"`{key}` is given both in `analysis` and in "
+                                 "`analysis.newton`; give it once", knode, np_)
+        if (n := nm.get("jacobian")) is not None:
+            kw["jacobian"] = self.choice(n, _join(np_, "jacobian"), ("full", "reuse"))
+        if (n := nm.get("contraction")) is not None:
+            kw["contraction"] = self.bounded(n, _join(np_, "contraction"), gt=0, le=1)
+        if (n := nm.get("line_search")) is not None:
+            kw["line_search"] = self.boolean(n, _join(np_, "line_search"))
+        if (n := nm.get("tolerance")) is not None:
+            kw["tolerance"] = self.bounded(n, _join(np_, "tolerance"), gt=0, le=1e-2)
+        if (n := nm.get("max_iterations")) is not None:
+            kw["max_iterations"] = self.integer(n, _join(np_, "max_iterations"), ge=1)
+
+    ACCURACY_KEYS = ("rtol", "atol", "initial_step", "min_step", "max_step", "estimate",
+                     "accumulation")
+
+    def read_accuracy(self, node: Node, path: str, kw: dict[str, Any]) -> AccuracyDef:
+        """``analysis.accuracy``: error-controlled steps (second-order integrators only)."""
+        am = self.mapping(node, path)
+        self.check_keys(am, self.ACCURACY_KEYS)
+        if "rtol" not in am:
+            raise self.error("missing `rtol` (e.g. `accuracy: {rtol: 1e-4}`)", node, path)
+        a: dict[str, Any] = {"rtol": self.bounded(am.get("rtol"), _join(path, "rtol"), gt=0,
+                                                  le=0.1)}
+        if (n := am.get("atol")) is not None:
+            a["atol"] = self.bounded(n, _join(path, "atol"), ge=0)
+        for key in ("initial_step", "min_step", "max_step"):
+            if (n := am.get(key)) is not None:
+                a[key] = self.bounded(n, _join(path, key), gt=0)
+        if (n := am.get("estimate")) is not None:
+            a["estimate"] = self.choice(n, _join(path, "estimate"),
+                                        ("position", "acceleration"))
+        if (n := am.get("accumulation")) is not None:
+            a["accumulation"] = self.bounded(n, _join(path, "accumulation"), ge=0, le=1)
+        lo, hi = a.get("min_step"), a.get("max_step")
+        if lo is not None and hi is not None and lo > hi:
+            raise self.error(f"min_step {lo:g} exceeds max_step {hi:g}", node, path)
+        integ = kw.get("integrator", IntegratorDef())
+        first_order = (integ.scheme == "damped-newmark" and integ.alpha > 0) or (
+            integ.scheme == "newmark" and integ.gamma is not None and integ.gamma != 0.5)
+        if first_order:
+            raise self.error(f"error-controlled steps need a second-order integrator; "
+                             f"`{integ.scheme}` with these parameters is first order (use "
+                             "generalized-alpha, hht or newmark with gamma 1/2)", node, path)
+        return AccuracyDef(**a)
 
     def read_static_times(self, m: _Map, kw: dict[str, Any]) -> None:
         p = "analysis"
@@ -1390,6 +1488,8 @@ class _Reader:
             kw["output_every"] = self.integer(n_, _join(p, "output_every"), ge=1)
         if (n_ := m.get("preload_steps")) is not None:
             kw["preload_steps"] = self.integer(n_, _join(p, "preload_steps"), ge=0)
+        if (n_ := m.get("accuracy")) is not None:
+            kw["accuracy"] = self.read_accuracy(n_, _join(p, "accuracy"), kw)
 
     def read_integrator(self, node: Node, path: str) -> IntegratorDef:
         schemes = tuple(INTEGRATOR_KEYS)

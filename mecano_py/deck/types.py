@@ -252,6 +252,22 @@ class IntegratorDef:
 
 
 @dataclass(frozen=True)
+class AccuracyDef:
+    """Error-controlled time steps (docs/deck.md, docs/theory.md): the local error per unit
+    step is kept below atol + rtol L (L the model size; rotations: that over L, in rad).
+    Step bounds in s; None = from the analysis (initial: ``step``; min: 1e-10 end;
+    max: end)."""
+
+    rtol: float
+    atol: float = 0.0
+    initial_step: float | None = None
+    min_step: float | None = None
+    max_step: float | None = None
+    estimate: str = "position"          # local error from positions or from accelerations
+    accumulation: float | None = None   # kappa of E = (T / h)^kappa |e|; None = solver default
+
+
+@dataclass(frozen=True)
 class AnalysisDef:
     type: Literal["static", "dynamic"] = "static"
     steps: int = 1                   # equal increments over [0, end]
@@ -270,6 +286,11 @@ class AnalysisDef:
     beam_mass: Literal["lumped", "consistent"] = "lumped"
     output_every: int = 1            # store every k-th step (the last one always)
     preload_steps: int = 0           # > 0: start from static equilibrium under the t = 0 loads
+    accuracy: AccuracyDef | None = None   # error-controlled steps (then `step` is the first)
+    # Newton knobs (also under `newton:`): reuse the factorised iteration matrix while the
+    # residual contracts by at least `contraction` per iteration
+    jacobian: Literal["full", "reuse"] = "full"
+    contraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -300,3 +321,4 @@ class Deck:
     text: str = ""
     path: str | None = None
     version: int = 1
+    overrides: dict[str, str] = field(default_factory=dict)   # --set key -> YAML text
