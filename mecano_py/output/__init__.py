@@ -3,6 +3,9 @@
 from mecano_py.output.hdf5 import (
     FINAL_STATUSES,
     LAYOUT_VERSION,
+    BeamHistory,
+    History,
+    JointHistory,
     NodeHistory,
     Result,
     ResultWriter,
@@ -13,6 +16,9 @@ from mecano_py.output.hdf5 import (
 __all__ = [
     "FINAL_STATUSES",
     "LAYOUT_VERSION",
+    "BeamHistory",
+    "History",
+    "JointHistory",
     "NodeHistory",
     "Result",
     "ResultWriter",

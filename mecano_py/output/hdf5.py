@@ -9,6 +9,7 @@ each time so that a crash keeps every appended step.  The root attribute ``statu
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import json
 import logging
@@ -16,7 +17,6 @@ import math
 import os
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from datetime import datetime, timezone
 from types import TracebackType
 from typing import Any
@@ -47,6 +47,38 @@ _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 _WRITE_LOCKING = "best-effort"  # lock where the file system supports it, do not fail elsewhere
 
 PathLike = str | os.PathLike
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT and SIGTERM back while a block of steps or the status is written, so that
+    Ctrl-C or a batch system's SIGTERM never cuts a write short and loses the buffered
+    steps: their Python handlers are swapped for one that only notes the signal, and the
+    original handlers are run (KeyboardInterrupt raised, ...) right after the block. Python
+    runs signal handlers in the main thread only, whatever thread the OS delivers to (BLAS
+    threads included); in other threads this is a no-op."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[tuple[int, Any]] = []
+    previous = {}
+    for signum in (signal.SIGINT, getattr(signal, "SIGTERM", None)):
+        if signum is not None and signal.getsignal(signum) is not None:
+            previous[signum] = signal.signal(signum, lambda n, f: caught.append((n, f)))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for signum, frame in caught:
+            handler = previous[signum]
+            if callable(handler):
+                handler(signum, frame)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)
 
 
 def _utc_now() -> str:
@@ -273,20 +305,21 @@ class ResultWriter:
         if not self._buffer:
             return
         start, count = self._written, len(self._buffer)
-        try:
-            for path, dataset in self._datasets.items():
-                block = np.stack([row[path] for row in self._buffer])
-                dataset.resize(start + count, axis=0)
-                dataset[start:start + count] = block
-        except BaseException:
-            for dataset in self._datasets.values():  # keep every field at the same length
-                dataset.resize(start, axis=0)
-            self._steps = start
+        with _signals_deferred():
+            try:
+                for path, dataset in self._datasets.items():
+                    block = np.stack([row[path] for row in self._buffer])
+                    dataset.resize(start + count, axis=0)
+                    dataset[start:start + count] = block
+            except BaseException:
+                for dataset in self._datasets.values():  # keep every field at the same length
+                    dataset.resize(start, axis=0)
+                self._steps = start
+                self._buffer.clear()
+                raise
+            self._written = start + count
             self._buffer.clear()
-            raise
-        self._written = start + count
-        self._buffer.clear()
-        self._file.flush()
+            self._file.flush()
 
     def close(self, status: str, message: str = "") -> None:
         """Write the end-of-run attributes, then ``status`` as the very last write, and close."""
@@ -294,18 +327,19 @@ class ResultWriter:
             raise ValueError(f"result file {self.path} is already closed")
         if status not in FINAL_STATUSES:
             raise ValueError(f"unknown status `{status}`; valid: {', '.join(FINAL_STATUSES)}")
-        try:
-            self._write_buffer()
-            root = self._file.attrs
-            root["ended"] = _utc_now()
-            root["message"] = message
-            root["steps"] = self._steps
-            self._file.flush()
-            root["status"] = status
-            self._file.flush()
-        finally:
-            self._closed = True
-            self._file.close()
+        with _signals_deferred():   # a second Ctrl-C cannot leave the file half-closed
+            try:
+                self._write_buffer()
+                root = self._file.attrs
+                root["ended"] = _utc_now()
+                root["message"] = message
+                root["steps"] = self._steps
+                self._file.flush()
+                root["status"] = status
+                self._file.flush()
+            finally:
+                self._closed = True
+                self._file.close()
         logger.info("closed %s: %s after %d steps", self.path, status, self._steps)
 
     def __enter__(self) -> ResultWriter:
@@ -353,15 +387,89 @@ def _suggest(name: str, known: list[str], what: str) -> str:
     return f"unknown {what} `{name}`{hint} known: {shown or '(none)'}"
 
 
-@dataclass(frozen=True)
-class NodeHistory:
-    """One node's stored motion: ``position`` (s, 3) global frame, ``rotation`` (s, 4)
-    unit quaternions (w, x, y, z), body to global."""
+#: the groups of per-step datasets (docs/output.md, "Time histories")
+_HISTORY_GROUPS = ("steps", "nodes", "elements", "supports", "energy", "momentum", "joints")
 
-    name: str
-    index: int
-    position: np.ndarray
-    rotation: np.ndarray
+
+class History:
+    """Stored history of one named entity (node, joint or beam) of a result file.
+
+    Every array is read when the history is made, so it stays valid after the file is
+    closed; time is the first axis. ``quantities`` lists what the file stores for it;
+    asking for another one raises :class:`OptionError` naming what is there.
+    """
+
+    kind = "entity"
+    #: quantity -> its column names (component suffixes), in the order of the last axis
+    COLUMNS: dict[str, tuple[str, ...]] = {}
+
+    def __init__(self, name: str, index: int, times: np.ndarray,
+                 data: Mapping[str, np.ndarray]) -> None:
+        self.name = name
+        self.index = index
+        self.times = times
+        self._data = dict(data)
+
+    @property
+    def quantities(self) -> list[str]:
+        """The quantities stored for this entity, e.g. ``["position", "rotation", ...]``."""
+        return [q for q in self.COLUMNS if q in self._data]
+
+    def get(self, quantity: str) -> np.ndarray:
+        """The stored array of ``quantity``; :class:`OptionError` if it is not stored."""
+        if quantity in self._data:
+            return self._data[quantity]
+        if quantity in self.COLUMNS:
+            raise OptionError(f"{self.kind} `{self.name}`: no {quantity} stored "
+                              f"(stored: {', '.join(self.quantities) or 'nothing'})")
+        raise OptionError(_suggest(quantity, self.quantities, f"{self.kind} quantity")
+                          + f" (for {self.kind} `{self.name}`)")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every stored component as a (s,) array, by column name (``x``, ``qw``, ...)."""
+        out: dict[str, np.ndarray] = {}
+        for quantity in self.quantities:
+            array = self._data[quantity]
+            names = self.COLUMNS[quantity]
+            if len(names) == 1:
+                out[names[0]] = array
+            else:
+                for k, column in enumerate(names):
+                    out[column] = array[:, k]
+        return out
+
+    def __repr__(self) -> str:
+        return (f"<{type(self).__name__} {self.name!r}: {len(self.times)} steps, "
+                f"{', '.join(self.quantities)}>")
+
+
+class NodeHistory(History):
+    """One node's stored motion, global frame unless said otherwise:
+    ``position`` (s, 3), ``displacement`` (s, 3) = position - x0, ``rotation`` (s, 4) unit
+    quaternions (w, x, y, z) body to global; dynamics only: ``velocity`` (s, 3),
+    ``angular_velocity`` (s, 3) spatial ω, ``angular_velocity_body`` (s, 3) material Ω."""
+
+    kind = "node"
+    COLUMNS = {
+        "position": ("x", "y", "z"),
+        "displacement": ("ux", "uy", "uz"),
+        "rotation": ("qw", "qx", "qy", "qz"),
+        "velocity": ("vx", "vy", "vz"),
+        "angular_velocity": ("wx", "wy", "wz"),
+        "angular_velocity_body": ("wbx", "wby", "wbz"),
+    }
+    FIELDS = {"position": "nodes/position", "rotation": "nodes/rotation",
+              "velocity": "nodes/velocity", "angular_velocity": "nodes/angular_velocity",
+              "angular_velocity_body": "nodes/angular_velocity_body"}
+
+    position = property(lambda self: self.get("position"), doc="(s, 3) global frame")
+    displacement = property(lambda self: self.get("displacement"), doc="(s, 3) x - x0")
+    rotation = property(lambda self: self.get("rotation"), doc="(s, 4) quaternions w,x,y,z")
+    velocity = property(lambda self: self.get("velocity"), doc="(s, 3) global frame")
+    angular_velocity = property(lambda self: self.get("angular_velocity"),
+                                doc="(s, 3) spatial angular velocity, global frame")
+    angular_velocity_body = property(lambda self: self.get("angular_velocity_body"),
+                                     doc="(s, 3) material angular velocity, body frame")
 
     @property
     def final_position(self) -> np.ndarray:
@@ -378,8 +486,82 @@ class NodeHistory:
         return self.rotation[-1]
 
 
+class JointHistory(History):
+    """One joint's history: ``reaction`` (s, 6) force and moment about the joint point on its
+    second end, joint frame; ``angle`` (s,) rad for hinges and cylindrical joints; ``travel``
+    (s,) for prismatic and cylindrical joints (see docs/output.md)."""
+
+    kind = "joint"
+    COLUMNS = {"reaction": ("fx", "fy", "fz", "mx", "my", "mz"), "angle": ("angle",),
+               "travel": ("travel",)}
+
+    def __init__(self, name: str, index: int, times: np.ndarray,
+                 data: Mapping[str, np.ndarray], type: str = "", nodes: tuple[str, str] = ("", "")
+                 ) -> None:
+        super().__init__(name, index, times, data)
+        self.type = type
+        self.nodes = nodes
+
+    reaction = property(lambda self: self.get("reaction"), doc="(s, 6) joint frame")
+    angle = property(lambda self: self.get("angle"), doc="(s,) rad")
+    travel = property(lambda self: self.get("travel"), doc="(s,) length")
+
+
+class BeamHistory(History):
+    """One beam's elements over time, material section frame, at each element's Gauss point:
+    ``resultant`` (s, e, 6) = (N1, N2, N3, M1, M2, M3), ``strain`` (s, e, 6); ``elements``
+    (e,) their indices in ``/model/elements``, ``nodes`` the beam's node indices in order,
+    ``s`` (e,) the reference arc length from the beam's first node to each element's middle;
+    ``position`` (s, nodes, 3) of its nodes, global frame."""
+
+    kind = "beam"
+    COLUMNS = {"resultant": ("N1", "N2", "N3", "M1", "M2", "M3"),
+               "strain": ("G1", "G2", "G3", "K1", "K2", "K3")}
+
+    def __init__(self, name: str, index: int, times: np.ndarray,
+                 data: Mapping[str, np.ndarray], elements: np.ndarray, element_nodes: np.ndarray,
+                 lengths: np.ndarray | None, node_names: list[str],
+                 position: np.ndarray) -> None:
+        super().__init__(name, index, times, data)
+        self.elements = elements
+        self.element_nodes = element_nodes
+        chain = bool(len(element_nodes)) and bool(
+            np.all(element_nodes[1:, 0] == element_nodes[:-1, 1]))
+        self.nodes = (np.concatenate([element_nodes[:1, 0], element_nodes[:, 1]]) if chain
+                      else np.unique(element_nodes))
+        self.node_names = [node_names[i] for i in self.nodes]
+        self.lengths = lengths
+        if lengths is None:
+            self.s = np.arange(len(elements), dtype=float) + 0.5
+        else:
+            self.s = np.cumsum(lengths) - 0.5 * lengths
+        self.position = position
+
+    resultant = property(lambda self: self.get("resultant"), doc="(s, e, 6) section frame")
+    strain = property(lambda self: self.get("strain"), doc="(s, e, 6) section frame")
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The history in long form (one row per step and element): ``time``, ``element``
+        (0 .. e-1 along the beam), ``s``, then every stored component; each (s * e,)."""
+        steps, count = len(self.times), len(self.elements)
+        out: dict[str, np.ndarray] = {
+            "time": np.repeat(self.times, count),
+            "element": np.tile(np.arange(count), steps),
+            "s": np.tile(self.s, steps),
+        }
+        for quantity in self.quantities:
+            array = self._data[quantity].reshape(steps * count, -1)
+            for k, column in enumerate(self.COLUMNS[quantity]):
+                out[column] = array[:, k]
+        return out
+
+
 class Result:
-    """A mecano_py result file, opened read-only; use :func:`open_result`."""
+    """A mecano_py result file, opened read-only; use :func:`open_result`.
+
+    Every history is cut to the number of steps stored in *all* per-step datasets, so a
+    file of a run that was interrupted or killed (status ``running``) reads consistently.
+    """
 
     def __init__(self, path: PathLike) -> None:
         self.path = os.fspath(path)
@@ -392,7 +574,7 @@ class Result:
         except BaseException:
             self._file.close()
             raise
-        self._node_names: list[str] | None = None
+        self._names_cache: dict[str, list[str]] = {}
 
     @staticmethod
     def _open(path: str) -> h5py.File:
@@ -421,6 +603,7 @@ class Result:
 
     @property
     def message(self) -> str:
+        """Why the run ended; empty when completed."""
         return str(self.attrs.get("message", ""))
 
     @property
@@ -428,57 +611,208 @@ class Result:
         return str(self.attrs.get("title", ""))
 
     @property
+    def deck(self) -> str:
+        """The deck's full text, as read by the run."""
+        return str(self.attrs.get("deck", ""))
+
+    @property
+    def deck_file(self) -> str:
+        return str(self.attrs.get("deck_file", ""))
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """The analysis settings (root attribute ``analysis``, JSON) as a dict; {} if absent."""
+        try:
+            value = json.loads(self.attrs.get("analysis", ""))
+        except (TypeError, ValueError):
+            return {}
+        return value if isinstance(value, dict) else {}
+
+    @property
+    def analysis_type(self) -> str:
+        """``static``, ``dynamic``, ... (``settings["type"]``); empty if unknown."""
+        kind = self.settings.get("type", self.settings.get("kind", ""))
+        return kind if isinstance(kind, str) else ""
+
+    @property
     def steps(self) -> int:
-        """Number of stored steps (read from ``/steps/time``, so also right for a crashed run)."""
-        if "steps/time" in self._file:
-            return int(self._file["steps/time"].shape[0])
+        """Number of stored steps: the shortest per-step dataset (so also right for a file
+        whose run was killed while writing), else the ``steps`` attribute."""
+        lengths = [d.shape[0] for d in self._step_datasets()]
+        if lengths:
+            return int(min(lengths))
         return int(self.attrs.get("steps", 0))
+
+    def _step_datasets(self) -> list[h5py.Dataset]:
+        """The extendable datasets of the documented time-history groups (not /model, nor
+        groups other writers may add with other meanings)."""
+        found: list[h5py.Dataset] = []
+
+        def visit(name: str, item: h5py.HLObject) -> None:
+            if (isinstance(item, h5py.Dataset) and item.ndim >= 1
+                    and item.maxshape[0] is None):
+                found.append(item)
+
+        for group in _HISTORY_GROUPS:
+            item = self._file.get(group)
+            if isinstance(item, h5py.Group):
+                item.visititems(visit)
+        return found
 
     @property
     def times(self) -> np.ndarray:
         """``/steps/time``: time, or load factor in statics, (s,)."""
-        return self["steps/time"]
+        return self.series("steps/time")
+
+    def _names(self, group: str) -> list[str]:
+        if group not in self._names_cache:
+            path = f"model/{group}/name"
+            names = ([] if path not in self._file
+                     else [str(n) for n in self._file[path].asstr()[()]])
+            self._names_cache[group] = names
+        return list(self._names_cache[group])
 
     @property
     def node_names(self) -> list[str]:
         """``/model/nodes/name``, in the order of every node array."""
-        if self._node_names is None:
-            self._node_names = self._names("nodes")
-        return list(self._node_names)
+        return self._names("nodes")
 
-    def _names(self, group: str) -> list[str]:
-        path = f"model/{group}/name"
-        if path not in self._file:
-            return []
-        return [str(n) for n in self._file[path].asstr()[()]]
+    @property
+    def beam_names(self) -> list[str]:
+        """``/model/beams/name``."""
+        return self._names("beams")
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The joints with stored histories (``/joints/<name>``; not the motions' hidden ones)."""
+        group = self._file.get("joints")
+        stored = set(group) if isinstance(group, h5py.Group) else set()
+        listed = [n for n in self._names("joints") if n in stored]
+        return listed + sorted(stored - set(listed))
 
     # -- data ---------------------------------------------------------------------------------
 
-    def node(self, name: str) -> NodeHistory:
-        """History of the node called ``name``."""
-        names = self.node_names
-        try:
-            index = names.index(name)
-        except ValueError:
-            raise OptionError(_suggest(name, names, "node") + f" (in {self.path})") from None
-        position = self._node_field("nodes/position", index)
-        rotation = self._node_field("nodes/rotation", index)
-        return NodeHistory(name=name, index=index, position=position, rotation=rotation)
+    def series(self, path: str) -> np.ndarray:
+        """A per-step dataset, cut to :attr:`steps` (time first)."""
+        key = path.strip("/")
+        data = self._dataset(key)
+        return data[:self.steps]
 
-    def _node_field(self, path: str, index: int) -> np.ndarray:
-        if path not in self._file:
-            raise OptionError(f"{self.path} has no dataset /{path}")
-        return self._file[path][:, index, ...]
+    def read_steps(self, path: str, steps: Iterable[int]) -> dict[int, np.ndarray]:
+        """Rows of a per-step dataset at the given stored step indices (read only those)."""
+        wanted = sorted({int(k) for k in steps})
+        count = self.steps
+        for k in wanted:
+            if not 0 <= k < count:
+                raise OptionError(f"step {k} is not stored in {self.path} (0 .. {count - 1})")
+        block = self._dataset(path.strip("/"))[wanted] if wanted else []
+        return {k: block[i] for i, k in enumerate(wanted)}
 
-    def __getitem__(self, path: str) -> np.ndarray:
-        """Any dataset, read fully (strings as ``str``)."""
-        key = path.lstrip("/")
+    def _dataset(self, key: str) -> h5py.Dataset:
         item = self._file.get(key) if key else None
         if not isinstance(item, h5py.Dataset):
             if isinstance(item, h5py.Group):
                 raise OptionError(f"/{key} in {self.path} is a group, not a dataset")
             known = [p for p, _, _ in self.datasets()]
             raise OptionError(_suggest("/" + key, known, "dataset") + f" (in {self.path})")
+        return item
+
+    def _index(self, group: str, name: str, what: str) -> int:
+        names = self._names(group)
+        try:
+            return names.index(name)
+        except ValueError:
+            raise OptionError(_suggest(name, names, what) + f" (in {self.path})") from None
+
+    def node(self, name: str) -> NodeHistory:
+        """History of the node called ``name`` (see :class:`NodeHistory`)."""
+        index = self._index("nodes", name, "node")
+        steps = self.steps
+        data: dict[str, np.ndarray] = {}
+        for quantity, path in NodeHistory.FIELDS.items():
+            if path in self._file:
+                data[quantity] = self._file[path][:steps, index, ...]
+        if "position" not in data:
+            raise OptionError(f"{self.path} has no dataset /nodes/position")
+        if "model/nodes/x0" in self._file:
+            data["displacement"] = data["position"] - self._file["model/nodes/x0"][index]
+        order = {q: data[q] for q in NodeHistory.COLUMNS if q in data}
+        return NodeHistory(name, index, self.times, order)
+
+    def joint(self, name: str) -> JointHistory:
+        """History of the joint called ``name`` (see :class:`JointHistory`)."""
+        known = self.joint_names
+        if name not in known:
+            raise OptionError(_suggest(name, known, "joint") + f" (in {self.path})")
+        steps = self.steps
+        data = {q: self._file[f"joints/{name}/{q}"][:steps] for q in JointHistory.COLUMNS
+                if f"joints/{name}/{q}" in self._file}
+        names = self._names("joints")
+        index = names.index(name) if name in names else -1
+        kind, ends = "", ("", "")
+        if index >= 0 and "model/joints/type" in self._file:
+            kind = str(self._file["model/joints/type"].asstr()[index])
+        if index >= 0 and "model/joints/nodes" in self._file:
+            node_names = self.node_names
+            pair = self._file["model/joints/nodes"][index]
+            ends = tuple("ground" if i < 0 else node_names[i] for i in pair)  # type: ignore
+        return JointHistory(name, index, self.times, data, type=kind, nodes=ends)
+
+    def beam(self, name: str) -> BeamHistory:
+        """History of the beam called ``name``: its elements' resultants and strains."""
+        index = self._index("beams", name, "beam")
+        first = int(self._file["model/beams/first_element"][index])
+        count = int(self._file["model/beams/element_count"][index])
+        elements = np.arange(first, first + count)
+        steps = self.steps
+        data = {q: self._file[f"elements/{q}"][:steps, first:first + count]
+                for q in BeamHistory.COLUMNS if f"elements/{q}" in self._file}
+        element_nodes = self._file["model/elements/nodes"][first:first + count]
+        lengths = (self._file["model/elements/length"][first:first + count]
+                   if "model/elements/length" in self._file else None)
+        history = BeamHistory(name, index, self.times, data, elements, element_nodes,
+                              lengths, self.node_names, np.zeros((steps, 0, 3)))
+        if "nodes/position" in self._file and len(history.nodes):
+            # h5py wants increasing indices: read the beam's node range, then pick
+            lo, hi = int(history.nodes.min()), int(history.nodes.max()) + 1
+            block = self._file["nodes/position"][:steps, lo:hi]
+            history.position = block[:, history.nodes - lo]
+        return history
+
+    def group(self, name: str) -> dict[str, np.ndarray]:
+        """Every per-step dataset directly under ``/<name>`` (e.g. ``energy``), by name."""
+        item = self._file.get(name.strip("/"))
+        if not isinstance(item, h5py.Group):
+            known = sorted(k for k, v in self._file.items() if isinstance(v, h5py.Group))
+            raise OptionError(_suggest(name, known, "group") + f" (in {self.path})")
+        steps = self.steps
+        return {key: value[:steps] for key, value in item.items()
+                if isinstance(value, h5py.Dataset) and value.ndim >= 1
+                and value.maxshape[0] is None}
+
+    @property
+    def energy(self) -> dict[str, np.ndarray]:
+        """``/energy/*`` (strain, external_work, potential; kinetic, total in dynamics)."""
+        return self.group("energy") if "energy" in self._file else {}
+
+    @property
+    def momentum(self) -> dict[str, np.ndarray]:
+        """``/momentum/linear`` and ``/momentum/angular`` (s, 3); {} in statics."""
+        return self.group("momentum") if "momentum" in self._file else {}
+
+    @property
+    def step_data(self) -> dict[str, np.ndarray]:
+        """``/steps/*``: time, step_size, iterations, residual, ... (s,) each."""
+        return self.group("steps") if "steps" in self._file else {}
+
+    @property
+    def reference_positions(self) -> np.ndarray:
+        """``/model/nodes/x0`` (n, 3), global frame."""
+        return self["model/nodes/x0"]
+
+    def __getitem__(self, path: str) -> np.ndarray:
+        """Any dataset, read fully (strings as ``str``)."""
+        item = self._dataset(path.lstrip("/"))
         if h5py.check_string_dtype(item.dtype) is not None:
             return item.asstr()[()]
         return item[()]
@@ -536,70 +870,12 @@ def open_result(path: PathLike) -> Result:
     return Result(path)
 
 
-# -- summary ----------------------------------------------------------------------------------
+def summarize(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str] = (),
+              beams: Iterable[str] = (), *, tables: bool = False, deck: bool = False,
+              every: int = 1) -> str:
+    """Human-readable summary of a result file, for ``mecano inspect`` (see
+    :func:`mecano_py.output.inspection.summary_text`)."""
+    from mecano_py.output.inspection import summary_text
 
-
-def _format_vector(values: np.ndarray) -> str:
-    return "(" + ", ".join(f"{v:.6g}" for v in values) + ")"
-
-
-def _analysis_kind(attrs: Mapping[str, Any]) -> str | None:
-    try:
-        analysis = json.loads(attrs.get("analysis", ""))
-    except (TypeError, ValueError):
-        return None
-    if isinstance(analysis, dict):
-        for key in ("type", "kind"):
-            if isinstance(analysis.get(key), str):
-                return analysis[key]
-    return None
-
-
-def summarize(path: PathLike, nodes: Iterable[str] = ()) -> str:
-    """Human-readable multi-line summary of a result file, for ``mecano inspect``."""
-    with open_result(path) as result:
-        attrs = result.attrs
-        status = result.status + (f": {result.message}" if result.message else "")
-        if result.status == "running":
-            status += " (incomplete: the run is still going, or it stopped without closing)"
-        lines = [
-            f"file:     {result.path}",
-            f"title:    {result.title or '(none)'}",
-            f"status:   {status}",
-            f"program:  {attrs.get('program', '?')} {attrs.get('version', '?')}",
-            f"started:  {attrs.get('started', '?')}",
-            f"ended:    {attrs.get('ended', '-')}",
-        ]
-        if attrs.get("deck_file"):
-            lines.append(f"deck:     {attrs['deck_file']}")
-        kind = _analysis_kind(attrs)
-        if kind:
-            lines.append(f"analysis: {kind}")
-        steps = result.steps
-        axis = "load factor" if kind and "static" in kind.lower() else "time"
-        if steps and "steps/time" in result:
-            times = result.times
-            lines.append(f"steps:    {steps} stored, {axis} {times[0]:.6g} .. {times[-1]:.6g}")
-        else:
-            lines.append(f"steps:    {steps} stored")
-        sizes = result.model_groups()
-        if sizes:
-            lines.append("model:    " + ", ".join(f"{count} {group}"
-                                                  for group, count in sizes.items()))
-        lines.append("datasets:")
-        entries = result.datasets()
-        width = max((len(p) for p, _, _ in entries), default=0)
-        for dataset_path, shape, dtype in entries:
-            lines.append(f"  {dataset_path:<{width}}  {shape!s:<14} {dtype}")
-        for name in nodes:
-            history = result.node(name)
-            lines.append(f"node {name}:")
-            if steps == 0:
-                lines.append("  (no steps stored)")
-                continue
-            lines.append(f"  final position: {_format_vector(history.final_position)}")
-            quaternion = history.final_rotation
-            angle = 2.0 * math.atan2(float(np.linalg.norm(quaternion[1:])), float(quaternion[0]))
-            lines.append(f"  final rotation: {_format_vector(quaternion)} (w, x, y, z), "
-                         f"angle {math.degrees(angle):.6g} deg")
-    return "\n".join(lines)
+    return summary_text(path, nodes=nodes, joints=joints, beams=beams, tables=tables,
+                        deck=deck, every=every)
