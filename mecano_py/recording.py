@@ -46,6 +46,8 @@ def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...]
         "energy/total": ((), "f8"),
         "momentum/linear": ((3,), "f8"),
         "momentum/angular": ((3,), "f8"),
+        "steps/error_estimate": ((), "f8"),
+        "steps/rejected": ((), "i4"),
     }
     for name, kind in _visible_joints(model):
         extra[f"joints/{name}/reaction"] = ((6,), "f8")
@@ -63,6 +65,7 @@ def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...]
         "steps/increment": ((), "f8"),
         "steps/converged": ((), "bool"),
         "steps/cuts": ((), "i4"),
+        "steps/factorizations": ((), "i4"),
         "nodes/position": ((n, 3), "f8"),
         "nodes/rotation": ((n, 4), "f8"),
         "elements/strain": ((m, 6), "f8"),
@@ -120,6 +123,8 @@ class StepRecorder:
                 "energy/total": kinetic + strain + potential - self.external_work,
                 "momentum/linear": p,
                 "momentum/angular": h,
+                "steps/error_estimate": getattr(record, "error", 0.0),
+                "steps/rejected": getattr(record, "rejected", 0),
             }
         row |= self._joint_rows(state, evaluation, rot)
         return row | {
@@ -130,6 +135,7 @@ class StepRecorder:
             "steps/increment": record.increment,
             "steps/converged": record.converged,
             "steps/cuts": record.cuts,
+            "steps/factorizations": getattr(record, "factorizations", 0),
             "nodes/position": state.x,
             "nodes/rotation": state.q,
             "elements/strain": evaluation.strain,

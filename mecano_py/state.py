@@ -29,6 +29,12 @@ class State:
     pseudo: np.ndarray | None = None         # generalized-alpha acceleration variable
     multipliers: np.ndarray | None = None    # (c,) Lagrange multipliers of the constraints
     joint_angle: np.ndarray | None = None    # (k,) continuous hinge angles, last converged
+    # where the solver stands (set on converged states; what a restart continues from):
+    step: int = 0             # solver step index k (dynamics: t_k = k h; statics: increments)
+    carry: dict[str, float] = field(default_factory=dict)   # solver scalars carried over
+    # steps: "force_scale" (Newton's residual reference), statics "next_step" (the step size
+    # the increment in progress goes on with, 0 at a load level) and "cuts"; "index" (the
+    # stored step's number) only on a state restored for a restart
 
     def copy(self) -> State:
         def c(a):
@@ -37,7 +43,7 @@ class State:
         return State(self.time, self.x.copy(), self.q.copy(),
                      [None if h is None else h.copy() for h in self.histories],
                      c(self.velocity), c(self.acceleration), c(self.pseudo),
-                     c(self.multipliers), c(self.joint_angle))
+                     c(self.multipliers), c(self.joint_angle), self.step, dict(self.carry))
 
     def rotation_matrices(self) -> np.ndarray:
         return so3.quat_to_matrix(self.q)
@@ -76,8 +82,11 @@ class State:
         return State(self.time, self.x + factor * (self.x - previous.x), q, self.histories)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Everything needed to restore this state exactly (restart)."""
-        out = {"time": np.array(self.time), "x": self.x, "q": self.q}
+        """Everything needed to restore this state exactly (restart; the result file keeps
+        the same under /state and /nodes, see mecano_py/restart.py)."""
+        out = {"time": np.array(self.time), "x": self.x, "q": self.q,
+               "step": np.array(self.step)}
+        out |= {f"carry/{k}": np.array(v) for k, v in self.carry.items()}
         for name in ("velocity", "acceleration", "pseudo", "multipliers", "joint_angle"):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)

@@ -28,7 +28,7 @@ import scipy.sparse.linalg as spla
 from mecano_py import rotations as so3
 from mecano_py.assembly import DynamicTerms
 from mecano_py.elements.beam import advance_history
-from mecano_py.errors import ConvergenceError
+from mecano_py.errors import ConvergenceError, ModelError
 from mecano_py.solvers.newton import NewtonSettings, newton_solve
 from mecano_py.solvers.static import StepRecord
 
@@ -166,13 +166,88 @@ def _attached_motion(model, state, velocity, acceleration=None):
         acceleration[a, 3:] = aa
 
 
+DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def _unit_terms(model) -> DynamicTerms:
+    """At rest, with unit factors on M and C: the tangent is then K + C + M."""
+    zero = np.zeros((model.n_nodes, 6))
+    return DynamicTerms(zero, zero, 1.0, 1.0, np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
+
+
+def unheld_dofs(system, state) -> dict[str, list[str]]:
+    """Free dofs that no mass, no stiffness and no constraint hold at ``state``: node name ->
+    dof names (x, y, z global; rx, ry, rz the node's material spins).
+
+    Such a dof has a zero column in every iteration matrix K + c M (+ B), so no time step
+    can be solved; tests/robustness/test_extremes_mechanisms.py.
+    """
+    import scipy.sparse as sp
+
+    model = system.model
+    free = system.pattern.free
+    ev = system.evaluate(state, state.time, with_tangent=True, dynamics=_unit_terms(model))
+    mats = [mass_matrix(system, state), ev.tangent]   # the tangent: K + C + M (dampers too)
+    if ev.constraint_jacobian is not None and ev.constraint_jacobian.shape[0]:
+        mats.append(ev.constraint_jacobian)
+    held = np.zeros(free.size)
+    for a in mats:
+        held += np.asarray(abs(sp.csr_matrix(a)).sum(axis=0)).ravel()[:free.size]
+    out: dict[str, list[str]] = {}
+    for dof in free[held == 0]:
+        out.setdefault(model.node_names[dof // 6], []).append(DOF_NAMES[dof % 6])
+    return out
+
+
+def _check_massless_modes(system, state) -> None:
+    """ModelError when K + C + M (with the joints) is singular at the start: a motion that no
+    mass, stiffness, support or joint resists (a free part without mass), so no time step
+    could be solved. Called only when the mass matrix is singular."""
+    import scipy.sparse as sp
+
+    model = system.model
+    free = system.pattern.free
+    ev = system.evaluate(state, state.time, with_tangent=True, dynamics=_unit_terms(model))
+    mass = mass_matrix(system, state)
+    matrix = sp.csc_matrix(ev.tangent)                 # K + C + M
+    b = ev.constraint_jacobian
+    if b is not None and b.shape[0]:
+        matrix = sp.bmat([[matrix, b.T], [b, None]], format="csc")
+    try:
+        spla.splu(matrix)
+        return
+    except RuntimeError:
+        pass
+    massless = np.zeros(model.n_nodes, dtype=bool)
+    diag = np.zeros(model.n_dofs)
+    diag[free] = np.abs(mass.diagonal())
+    massless[np.unique(free // 6)] = True
+    massless &= diag.reshape(-1, 6).max(axis=1) == 0
+    names = [model.node_names[i] for i in np.flatnonzero(massless)]
+    which = (": massless nodes " + ", ".join(f"`{n}`" for n in names[:8])
+             + (f" and {len(names) - 8} more" if len(names) > 8 else "")) if names else ""
+    raise ModelError("dynamic analysis: the iteration matrix K + M is singular at the start: "
+                     "a motion that no mass, stiffness, support or joint resists (a free part "
+                     f"without mass?){which}; give it mass or support it")
+
+
 def initial_dynamic_state(system, state):
     """Velocities from the model, consistent initial accelerations: M vdot_0 = -g(q_0, v_0, 0).
 
     Where the mass matrix is singular (massless dofs) the accelerations start at zero and a
-    warning is logged: the scheme then starts at first order.
+    warning is logged: the scheme then starts at first order. Raises ModelError naming the
+    nodes whose free dofs have neither mass nor stiffness nor a constraint (see
+    ``unheld_dofs``): no step could be solved.
     """
     model = system.model
+    unheld = unheld_dofs(system, state)
+    if unheld:
+        listed = "; ".join(f"`{n}` ({', '.join(d)})" for n, d in list(unheld.items())[:8])
+        more = f" and {len(unheld) - 8} more nodes" if len(unheld) > 8 else ""
+        raise ModelError(
+            f"dynamic analysis: dofs with no mass, no stiffness and no support or joint: "
+            f"{listed}{more}; give them mass (rotary `inertia` for rx, ry, rz), connect them "
+            "to an element, or fix them in `supports`")
     st = state.copy()
     v0 = np.zeros((model.n_nodes, 6)) if model.initial_velocity is None else \
         model.initial_velocity.copy()
@@ -214,6 +289,7 @@ def initial_dynamic_state(system, state):
     except RuntimeError:
         log.warning("the mass matrix is singular (dofs without mass): initial accelerations "
                     "set to zero")
+        _check_massless_modes(system, st)
     st.acceleration = acc.reshape(-1, 6)
     _attached_motion(model, st, v0, st.acceleration)
     st.pseudo = st.acceleration.copy()
@@ -360,11 +436,14 @@ def solve_dynamic(system, state, settings: DynamicSettings,
     p = settings.integrator
     n_steps = max(1, round(settings.end / settings.step))
     t = state.time
-    index = 0
-    force_scale = 0.0
-    done = 0
+    # the step grid is absolute, t_k = k h: a state restored for a restart (state.step = k,
+    # state.carry = the run's carry-over) goes on with the very steps of an uninterrupted run
+    done = int(state.step)
+    index = int(state.carry.get("index", 0))
+    force_scale = float(state.carry.get("force_scale", 0.0))
+    unreported = 0      # iterations of the steps since the last stored one (output_every > 1)
     while done < n_steps:
-        target = state.time + settings.step
+        target = (done + 1) * settings.step
         h = settings.step
         cuts = 0
         spent = 0
@@ -390,12 +469,15 @@ def solve_dynamic(system, state, settings: DynamicSettings,
             h *= 0.5
         done += 1
         t = state.time
+        unreported += spent
+        state.step, state.carry = done, {"force_scale": force_scale}
         if on_step is not None and (done % settings.output_every == 0 or done == n_steps):
             index += 1
             on_step(state, ev, StepRecord(index, t, hh if cuts else settings.step,
                                           report.iterations, report.residual,
                                           report.increment, True, cuts,
-                                          tuple(report.residuals), spent))
+                                          tuple(report.residuals), unreported))
+            unreported = 0
     return state
 
 

@@ -37,28 +37,43 @@ class StepRecord:
     converged: bool
     cuts: int
     residuals: tuple[float, ...] = ()   # scaled residual ratio after each iteration
-    attempt_iterations: int = 0         # iterations spent on this step, failed attempts included
+    # iterations spent on this step, failed attempts included (and, when only every k-th
+    # dynamic step is stored, on the unstored steps since the last stored one)
+    attempt_iterations: int = 0
+    error: float = 0.0                  # error-controlled steps: estimate E (1 = tolerance)
+    rejected: int = 0                   # error-controlled steps: attempts rejected before
+    factorizations: int = 0             # iteration-matrix factorisations, attempts included
 
 
 StepSink = Callable[[object, object, StepRecord], None]
 
 
-def solve_static(system, state, settings: StaticSettings, on_step: StepSink | None = None):
+def solve_static(system, state, settings: StaticSettings, on_step: StepSink | None = None,
+                 previous=None):
     """Advance ``state`` through the load levels ``settings.times``.
 
     ``on_step(state, evaluation, record)`` is called after every converged increment, in
     order, before the next one starts. Raises ConvergenceError naming the load level
     reached after ``max_cuts`` successive halvings of an increment fail.
+
+    A state restored for a restart (``state.step`` increments done, ``state.carry`` the
+    run's carry-over, ``previous`` the state before it, for the predictor) goes on with
+    the increments an uninterrupted run takes; levels already passed are skipped.
     """
     model = system.model
     t = state.time
-    index = 0
+    index = int(state.step)
     total_iterations = 0
-    previous = None                   # the state before the last converged increment
-    force_scale = 0.0                 # largest residual reference of the converged steps
+    # previous: the state before the last converged increment
+    force_scale = float(state.carry.get("force_scale", 0.0))   # largest residual reference
+    resume = float(state.carry.get("next_step", 0.0))   # > 0: inside an increment, halved
     for target in settings.times:
+        if t >= target - 1e-14 * max(1.0, abs(target)):
+            continue                  # reached already (a restart)
         h = target - t
         cuts = 0
+        if resume > 0.0:
+            h, cuts, resume = resume, int(state.carry.get("cuts", 0)), 0.0
         spent = 0
         while t < target - 1e-14 * max(1.0, abs(target)):
             t_next = min(t + h, target)
@@ -94,6 +109,10 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                                 report.increment, True, cuts, tuple(report.residuals), spent)
             spent = 0
             previous, state, t = state, new_state, t_next
+            inside = t < target - 1e-14 * max(1.0, abs(target))
+            state.step = index
+            state.carry = {"force_scale": force_scale, "next_step": h if inside else 0.0,
+                           "cuts": cuts}
             if on_step is not None:
                 on_step(state, ev, record)
     return state, total_iterations
