@@ -3,14 +3,101 @@
 The pattern holds every 12 x 12 element block and a 6 x 6 block per node (for load
 stiffness and, later, point masses and springs), restricted to free dofs. Per iteration
 only values are scattered: ``np.bincount`` of the stacked blocks into the CSR data array.
+Small systems (at most DENSE_MAX free dofs, no joints) are assembled dense and solved by
+numpy's LU: faster than SuperLU at that size, and ``mecano run`` on a small deck then never
+imports scipy (whose import costs more than the whole solve of such a deck).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from mecano_py.rotations import quat_to_matrix as so3_matrices
+
+DENSE_MAX = 120          # free dofs up to which an unconstrained system is solved dense
+LARGE = 1000             # matrix size from which the column ordering is chosen per pattern
+
+
+class DenseMatrix(np.ndarray):
+    """A small iteration matrix held dense, with the conversions of scipy's sparse matrices
+    (``toarray``, ``tocsc``, ``tocsr``, ``tocoo``) that solvers and tests use. Arithmetic on
+    it gives plain arrays."""
+
+    def __array_wrap__(self, arr, context=None, return_scalar=False):
+        arr = np.asarray(arr)
+        return arr[()] if return_scalar else arr
+
+    def toarray(self) -> np.ndarray:
+        return np.asarray(self)
+
+    def tocsc(self):
+        import scipy.sparse as sp
+
+        return sp.csc_matrix(np.asarray(self))
+
+    def tocsr(self):
+        import scipy.sparse as sp
+
+        return sp.csr_matrix(np.asarray(self))
+
+    def tocoo(self):
+        import scipy.sparse as sp
+
+        return sp.coo_matrix(np.asarray(self))
+
+
+class _DenseLU:
+    """``solve(b)`` by numpy's LU with partial pivoting (LAPACK gesv) of a small matrix."""
+
+    def __init__(self, a: np.ndarray) -> None:
+        self.a = np.array(a)
+        self.shape = self.a.shape
+        if not np.all(np.isfinite(self.a)):
+            raise RuntimeError("matrix has non-finite entries")
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        try:
+            return np.linalg.solve(self.a, b)
+        except np.linalg.LinAlgError as exc:
+            raise RuntimeError(f"Factor is exactly singular ({exc})") from None
+
+
+_ORDERING: dict = {}   # sparsity structure -> SuperLU column ordering found best for it
+
+
+def factorize(matrix):
+    """LU factors of a square iteration matrix, an object with ``solve(b)``.
+
+    A DenseMatrix is factorised by numpy; a sparse one by SuperLU. For large sparse
+    matrices the column ordering is chosen once per sparsity structure: SuperLU's COLAMD or
+    the natural dof order, whichever gives fewer non-zeros in L + U (beams numbered along
+    their length are banded in dof order, and computing COLAMD there costs more than the
+    factorisation itself). Raises RuntimeError for an exactly singular matrix, like splu.
+    """
+    if isinstance(matrix, DenseMatrix):
+        return _DenseLU(matrix)
+    import scipy.sparse.linalg as spla
+
+    a = matrix.tocsc()
+    n = a.shape[0]
+    if n < LARGE:
+        return spla.splu(a)
+    key = (n, a.nnz, hash(a.indptr.tobytes()), hash(a.indices.tobytes()))
+    spec = _ORDERING.get(key)
+    if spec is not None:
+        return spla.splu(a, permc_spec=spec)
+    lu = spla.splu(a)
+    try:
+        natural = spla.splu(a, permc_spec="NATURAL")
+    except RuntimeError:
+        natural = None
+    if len(_ORDERING) > 64:
+        _ORDERING.clear()
+    if natural is not None and natural.nnz <= 1.1 * lu.nnz:
+        _ORDERING[key] = "NATURAL"
+        return natural
+    _ORDERING[key] = "COLAMD"
+    return lu
 
 
 class Pattern:
@@ -45,7 +132,9 @@ class Pattern:
         diag = np.arange(n_nodes)
         pair_row = np.concatenate([element_nodes[:, [0, 0, 1, 1]].ravel(), diag])
         pair_col = np.concatenate([element_nodes[:, [0, 1, 0, 1]].ravel(), diag])
-        pairs = np.unique(pair_row.astype(np.int64) * n_nodes + pair_col)  # by row, then col
+        pairs = np.sort(pair_row.astype(np.int64) * n_nodes + pair_col)   # by row, then col
+        pairs = pairs[np.concatenate([[True], pairs[1:] != pairs[:-1]])]  # (np.unique would
+        # import numpy.ma, ~8 ms of a small run)
         p_row, p_col = pairs // n_nodes, pairs % n_nodes
         width = n_free_of_node[p_col]
         first_pair = np.searchsorted(p_row, diag)
@@ -80,16 +169,36 @@ class Pattern:
         e_j = np.tile(element_nodes, (1, 2)).ravel()               # (m, I, J) -> node J
         e_slots = slots(e_i, e_j).reshape(m, 2, 2, 6, 6).transpose(0, 1, 3, 2, 4)
         target = diag if node_map is None else node_map
-        all_slots = np.concatenate([e_slots.ravel(), slots(target, target).ravel()])
-        self._keep = all_slots >= 0
-        self._slot = all_slots[self._keep]
+        # CSR position of every block entry; entries at fixed dofs go to a spare bin (nnz),
+        # so that the values are scattered as they come, without a masked copy
+        itype = np.int32 if self._nnz < 2**31 - 1 else np.int64
+        self._e_slot = np.where(e_slots >= 0, e_slots, self._nnz).ravel().astype(itype)
+        n_slots = slots(target, target)
+        self._n_slot = np.where(n_slots >= 0, n_slots, self._nnz).ravel().astype(itype)
+        self._dense_slots = None
         self.element_dofs = (6 * original_nodes[:, :, None] + np.arange(6)).reshape(-1, 12)
 
-    def matrix(self, element_blocks: np.ndarray, node_blocks: np.ndarray) -> sp.csr_matrix:
-        """CSR matrix over free dofs from (m, 12, 12) element and (n, 6, 6) nodal blocks."""
-        values = np.concatenate([element_blocks.reshape(-1), node_blocks.reshape(-1)])
-        data = np.bincount(self._slot, weights=values[self._keep], minlength=self._nnz)
-        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_free, self.n_free))
+    def matrix(self, element_blocks: np.ndarray, node_blocks: np.ndarray, *,
+               dense: bool = False):
+        """CSR matrix over free dofs from (m, 12, 12) element and (n, 6, 6) nodal blocks;
+        with ``dense`` a DenseMatrix (n_free, n_free) of the same values."""
+        n = self.n_free
+        e_slot, n_slot, size = self._e_slot, self._n_slot, self._nnz
+        if dense:
+            if self._dense_slots is None:
+                row = np.repeat(np.arange(n), np.diff(self.indptr))
+                where = np.concatenate([row * n + self.indices, [n * n]])
+                self._dense_slots = (where[e_slot], where[n_slot])
+            e_slot, n_slot = self._dense_slots
+            size = n * n
+        data = np.bincount(e_slot, weights=element_blocks.reshape(-1),
+                           minlength=size + 1).astype(float, copy=False)   # int if empty
+        data += np.bincount(n_slot, weights=node_blocks.reshape(-1), minlength=size + 1)
+        if dense:
+            return data[:size].reshape(n, n).view(DenseMatrix)
+        import scipy.sparse as sp
+
+        return sp.csr_matrix((data[:size], self.indices, self.indptr), shape=(n, n))
 
     def vector(self, element_forces: np.ndarray, node_forces: np.ndarray) -> np.ndarray:
         """Full (6 n,) vector from (m, 12) element and (n, 6) nodal contributions."""
@@ -176,6 +285,8 @@ class System:
                                model.node_map)
         self.rows = model.constraint_rows        # the constraint rows solved for
         self.redundant: list[str] = []
+        # small unconstrained systems: dense tangent, numpy LU (see DENSE_MAX)
+        self.dense = model.joints is None and self.pattern.n_free <= DENSE_MAX
         if model.joints is not None and self.rows.size:
             self._drop_redundant_rows()
 
@@ -262,7 +373,7 @@ class System:
     def load_factors(self, t: float) -> np.ndarray:
         """Value of each load's time function at ``t``, (k,)."""
         funcs = self.model.functions
-        used = np.unique(self.model.loads.function)
+        used = set(self.model.loads.function.tolist())
         values = np.zeros(len(funcs))
         for f in used:
             values[f] = float(funcs[f].value(float(t)))
@@ -288,7 +399,11 @@ class System:
         n, m = model.n_nodes, model.n_elements
         rot = state.rotation_matrices()
         e_force = np.zeros((m, 12))
-        e_tan = np.zeros((m, 12, 12)) if with_tangent else None
+        # one group over all elements (and no consistent mass added in place below): its
+        # tangent is used as it is, saving an (m, 12, 12) copy
+        whole = (len(model.groups) == 1 and model.groups[0][0].size == m
+                 and (dynamics is None or model.element_mass is None))
+        e_tan = np.zeros((m, 12, 12)) if with_tangent and not whole else None
         strain = np.zeros((m, 6))
         resultant = np.zeros((m, 6))
         energy = np.zeros(m)
@@ -297,7 +412,10 @@ class System:
             res = beam_forces(group, state.x, rot, hist, with_tangent=with_tangent)
             e_force[sel] = res.force
             if with_tangent:
-                e_tan[sel] = res.tangent
+                if whole:
+                    e_tan = res.tangent
+                else:
+                    e_tan[sel] = res.tangent
             strain[sel] = res.strain
             resultant[sel] = res.resultant
             energy[sel] = res.energy
@@ -329,9 +447,9 @@ class System:
         weight = model.weight
         if model.gravity and weight.size:
             f_g, k_g = gravity_forces(weight, rot[weight.node], g)
-            np.add.at(ext, weight.node, f_g)
+            ext[weight.node] += f_g           # unique nodes (NodalInertia rows)
             if with_tangent:
-                np.add.at(node_tan, weight.node, -k_g)
+                node_tan[weight.node] -= k_g
         node_force = np.zeros((n, 6))
         if dynamics is not None:
             self._add_inertia(state, rot, dynamics, node_force, node_tan, e_force, e_tan,
@@ -372,7 +490,8 @@ class System:
             internal = self.condense_vector(internal, t)
             external = self.condense_vector(external, t)
             t_maps = t
-        tangent = self.pattern.matrix(e_tan, node_tan) if with_tangent else None
+        tangent = (self.pattern.matrix(e_tan, node_tan, dense=self.dense) if with_tangent
+                   else None)
         ev = Evaluation(internal - external, internal, external, tangent, strain, resultant,
                         energy, results, g)
         if joints is not None:
@@ -453,6 +572,8 @@ class System:
         c = rows_b.shape[0]
         r = np.repeat(np.arange(c), 12).reshape(c, 12)
         keep = cols >= 0
+        import scipy.sparse as sp
+
         return sp.csr_matrix((b[keep], (r[keep], cols[keep])),
                              shape=(c, self.pattern.n_free))
 
@@ -464,12 +585,13 @@ class System:
         if ni.size:
             k = ni.node
             vel, acc = dyn.velocity[k], dyn.acceleration[k]
-            res = inertia_forces(ni, rot[k], vel[:, 3:], acc[:, :3], acc[:, 3:])
-            np.add.at(node_force, k, res.force)
+            res = inertia_forces(ni, rot[k], vel[:, 3:], acc[:, :3], acc[:, 3:],
+                                 with_tangent=with_tangent)
+            node_force[k] += res.force        # k: unique nodes (NodalInertia rows)
             if with_tangent:
                 lie = dyn.c_mass * res.mass + dyn.c_gyro * res.gyro
                 lie[:, :, 3:] = lie[:, :, 3:] @ dyn.tinv[k]
-                np.add.at(node_tan, k, res.stiff + lie)
+                node_tan[k] += res.stiff + lie
         if model.element_mass is not None:
             acc_e = dyn.acceleration[model.element_nodes].reshape(-1, 12)
             e_force += np.einsum("mij,mj->mi", model.element_mass, acc_e)

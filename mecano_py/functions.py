@@ -16,10 +16,12 @@ import math
 import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:   # annotations only: numpy.typing costs ~5 ms at import
+    from numpy.typing import ArrayLike, NDArray
 
 from mecano_py.errors import MecanoError
 

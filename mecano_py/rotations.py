@@ -87,15 +87,46 @@ def _closed(name: str, t: np.ndarray) -> np.ndarray:
     raise KeyError(name)
 
 
+def _term_limits(coeffs: tuple[float, ...]) -> np.ndarray:
+    """limit[k]: largest theta^2 for which the terms from k on change the sum by < 1e-17
+    relative (the first dropped term |c_k| x^k bounds them: they fall by >= 4x per term
+    below the switch to the closed form)."""
+    c = np.abs(np.asarray(coeffs))
+    k = np.arange(1, c.size)
+    return np.concatenate([[0.0], (1e-17 * c[0] / c[1:]) ** (1.0 / k)])
+
+
+_LIMITS = {name: _term_limits(c) for name, c in _SERIES.items()}
+
+
 def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
-    """Coefficient function ``name`` (see ``_SERIES``) of ``theta2 = psi . psi``; complex-safe."""
+    """Coefficient function ``name`` (see ``_SERIES``) of ``theta2 = psi . psi``; complex-safe.
+
+    The series is cut after the terms that matter for the largest ``theta2`` given (small
+    rotation increments need 4-6 of the 12 terms), evaluated by Horner's rule in place.
+    """
     theta2 = np.asarray(theta2)
-    small = np.real(theta2) < _SERIES_BELOW[name]
     coeffs = _SERIES[name]
-    series = np.zeros_like(theta2, dtype=np.result_type(theta2, float))
-    for cf in reversed(coeffs):
-        series = series * theta2 + cf
-    if np.all(small):
+    if theta2.size == 1 and theta2.dtype.kind in "fiu":
+        # one rotation (a rigid body, one node): Python floats, ~20x less overhead
+        x = float(theta2.reshape(-1)[0])
+        if x < _SERIES_BELOW[name]:
+            n_terms = max(1, min(int(np.searchsorted(_LIMITS[name], x)), len(coeffs)))
+            val = 0.0
+            for cf in coeffs[n_terms - 1::-1]:
+                val = val * x + cf
+        else:
+            val = float(_closed(name, np.sqrt(x)))
+        return np.full(theta2.shape, val)
+    small = np.real(theta2) < _SERIES_BELOW[name]
+    top = float(np.max(np.abs(theta2))) if theta2.size else 0.0
+    n_terms = int(np.searchsorted(_LIMITS[name], top, side="left"))
+    n_terms = max(1, min(n_terms, len(coeffs))) if top > 0 else 1
+    series = np.full(theta2.shape, coeffs[n_terms - 1], dtype=np.result_type(theta2, float))
+    for cf in coeffs[n_terms - 2::-1] if n_terms > 1 else ():
+        series *= theta2
+        series += cf
+    if not np.any(~small):
         return series
     safe = np.where(small, 16.0, theta2)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -114,17 +145,17 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+_HAT = np.zeros((3, 9))     # hat(v).ravel() = v @ _HAT
+_HAT[2, 1], _HAT[1, 2], _HAT[2, 3] = -1.0, 1.0, 1.0
+_HAT[0, 5], _HAT[1, 6], _HAT[0, 7] = -1.0, -1.0, 1.0
+
+
 def hat(v: np.ndarray) -> np.ndarray:
     """Skew matrix of ``v`` (..., 3) -> (..., 3, 3), ``hat(v) w = v x w``."""
     v = np.asarray(v)
-    out = np.zeros(v.shape + (3,), dtype=v.dtype)
-    out[..., 0, 1] = -v[..., 2]
-    out[..., 0, 2] = v[..., 1]
-    out[..., 1, 0] = v[..., 2]
-    out[..., 1, 2] = -v[..., 0]
-    out[..., 2, 0] = -v[..., 1]
-    out[..., 2, 1] = v[..., 0]
-    return out
+    if v.dtype.kind == "c":
+        return (v.real @ _HAT + 1j * (v.imag @ _HAT)).reshape(v.shape + (3,))
+    return (v @ _HAT).reshape(v.shape + (3,))
 
 
 def vee(m: np.ndarray) -> np.ndarray:
@@ -288,6 +319,12 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
     if r.shape[-2:] != (3, 3):
         raise ValueError(f"expected (..., 3, 3) for `r`, got {r.shape}")
     tr = np.trace(r, axis1=-2, axis2=-1)
+    if tr.size and tr.min() > -0.5:
+        # every angle below ~138 deg: the w-pivot formula alone is accurate (1 + tr >= 0.5)
+        s = np.sqrt(1.0 + tr) * 2.0
+        q = np.stack([0.25 * s, (r[..., 2, 1] - r[..., 1, 2]) / s,
+                      (r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 1, 0] - r[..., 0, 1]) / s], -1)
+        return quat_normalize(q)
     diag = np.stack([r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
     choice = np.argmax(np.concatenate([tr[..., None], diag], axis=-1), axis=-1)
     # four candidate formulas, each accurate where its pivot is largest

@@ -130,6 +130,95 @@ def beam_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
     ``x`` (n, 3) node positions, ``node_rotation`` (n, 3, 3) node rotations (global frame).
     ``history`` is required by the paper's formulation.
     """
+    if group.formulation == "objective":
+        return _objective_forces(group, x, node_rotation, with_tangent)
+    return _paper_forces(group, x, node_rotation, history, with_tangent)
+
+
+def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
+                      with_tangent: bool) -> BeamResult:
+    """The objective formulation with the Jacobians kept as 3 x 3 blocks.
+
+    Same equations as the general path below (``_paper_forces`` keeps them written on
+    (m, 3, 12) selectors), but the spin columns are taken in the node frames from the start
+    (element-end spin = Lambda^T node spin) and only non-zero blocks are formed, so that a
+    full-Newton iteration touches each (m, 12, 12) array once (memory-bound on large N).
+    Rotation-only Jacobians are (m, 3, 6): columns (theta_1, theta_2) of the node spins.
+    """
+    m = group.size
+    L = group.length
+    il = (1.0 / L)[:, None, None]
+    ends = node_rotation[group.nodes] @ group.offset               # (m, 2, 3, 3)
+    r1, r2 = ends[:, 0], ends[:, 1]
+    lam_t = _t(group.offset)                                        # (m, 2, 3, 3) Lambda^T
+    d = x[group.nodes[:, 1]] - x[group.nodes[:, 0]]
+    q = _t(r1) @ r2                                                 # R1^T R2
+    phi = so3.log(q)
+    half = 0.5 * phi
+    ti = so3.tangent_inv(phi)
+    h = so3.exp(half)
+    t_half = so3.tangent(half)
+    r_gp = r1 @ h
+    js = np.empty((m, 3, 6))                                        # right spin of Q
+    js[:, :, :3] = -_t(q) @ lam_t[:, 0]
+    js[:, :, 3:] = lam_t[:, 1]
+    jphi = ti @ js
+    jgp = 0.5 * (t_half @ jphi)
+    jgp[:, :, :3] += _t(h) @ lam_t[:, 0]
+    kappa = phi / L[:, None]
+    gamma = np.einsum("mji,mj->mi", r_gp, d) / L[:, None]           # R_gp^T x'
+    b = np.zeros((m, 6, 12))                                        # d(Gamma, K)/d(x, theta)
+    rgt = _t(r_gp) * il
+    b[:, :3, 0:3] = -rgt
+    b[:, :3, 6:9] = rgt
+    hg = so3.hat(gamma) @ jgp
+    b[:, :3, 3:6] = hg[:, :, :3]
+    b[:, :3, 9:12] = hg[:, :, 3:]
+    b[:, 3:, 3:6] = jphi[:, :, :3] * il
+    b[:, 3:, 9:12] = jphi[:, :, 3:] * il
+    strain = np.concatenate([gamma - E1, kappa], axis=1) - group.strain0
+    resultant = group.stiffness * strain
+    n_res, m_res = resultant[:, :3], resultant[:, 3:]
+    force = L[:, None] * np.einsum("mki,mk->mi", b, resultant)
+    energy = 0.5 * L * np.einsum("mk,mk->m", strain, resultant)
+    if not with_tangent:
+        return BeamResult(force, None, strain, resultant, energy, r_gp, kappa)
+
+    tangent = _t(b) @ (group.stiffness[:, :, None] * b)            # material part B^T C B
+    jg = b[:, :3]
+    hn = so3.hat(n_res)
+    p = so3.cross(n_res, gamma)                                     # N x gamma
+    dp = hn @ jg                                                    # (m, 3, 12), N fixed
+    # translation rows: R_gp N / L at end 2, minus at end 1 (spin columns only)
+    d_rn = (r_gp @ (hn @ jgp)) * il
+    tangent[:, 6:9, 3:6] -= d_rn[:, :, :3]
+    tangent[:, 6:9, 9:12] -= d_rn[:, :, 3:]
+    tangent[:, 0:3, 3:6] += d_rn[:, :, :3]
+    tangent[:, 0:3, 9:12] += d_rn[:, :, 3:]
+    # spin rows (element-end frames, turned to the node frames by Lambda at the end)
+    mu = m_res / L[:, None] + 0.5 * _mv(_t(t_half), p)
+    w = _mv(_t(ti), mu)
+    dmu = 0.5 * (_t(t_half) @ dp)
+    dmu_t = 0.25 * (so3.derivative_applied("tangent", half, p, transpose=True) @ jphi)
+    dmu[:, :, 3:6] += dmu_t[:, :, :3]
+    dmu[:, :, 9:12] += dmu_t[:, :, 3:]
+    dw = _t(ti) @ dmu                                               # (m, 3, 12)
+    extra = so3.derivative_applied("tangent_inv", phi, mu, transpose=True) @ jphi
+    dw[:, :, 3:6] += extra[:, :, :3]
+    dw[:, :, 9:12] += extra[:, :, 3:]
+    row1 = h @ dp - q @ dw
+    extra = (0.5 * so3.derivative_applied("exp", half, p) @ jphi + q @ (so3.hat(w) @ js))
+    row1[:, :, 3:6] += extra[:, :, :3]
+    row1[:, :, 9:12] += extra[:, :, 3:]
+    tangent[:, 3:6] += group.offset[:, 0] @ row1
+    tangent[:, 9:12] += group.offset[:, 1] @ dw
+    tangent *= L[:, None, None]
+    return BeamResult(force, tangent, strain, resultant, energy, r_gp, kappa)
+
+
+def _paper_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
+                  history: BeamHistory | None, with_tangent: bool) -> BeamResult:
+    """The paper's formulation (general path, element-end frames, then ``_to_nodes``)."""
     m = group.size
     L = group.length
     ends = end_triads(group, node_rotation)

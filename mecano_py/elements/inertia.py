@@ -71,17 +71,18 @@ def rigid_body_inertia(mass: float, center_inertia: np.ndarray, center: np.ndarr
 @dataclass
 class InertiaResult:
     force: np.ndarray    # (k, 6) inertia forces (x global, theta material)
-    mass: np.ndarray     # (k, 6, 6) d force / d (a, A)
-    gyro: np.ndarray     # (k, 6, 6) d force / d (v, Omega)
-    stiff: np.ndarray    # (k, 6, 6) d force / d (x, theta)
+    mass: np.ndarray     # (k, 6, 6) d force / d (a, A); None without tangent
+    gyro: np.ndarray     # (k, 6, 6) d force / d (v, Omega); None without tangent
+    stiff: np.ndarray    # (k, 6, 6) d force / d (x, theta); None without tangent
 
 
 def inertia_forces(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray,
-                   accel: np.ndarray, ang_accel: np.ndarray) -> InertiaResult:
+                   accel: np.ndarray, ang_accel: np.ndarray, *,
+                   with_tangent: bool = True) -> InertiaResult:
     """Inertia forces and their linearisation at every inertia-carrying node.
 
     ``rotation`` (k, 3, 3), ``omega`` and ``ang_accel`` (k, 3) material, ``accel`` (k, 3)
-    global: the rows of ``ni``.
+    global: the rows of ``ni``. ``with_tangent=False`` gives the forces only.
     """
     k = ni.size
     m, s, j = ni.mass, ni.first_moment, ni.inertia
@@ -96,6 +97,8 @@ def inertia_forces(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray,
     force[:, :3] = m[:, None] * accel + np.einsum("kij,kj->ki", r, w)
     force[:, 3:] = (np.einsum("kij,kj->ki", j, ang_accel) + cross(omega, j_om)
                     + cross(s, ra))
+    if not with_tangent:
+        return InertiaResult(force, None, None, None)
     eye = np.eye(3)
     mass = np.zeros((k, 6, 6))
     mass[:, :3, :3] = m[:, None, None] * eye

@@ -7,27 +7,42 @@ Convergence (documented in docs/theory.md): with forces weighted 1 and moments w
 and the last correction satisfies
     max(|dx| / L, |dtheta|) <= sqrt(tolerance)           (scaled increment),
 
-which, Newton converging quadratically, puts the remaining error near ``tolerance``. The
+which, Newton converging quadratically, puts the remaining error near ``tolerance``, and
+max |Phi| <= ``constraint_tolerance``; an iterate that passes with constraint rows above
+round-off (CONSTRAINT_ROUNDOFF) gets one more correction, so Phi ends at round-off. The
 reference includes the internal forces on supported dofs (the reactions), so a pure end
 moment or a self-equilibrated load has a meaningful scale.
+
+``jacobian="reuse"`` (modified Newton): the factorised iteration matrix is kept across
+iterations and steps of one system while the residual contracts fast (ratio of successive
+scaled residuals <= ``contraction``); the tangent is then not even assembled. When an
+iteration contracts slower, the tangent is assembled and refactorised at the current
+iterate; a solve that fails drops the kept matrix. Convergence tests are unchanged, so the
+result agrees with full Newton to the tolerance (docs/deck.md, docs/theory.md).
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+from mecano_py.assembly import factorize  # scipy is imported there only when needed
 
 LINE_SEARCH_ETA = 0.5   # accepted |g(alpha)| / |g(0)| in the energy line search
 ROUNDOFF_FACTOR = 4.0    # residual round-off floor, in units of eps |diag K| |x|
 STAGNATION_WINDOW = 8    # iterations without halving the best residual -> give up early
+# |Phi| (lengths / L, angles) regarded as round-off: a converged iterate whose constraint
+# rows are above it (yet within constraint_tolerance) gets one more correction
+CONSTRAINT_ROUNDOFF = 16 * np.finfo(float).eps
 
 
-def _saddle_point(k, b, scale: float) -> sp.csc_matrix:
+def _saddle_point(k, b, scale: float):
     """[[K, s B^T], [s B, 0]] as CSC, built from coordinates (sparse.bmat costs ~1 ms)."""
+    import scipy.sparse as sp
+
     kc = k.tocoo()
     bc = b.tocoo()
     n = k.shape[0]
@@ -64,6 +79,8 @@ class NewtonSettings:
     retraction: str = "se3"      # see State.moved
     constraint_tolerance: float = 1e-10   # |Phi| (lengths / L, angles in rad)
     max_rotation_step: float = 0.25  # rad: a correction turning a node more is scaled down
+    jacobian: str = "full"           # "full": refactorise every iteration; "reuse": see above
+    contraction: float = 0.5         # reuse: refactorise when r_k / r_(k-1) exceeds this
 
     @property
     def increment_tolerance(self) -> float:
@@ -81,6 +98,43 @@ class NewtonReport:
     reason: str = ""
     reference: float = 0.0   # force scale the residual was divided by
     violation: float = 0.0   # largest constraint violation (lengths / L, angles)
+
+
+class _JacobianCache:
+    """What one system keeps between Newton solves: the last factorisation and counters."""
+
+    __slots__ = ("__weakref__", "lu", "scale", "diag", "size", "factorizations")
+
+    def __init__(self) -> None:
+        self.lu = None
+        self.scale = 1.0
+        self.diag = None
+        self.size = -1
+        self.factorizations = 0     # over the system's life, both modes
+
+
+_CACHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _cache(system) -> _JacobianCache:
+    try:
+        return _CACHES[system]
+    except KeyError:
+        c = _CACHES[system] = _JacobianCache()
+        return c
+    except TypeError:            # not weak-referenceable: a cache for this call only
+        return _JacobianCache()
+
+
+def factorization_count(system) -> int:
+    """Factorisations of iteration matrices done so far for ``system`` (all solves)."""
+    return _cache(system).factorizations
+
+
+def forget_jacobian(system) -> None:
+    """Drop the kept factorisation of ``system`` (the next iteration refactorises)."""
+    c = _cache(system)
+    c.lu, c.diag, c.size = None, None, -1
 
 
 def _weights(model) -> tuple[np.ndarray, np.ndarray]:
@@ -114,10 +168,14 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
     free = system.pattern.free
     r_w, d_w = _weights(model)
     r_w_free = r_w[free]
-    ev = evaluate(state, True)
+    cache = _cache(system)
+    reuse = settings.jacobian == "reuse"
+    # reuse: the tangent is assembled only when the kept factorisation is to be replaced
+    ev = evaluate(state, not reuse or cache.lu is None)
     report = NewtonReport(False, 0, math.inf, math.inf)
     last_inc = 0.0
     turn_limit = math.inf
+    polished = False     # the one extra correction of the constraint rows is done
     d_scale = np.where(np.arange(system.pattern.n_dofs) % 6 < 3, model.length_scale, 1.0)
     for it in range(settings.max_iterations + 1):
         ref = max(np.linalg.norm(r_w * ev.external), np.linalg.norm(r_w * ev.internal),
@@ -130,9 +188,17 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         # round-off floor: the forces that a relative error eps in the coordinates makes
         # through the tangent's diagonal (stiff axial members: EA |x| / L_e); no tolerance
         # below it can be met, so it is never asked for
-        floor = ROUNDOFF_FACTOR * np.finfo(float).eps * np.linalg.norm(
-            r_w_free * np.abs(ev.tangent.diagonal()) * d_scale[free])
+        diag_k = np.abs(ev.tangent.diagonal()) if ev.tangent is not None else cache.diag
+        floor = 0.0 if diag_k is None else ROUNDOFF_FACTOR * np.finfo(float).eps * \
+            np.linalg.norm(r_w_free * diag_k * d_scale[free])
         ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
+        if it == 0 and res <= floor:
+            # the floor never excuses a load not balanced at all: a tiny transverse load on
+            # a straight slender beam lies below the floor of its axial stiffness, yet one
+            # iteration resolves it (tests/robustness/test_extremes_beams.py)
+            ext = np.linalg.norm(r_w_free * ev.external[free])
+            if res > 0.5 * ext > 0.0:
+                floor = 0.0
         violation = _violation(model, ev)
         report.residuals.append(ratio)
         report.iterations, report.residual, report.increment = it, ratio, last_inc
@@ -140,8 +206,16 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         if (ratio <= settings.tolerance or res <= floor) and (
                 it == 0 or last_inc <= settings.increment_tolerance) and (
                 violation <= settings.constraint_tolerance):
-            report.converged = True
-            return state, ev, report
+            # rows within the tolerance but not at round-off get one more correction (Newton
+            # takes them from <= 1e-10 to round-off): in dynamics a residual Phi is an
+            # acceleration error Phi / (beta h^2), which made the reactions ripple step to
+            # step, growing as h shrinks (m Phi L / (beta h^2): 0.12 m g at h = 1e-4)
+            if violation > CONSTRAINT_ROUNDOFF and not polished \
+                    and it < settings.max_iterations:
+                polished = True
+            else:
+                report.converged = True
+                return state, ev, report
         if it == settings.max_iterations:
             report.reason = f"no convergence in {it} iterations"
             break
@@ -149,24 +223,44 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
             report.reason = f"no progress in the last {STAGNATION_WINDOW} iterations"
             break
         constrained = ev.constraint_jacobian is not None
-        matrix, rhs, scale = ev.tangent, -ev.residual[free], 1.0
-        if constrained:
-            # Lagrange multipliers, scaled (Bottasso, Bauchau & Cardona 2007): the rows s B
-            # and unknowns lambda / s with s the mean of |diag K| keep the saddle-point
-            # matrix's conditioning independent of the step size (K carries M / (beta h^2))
-            diag = np.abs(ev.tangent.diagonal())
-            scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
-            matrix = _saddle_point(ev.tangent, ev.constraint_jacobian, scale)
-            rhs = np.concatenate([rhs, -scale * ev.constraint])
+        size = free.size + (ev.constraint.size if constrained else 0)
+        if reuse and ev.tangent is None and (
+                cache.lu is None or cache.size != size
+                or (it > 0 and ratio > settings.contraction * report.residuals[-2])):
+            ev = evaluate(state, True)    # slow contraction: a fresh tangent, refactorised
+        rhs, scale = -ev.residual[free], 1.0
+        if ev.tangent is None:               # reuse: the kept factorisation
+            lu, scale = cache.lu, cache.scale
+            if constrained:
+                rhs = np.concatenate([rhs, -scale * ev.constraint])
+        else:
+            matrix = ev.tangent
+            if constrained:
+                # Lagrange multipliers, scaled (Bottasso, Bauchau & Cardona 2007): the rows
+                # s B and unknowns lambda / s with s the mean of |diag K| keep the saddle-
+                # point matrix's conditioning independent of the step size (K carries
+                # M / (beta h^2))
+                diag = np.abs(ev.tangent.diagonal())
+                scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
+                matrix = _saddle_point(ev.tangent, ev.constraint_jacobian, scale)
+                rhs = np.concatenate([rhs, -scale * ev.constraint])
+            try:
+                lu = factorize(matrix)
+            except RuntimeError as exc:
+                report.reason = (f"singular iteration matrix ({exc}): a mechanism, a load it "
+                                 "cannot carry" + (", or redundant constraints" if constrained
+                                                  else ""))
+                break
+            report.factorizations += 1
+            cache.factorizations += 1
+            if reuse:
+                cache.lu, cache.scale, cache.size = lu, scale, size
+                cache.diag = np.abs(ev.tangent.diagonal())
         try:
-            lu = spla.splu(matrix.tocsc())
-        except RuntimeError as exc:
-            report.reason = (f"singular iteration matrix ({exc}): a mechanism, a load it "
-                             "cannot carry" + (", or redundant constraints" if constrained
-                                              else ""))
+            solution = lu.solve(rhs)
+        except RuntimeError as exc:    # the dense LU finds a singular matrix only here
+            report.reason = f"singular iteration matrix ({exc})"
             break
-        report.factorizations += 1
-        solution = lu.solve(rhs)
         if not np.all(np.isfinite(solution)):
             report.reason = "the linear solve gave non-finite values (singular matrix)"
             break
@@ -196,26 +290,30 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
                 return out
 
             alpha, trial, trial_ev = _line_search(evaluate, move_with, state, dq, ev,
-                                                  settings, constrained=True)
+                                                  settings, constrained=True,
+                                                  tangent=not reuse)
         else:
-            alpha, trial, trial_ev = _line_search(evaluate, move, state, dq, ev, settings)
+            alpha, trial, trial_ev = _line_search(evaluate, move, state, dq, ev, settings,
+                                                  tangent=not reuse)
         state, ev = trial, trial_ev
         last_inc = float(np.max(np.abs(alpha * dq * d_w))) if dq.size else 0.0
+    if reuse:   # a failed solve: the next attempt starts from a fresh matrix
+        forget_jacobian(system)
     return state, ev, report
 
 
 def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings,
-                 constrained: bool = False):
+                 constrained: bool = False, tangent: bool = True):
     """Energy line search along R exp(alpha dtheta), x + alpha dx (Crisfield 1991, section 9.3).
 
     ``g(alpha) = dq . r(alpha)`` is the exact derivative of the potential energy along that
     path (the material spin of the path is constant), so the full step is kept unless it
     overshoots the energy minimum badly (|g(1)| > eta |g(0)| with g(1) > 0); then the root
     of g is bracketed and found by the Illinois variant of regula falsi. Non-finite trial
-    states are halved.
+    states are halved. ``tangent=False``: trial states are evaluated without the tangent.
     """
     trial = move(state, dq)
-    trial_ev = evaluate(trial, True)
+    trial_ev = evaluate(trial, tangent)
     if not settings.line_search:
         return 1.0, trial, trial_ev
     alpha = 1.0
@@ -224,7 +322,7 @@ def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings,
         alpha *= 0.5
         k += 1
         trial = move(state, alpha * dq)
-        trial_ev = evaluate(trial, True)
+        trial_ev = evaluate(trial, tangent)
     if constrained:   # the energy argument does not hold for the saddle point: full steps
         return alpha, trial, trial_ev
     g0 = float(dq @ ev.residual)
@@ -256,4 +354,4 @@ def _line_search(evaluate, move, state, dq, ev, settings: NewtonSettings,
                 g_hi *= 0.5
             side = -1
     trial = move(state, alpha * dq)
-    return alpha, trial, evaluate(trial, True)
+    return alpha, trial, evaluate(trial, tangent)
