@@ -15,7 +15,7 @@ import json
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ import numpy as np
 from mecano_py.deck import Deck, load_deck, loads_deck
 from mecano_py.errors import ConvergenceError, OptionError
 from mecano_py.model import Model, build_model
+from mecano_py.monitor import EnergyMonitor
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +47,7 @@ class RunResult:
     state: object = None            # final converged State
     records: list = field(default_factory=list)   # StepRecord of every converged increment
     redundant: list = field(default_factory=list)  # constraint rows dropped as redundant
+    warnings: list = field(default_factory=list)   # doubts about a completed run (monitor.py)
 
     @property
     def ok(self) -> bool:
@@ -81,7 +83,8 @@ def static_settings(deck: Deck):
     a = deck.analysis
     newton = NewtonSettings(tolerance=a.tolerance, max_iterations=a.max_iterations,
                             line_search=a.line_search, retraction=a.retraction,
-                            max_rotation_step=a.max_rotation_step)
+                            max_rotation_step=a.max_rotation_step, jacobian=a.jacobian,
+                            contraction=a.contraction)
     return StaticSettings(times=load_levels(a.steps, a.end, a.times), newton=newton,
                           max_cuts=a.max_cuts, predictor=a.predictor)
 
@@ -94,7 +97,19 @@ def dynamic_settings(deck: Deck):
     a = deck.analysis
     newton = NewtonSettings(tolerance=a.tolerance, max_iterations=a.max_iterations,
                             line_search=a.line_search, retraction=a.retraction,
-                            max_rotation_step=a.max_rotation_step)
+                            max_rotation_step=a.max_rotation_step, jacobian=a.jacobian,
+                            contraction=a.contraction)
+    if a.accuracy is not None:   # error-controlled steps: AdaptiveSettings
+        from mecano_py.solvers.adaptive import AdaptiveSettings
+
+        c = a.accuracy
+        extra = {} if c.accumulation is None else {"accumulation": c.accumulation}
+        return AdaptiveSettings(end=a.end, integrator=IntegratorParams.from_deck(a.integrator),
+                                rtol=c.rtol, atol=c.atol, newton=newton, estimate=c.estimate,
+                                **extra,
+                                initial_step=c.initial_step if c.initial_step else a.step,
+                                min_step=c.min_step, max_step=c.max_step,
+                                output_every=a.output_every)
     return DynamicSettings(step=a.step, end=a.end,
                            integrator=IntegratorParams.from_deck(a.integrator), newton=newton,
                            max_cuts=a.max_cuts, output_every=a.output_every)
@@ -114,20 +129,28 @@ def _preload(system, state, deck: Deck):
         raise ConvergenceError(f"static pre-load: {exc}", level=0.0) from None
     log.info("static pre-load: %d increments, %d iterations", len(levels), iterations)
     final.time = 0.0
+    final.step, final.carry = 0, {}   # the dynamic run starts at its step 0
     return final
 
 
 def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
-          progress: Callable[[object], None] | None = None) -> RunResult:
+          progress: Callable[[object], None] | None = None,
+          restart: tuple[str | Path, int | None] | None = None) -> RunResult:
     """Run the deck's analysis on ``model``; write every converged step to ``output`` if given.
 
     The file's status is set last: ``completed``, ``diverged`` (ConvergenceError: the
     message names the load level reached), ``interrupted`` (KeyboardInterrupt, re-raised)
     or ``failed`` (any other exception, re-raised).
+
+    ``restart=(path, K)`` continues the run stored in ``path`` from its stored step K
+    (None: the last) as an uninterrupted run would; ``output`` then receives steps 0..K
+    copied and the continuation (``output`` = ``path``: replaced when the run ends; see
+    docs/reliability.md). ``steps`` counts the copied steps too, ``iterations`` not.
     """
     from mecano_py.assembly import System
     from mecano_py.output import ResultWriter
     from mecano_py.recording import StepRecorder, model_arrays, step_fields
+    from mecano_py.solvers.newton import factorization_count
     from mecano_py.solvers.static import StepRecord, solve_static
     from mecano_py.state import initial_state
 
@@ -142,46 +165,97 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     recorder = StepRecorder(model, dynamic=dynamic)
     writer = None
     start = time.perf_counter()
+    from mecano_py.restart import state_fields, state_row
+
+    fields = step_fields(model, dynamic=dynamic) | state_fields(model, system, dynamic)
+    point = in_place = None
+    copied = 0
+    if restart is not None:
+        from mecano_py.restart import InPlace, copy_rows, load_restart, restore_recorder
+
+        point = load_restart(restart[0], restart[1], deck, model, system, fields)
+        state = point.state
+        restore_recorder(recorder, system, point)
+        if output is not None and Path(output).resolve() == point.source.resolve():
+            in_place = InPlace(point.source)
+            final_output, output = output, in_place.temporary
     if output is not None:
         out = Path(output)
         if not out.parent.exists():
             raise OptionError(f"output folder {out.parent} does not exist")
         attrs = {"title": deck.title, "deck": deck.text, "deck_file": str(deck.path or ""),
                  "analysis": json.dumps(asdict(deck.analysis)),
+                 "overrides": json.dumps(deck.overrides),
                  "redundant_constraints": "; ".join(system.redundant)}
-        # dynamics: buffer the steps of half a second of wall time per write (HDF5 costs
-        # ~0.3 ms per dataset and step otherwise, more than a small model's step)
-        writer = ResultWriter(out, attrs=attrs, model=model_arrays(model),
-                              fields=step_fields(model, dynamic=dynamic),
-                              write_interval=WRITE_INTERVAL if dynamic else 0.0)
+        if point is not None:
+            attrs |= {"restart_of": str(point.source), "restart_step": point.step}
+        # buffer the steps of half a second of wall time per write (HDF5 costs ~0.3 ms per
+        # dataset and step otherwise, more than a small model's step; statics too: the
+        # 45-degree bend's 7 stored steps cost more to write one by one than to solve)
+        try:
+            writer = ResultWriter(out, attrs=attrs, model=model_arrays(model), fields=fields,
+                                  write_interval=WRITE_INTERVAL)
+            if point is not None:
+                copied = copy_rows(writer, point)
+        except BaseException:
+            if in_place is not None:
+                if writer is not None:
+                    writer.close("failed", "the restart could not copy the stored steps")
+                in_place.abandon()
+            raise
+    elif point is not None:
+        copied = point.step + 1
     records: list = []
     iterations = 0
     final = state
 
+    factorized = [factorization_count(system)]
+    monitor = EnergyMonitor(model) if dynamic else None
+
     def store(st, ev, record) -> None:
         nonlocal iterations, final
+        count = factorization_count(system)   # this step's, failed attempts included
+        record = replace(record, factorizations=count - factorized[0])
+        factorized[0] = count
         iterations += record.attempt_iterations
         final = st
         records.append(record)
         if writer is not None:
-            writer.append(recorder.row(st, ev, record))
+            row = recorder.row(st, ev, record)
+            writer.append(row | state_row(st, fields))
         else:
-            recorder.row(st, ev, record)
+            row = recorder.row(st, ev, record)
+        if monitor is not None:
+            monitor.observe(row)
         if progress is not None:
             progress(record)
         log.info("t = %.6g: %d iterations, residual %.2e", record.time, record.iterations,
                  record.residual)
 
+    def close(status: str, message: str) -> None:
+        if writer is not None:
+            writer.close(status, message)
+        if in_place is not None:
+            in_place.finish()
+
     status, message = "completed", ""
     try:
-        if dynamic:
-            from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic
+        if point is not None:   # a restart: the state of step K, its carry-over and history
+            if dynamic:
+                from mecano_py.solvers.adaptive import integrate
+
+                integrate(system, state, settings, store)
+            else:
+                solve_static(system, state, settings, store, previous=point.previous)
+        elif dynamic:
+            from mecano_py.solvers.adaptive import integrate
+            from mecano_py.solvers.dynamic import initial_dynamic_state
 
             if deck.analysis.preload_steps:
                 state = _preload(system, state, deck)
             state, ev0 = initial_dynamic_state(system, state)
             store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
-            solve_dynamic(system, state, settings, store)
+            integrate(system, state, settings, store)
         else:
             ev0 = system.evaluate(state, state.time)
             store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
@@ -190,25 +264,41 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         status, message = "diverged", str(exc)
     except KeyboardInterrupt as exc:
         status, message = "interrupted", str(exc) or "interrupted by the user"
-        if writer is not None:
-            writer.close(status, message)
+        close(status, message)
         raise
     except BaseException as exc:
-        if writer is not None:
-            writer.close("failed", f"{type(exc).__name__}: {exc}")
+        close("failed", f"{type(exc).__name__}: {exc}")
         raise
-    if writer is not None:
-        writer.close(status, message)
+    warnings = monitor.warnings() if monitor is not None else []
+    for text in warnings:
+        log.warning("%s", text)
+    # a completed run has no message of its own: its warnings go there, for readers of the file
+    close(status, message or "; ".join(f"warning: {w}" for w in warnings))
+    if in_place is not None:
+        output = final_output
     return RunResult(status=status, message=message,
-                     output=None if output is None else Path(output), steps=len(records),
+                     output=None if output is None else Path(output),
+                     steps=copied + len(records),
                      iterations=iterations, wall_time=time.perf_counter() - start,
-                     model=model, state=final, records=records, redundant=system.redundant)
+                     model=model, state=final, records=records, redundant=system.redundant,
+                     warnings=warnings)
 
 
 def run(deck_path: str | Path, *, output: str | Path | None = None,
-        progress: Callable[[object], None] | None = None, write: bool = True) -> RunResult:
-    """Load, build, solve: the whole of ``mecano run``. ``write=False`` keeps results in memory."""
+        progress: Callable[[object], None] | None = None, write: bool = True,
+        restart: str | Path | None = None, from_step: int | None = None,
+        in_place: bool = False) -> RunResult:
+    """Load, build, solve: the whole of ``mecano run``. ``write=False`` keeps results in memory.
+
+    ``restart``: continue the run stored there from step ``from_step`` (None: the last) into
+    ``output`` (default ``OUT.restart.h5``), or into the file itself with ``in_place``."""
     deck = load_deck(deck_path)
     model = build_model(deck)
+    if restart is not None:
+        from mecano_py.restart import restart_output
+
+        target = restart_output(restart, output, in_place) if write else None
+        return solve(model, deck, output=target, progress=progress,
+                     restart=(restart, from_step))
     target = output_path(deck, output) if write else None
     return solve(model, deck, output=target, progress=progress)

@@ -253,9 +253,9 @@ class IntegratorDef:
 
 @dataclass(frozen=True)
 class AccuracyDef:
-    """Error-controlled time steps (docs/deck.md, docs/theory.md): the local error per unit
-    step is kept below atol + rtol L (L the model size; rotations: that over L, in rad).
-    Step bounds in s; None = from the analysis (initial: ``step``; min: 1e-10 end;
+    """Error-controlled time steps (docs/deck.md, docs/theory.md): the local error, times
+    (T / h)^accumulation, is kept below atol + rtol L (L the model size; rotations: that
+    over L, in rad). Step bounds in s; None = from the analysis (initial: ``step``; min: 1e-10 end;
     max: end)."""
 
     rtol: float

@@ -1,0 +1,337 @@
+"""Error-controlled time steps for the Lie-group generalized-alpha family (docs/theory.md,
+"Error-controlled time steps").
+
+Every step is one :func:`mecano_py.solvers.dynamic.time_step`. Its local error in the
+increment d = (x_{n+1} - x_n, log(R_n^T R_{n+1})) is, to leading order (a Taylor expansion
+of the scheme with a_n ~ vdot(t_n + (alpha_m - alpha_f) h)),
+
+    e = C h^3 d3q/dt3,     C = beta + (alpha_m - alpha_f) / 2 - 1/6.
+
+Estimate ``"position"`` (default): d3q/dt3 = 6 q[t_{n-2}, t_{n-1}, t_n, t_{n+1}], the third
+divided difference of the positions of this step and the last two accepted ones (rotations:
+the material increments log(R_k^T R_{k+1}) summed), i.e. the difference between the new
+position and the quadratic extrapolation of the last three. The high modes that the scheme
+damps (position amplitude a / omega^2) and the period-2 oscillation of index-3 accelerations
+barely enter it. The first two steps, without history, use ``"acceleration"``:
+e = C h^2 (vdot_{n+1} - vdot_n) (Zienkiewicz-Xie, generalised), projected M-orthogonally on
+the constraints' tangent space with joints (see local_error).
+
+It is weighed per node with w = atol + rtol L for translations (L the model size) and
+w / L for rotations (a rotation error theta counts as the displacement L theta), and
+scaled by the accumulation exponent kappa (``accumulation``, default 0.9),
+
+    E = (T / h)^kappa max over nodes of (|e_x| / w, L |e_theta| / w),     T = end - start:
+
+kappa = 1 ("unit-step") makes the local errors of the run sum to one tolerance, right where
+they add up (the heavy top: global error 3 rtol); kappa = 0 ("step") where they do not (a
+slow, forced motion whose local errors excite a vibration that does not accumulate them:
+the spin-up); 0.9 is the compromise measured on both (docs/theory.md). A step with E <= 1
+is accepted; the next step is about h (safety / E)^(1/k), k = 3 - kappa (the PI control of
+Hairer's DOPRI5), between ``min_shrink`` and ``max_growth`` times h. A step whose Newton
+iteration fails is retried at a quarter of its size; below ``min_step`` the run stops
+with a ConvergenceError.
+
+Variable steps and the pseudo-acceleration a_n: a_n approximates vdot(t_n + (alpha_m -
+alpha_f) h_prev), so before a step of a new size h it is rescaled to
+vdot_n + (h / h_prev)(a_n - vdot_n), which is what the recurrence would have given with the
+new step (to first order); the scheme then stays second order for any step sequence whose
+ratios are bounded (tests/verification/test_adaptive.py checks order 2 on a random one).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mecano_py.errors import ConvergenceError, OptionError
+from mecano_py.solvers.dynamic import IntegratorParams, time_step
+from mecano_py.solvers.newton import NewtonSettings, factorization_count, forget_jacobian
+from mecano_py.solvers.static import StepRecord
+
+log = logging.getLogger(__name__)
+
+FIRST_GROWTH = 100.0   # growth limit after the first step (whose size was a guess)
+ACCUMULATION = 0.9     # default kappa (docs/theory.md: measured on the top and the spin-up)
+
+
+@dataclass(frozen=True)
+class AdaptiveSettings:
+    """Error-controlled integration from the state's time to ``end`` (s).
+
+    ``rtol`` (relative to the model size L), ``atol`` (a length; rotations: atol / L rad);
+    step bounds in s: ``initial_step`` None = 1e-2 sqrt(rtol) (end - start), ``min_step``
+    None = 1e-10 (end - start), ``max_step`` None = end - start.
+    """
+
+    end: float
+    integrator: IntegratorParams
+    rtol: float
+    atol: float = 0.0
+    newton: NewtonSettings = NewtonSettings()
+    initial_step: float | None = None
+    min_step: float | None = None
+    max_step: float | None = None
+    output_every: int = 1
+    safety: float = 0.9
+    max_growth: float = 2.0
+    min_shrink: float = 0.2
+    controller: str = "pi"           # "pi" (Gustafsson) or "standard" (I)
+    rescale_pseudo: bool = True      # rescale a_n when the step size changes (see above)
+    estimate: str = "position"       # third divided difference of the positions (default),
+    #                                  "acceleration" (h d3q/dt3 from vdot_{n+1} - vdot_n) or
+    #                                  "velocity" (from two steps' mean accelerations)
+    accumulation: float | str = ACCUMULATION   # kappa of E = (T / h)^kappa |e| (1: "unit-step",
+    #                                            0: "step")
+    rejected: list = field(default_factory=list, compare=False)  # (t, h, E, reason) filled in
+
+
+def error_coefficient(p: IntegratorParams) -> float:
+    """C of the local error e = C h^2 (vdot_{n+1} - vdot_n) of the increment."""
+    return p.beta + 0.5 * (p.alpha_m - p.alpha_f) - 1.0 / 6.0
+
+
+def scheme_order(p: IntegratorParams) -> int:
+    """2 when gamma = 1/2 + alpha_f - alpha_m (the velocity is second order), else 1."""
+    return 2 if abs(p.gamma - (0.5 + p.alpha_f - p.alpha_m)) < 1e-12 else 1
+
+
+def accumulation_exponent(value: float | str) -> float:
+    """kappa in [0, 1] of E = (T / h)^kappa |e|; "unit-step" = 1, "step" = 0."""
+    named = {"unit-step": 1.0, "step": 0.0}
+    kappa = named[value] if isinstance(value, str) and value in named else value
+    if isinstance(kappa, str) or not 0.0 <= float(kappa) <= 1.0:
+        raise OptionError(f"accumulation must be in [0, 1], `unit-step` or `step`, not {value!r}")
+    return float(kappa)
+
+
+def error_weights(system, rtol: float, atol: float) -> np.ndarray:
+    """1 / w over the free dofs: w = atol + rtol L for translations, (atol + rtol L) / L for
+    rotations (L the model size)."""
+    lc = system.model.length_scale
+    w = atol + rtol * lc
+    per = np.array([1.0, 1.0, 1.0, lc, lc, lc]) / w
+    return np.tile(per, system.model.n_nodes)[system.pattern.free]
+
+
+def error_norm(e3: np.ndarray) -> float:
+    """max over nodes of max(|e_x|, |e_theta|), rows of (2 n, 3) weighted translation and
+    rotation vectors (a vector norm per node: the frame does not matter)."""
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", e3, e3), initial=0.0)))
+
+
+def local_error(system, base, new, h: float, p: IntegratorParams, inv_w: np.ndarray,
+                constraint_jacobian=None, previous_rate=None) -> float:
+    """Weighted norm (error_norm) of the leading local error of the step base -> new (size
+    h), in units of the tolerance (not yet per unit step).
+
+    With constraints (B = ``constraint_jacobian`` over the free dofs, at t_{n+1}) the
+    difference is first projected, M-orthogonally, on the constraints' tangent space:
+    dv -= M^-1 B^T (B M^-1 B^T)^-1 B dv. The index-3 scheme leaves an O(h^2) drift
+    delta_v of the hidden constraint B v = 0, which the next step corrects through a jump
+    -M^-1 B^T delta_lambda ~ delta_v / (beta h) of the accelerations; no step reduction
+    removes that part, and it is not an error of the motion on the constraint manifold.
+    """
+    free = system.pattern.free
+    if previous_rate is None:
+        dvd = (new.acceleration - base.acceleration).reshape(-1)[free]
+    else:   # h d3q/dt3 from the mean accelerations of this step and the last one
+        rate = (new.velocity - base.velocity).reshape(-1)[free] / h
+        dvd = (rate - previous_rate[0]) * (2.0 * h / (h + previous_rate[1]))
+    b = constraint_jacobian
+    if b is not None and b.shape[0] and dvd.size:
+        dvd = _projected(system, new, b, dvd)
+    e = np.zeros(system.model.n_nodes * 6)
+    e[free] = error_coefficient(p) * h * h * dvd * inv_w
+    return error_norm(e.reshape(-1, 3))
+
+
+def increment(system, base, new) -> np.ndarray:
+    """The step's increment over the free dofs: per node (x_{n+1} - x_n, log(R_n^T R_{n+1}))
+    (global translation, material rotation vector, rad)."""
+    from mecano_py import rotations as so3
+
+    r0, r1 = base.rotation_matrices(), new.rotation_matrices()
+    d = np.concatenate([new.x - base.x, so3.log(np.einsum("nji,njk->nik", r0, r1))], axis=1)
+    return d.reshape(-1)[system.pattern.free]
+
+
+def position_error(d: np.ndarray, h: float, history, p: IntegratorParams,
+                   inv_w: np.ndarray, n_nodes: int, free) -> float:
+    """Weighted norm of e = 6 C h^3 q[t_{n-2}, t_{n-1}, t_n, t_{n+1}] (third divided difference
+    of the positions, built from this increment ``d`` over ``h`` and the last two accepted
+    ``history`` = ((d_{n-1}, h_{n-1}), (d_n, h_n))): C h^3 d3q/dt3 from positions alone,
+    which the high, numerically damped modes (small position amplitude a / omega^2) and the
+    period-2 oscillation of index-3 accelerations barely touch."""
+    (d1, h1), (d2, h2) = history
+    g1, g2, g3 = d1 / h1, d2 / h2, d / h
+    f3 = ((g3 - g2) / (h2 + h) - (g2 - g1) / (h1 + h2)) / (h1 + h2 + h)
+    e = np.zeros(n_nodes * 6)
+    e[free] = 6.0 * error_coefficient(p) * h ** 3 * f3 * inv_w
+    return error_norm(e.reshape(-1, 3))
+
+
+def _projected(system, state, b, v: np.ndarray) -> np.ndarray:
+    """v - M^-1 B^T (B M^-1 B^T)^-1 B v with M the mass matrix at ``state`` (free dofs);
+    the Euclidean projection where M is singular."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from mecano_py.solvers.dynamic import mass_matrix
+
+    bd = b.toarray() if sp.issparse(b) else np.asarray(b)
+    try:
+        lu = spla.splu(sp.csc_matrix(mass_matrix(system, state)))
+        mib = lu.solve(np.ascontiguousarray(bd.T))              # M^-1 B^T, (n, c)
+        if not np.all(np.isfinite(mib)):
+            raise RuntimeError("non-finite")
+    except RuntimeError:
+        mib = bd.T
+    coef = np.linalg.lstsq(bd @ mib, bd @ v, rcond=1e-12)[0]
+    return v - mib @ coef
+
+
+def _rescaled(state, ratio: float):
+    """``state`` with a_n rescaled for a step ``ratio`` times the last one."""
+    if ratio == 1.0 or state.pseudo is None or state.acceleration is None:
+        return state
+    out = state.copy()
+    out.pseudo = state.acceleration + ratio * (state.pseudo - state.acceleration)
+    return out
+
+
+def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
+                           on_step: Callable[[object, object, StepRecord], None] | None = None):
+    """Integrate from ``state`` (motion set, as from initial_dynamic_state) to ``settings.end``
+    with error-controlled steps; returns the final state.
+
+    ``on_step(state, evaluation, record)`` is called for every ``output_every``-th accepted
+    step and the last; ``record.step_size`` is the step taken, ``record.error`` its error
+    estimate E (<= 1), ``record.rejected`` / ``record.cuts`` the attempts rejected by the
+    error test / failed in Newton before it. Rejected attempts are logged and appended to
+    ``settings.rejected`` as (t, h, E, reason).
+    """
+    p = settings.integrator
+    if scheme_order(p) < 2:
+        raise OptionError(f"error-controlled steps need a second-order integrator; "
+                          f"`{p.name}` with these parameters is first order")
+    t0, end = float(state.time), float(settings.end)
+    span = end - t0
+    if span <= 0:
+        return state
+    min_step = settings.min_step if settings.min_step is not None else 1e-10 * span
+    max_step = min(settings.max_step if settings.max_step is not None else span, span)
+    h = settings.initial_step if settings.initial_step is not None else \
+        1e-2 * math.sqrt(settings.rtol) * span
+    h = min(max(h, min_step), max_step)
+    inv_w = error_weights(system, settings.rtol, settings.atol)
+    kappa = accumulation_exponent(settings.accumulation)
+    k = 3.0 - kappa                      # E ~ h^k
+    # PI control as in Hairer's DOPRI5: h E^-(1/k - 0.75 b2) E_prev^b2, b2 = 0.2 / k
+    b2 = 0.2 / k if settings.controller == "pi" else 0.0
+    b1 = 1.0 / k - 0.75 * b2
+    h_prev = None                        # size of the last accepted step
+    previous_rate = None                 # its mean acceleration (v_n - v_{n-1}) / h_prev
+    e_prev = 1.0
+    history: list = []                   # last two accepted (increment, h), "position"
+    force_scale = 0.0
+    index = 0
+    accepted = 0
+    unreported = 0       # iterations since the last stored step (output_every > 1)
+    tiny = 1e-12 * max(1.0, abs(end))
+    while state.time < end - tiny:
+        rejected = cuts = spent = 0
+        grow = True
+        while True:
+            remaining = end - state.time
+            if h >= remaining * (1 - 1e-9):
+                h = remaining
+            elif h > 0.5 * remaining:
+                h = 0.5 * remaining      # two even steps rather than a long and a tiny one
+            if h < min_step and h < remaining:
+                raise ConvergenceError(
+                    f"dynamic analysis stopped at t = {state.time:.6g}: the error-controlled "
+                    f"step fell to {h:.3g}, below min_step {min_step:.3g} "
+                    f"({rejected} error rejections, {cuts} Newton failures in a row)",
+                    level=state.time)
+            base = state if (h_prev is None or not settings.rescale_pseudo) else \
+                _rescaled(state, h / h_prev)
+            new, ev, report = time_step(system, base, h, p, settings.newton, force_scale)
+            spent += report.iterations
+            if not report.converged:
+                cuts += 1
+                settings.rejected.append((state.time, h, math.nan, report.reason))
+                log.info("t = %.6g: step %.3g failed in Newton (%s); retrying with %.3g",
+                         state.time, h, report.reason, 0.25 * h)
+                forget_jacobian(system)
+                h *= 0.25
+                grow = False
+                continue
+            d_new = increment(system, state, new) if settings.estimate == "position" else None
+            if d_new is not None and len(history) == 2:
+                err = position_error(d_new, h, history, p, inv_w, system.model.n_nodes,
+                                     system.pattern.free)
+            else:
+                err = local_error(system, base, new, h, p, inv_w, ev.constraint_jacobian,
+                                  previous_rate if settings.estimate == "velocity" else None)
+            err *= (span / h) ** kappa
+            if not np.isfinite(err):
+                err = math.inf
+            if err <= 1.0:
+                break
+            rejected += 1
+            settings.rejected.append((state.time, h, err, "error"))
+            factor = max(settings.min_shrink, settings.safety * err ** (-1.0 / k))
+            log.info("t = %.6g: step %.3g rejected (error %.3g x tolerance); retrying with "
+                     "%.3g", state.time, h, err, factor * h)
+            h *= factor
+            grow = False
+        force_scale = max(force_scale, report.reference)
+        accepted += 1
+        unreported += spent
+        taken = h
+        if settings.estimate == "position":
+            history = (history + [(d_new, h)])[-2:]
+        previous_rate = ((new.velocity - state.velocity).reshape(-1)[system.pattern.free] / h,
+                         h)
+        state = new
+        if end - state.time <= tiny:
+            state.time = end
+        # next step: PI control on E (floors as DOPRI5's: a zero estimate would stall it)
+        e = max(err, 1e-4)
+        factor = settings.safety * e ** (-b1) * e_prev ** b2
+        # the first step (from a guess) may grow by up to 100: it only measured the scale
+        cap = (FIRST_GROWTH if accepted == 1 else settings.max_growth) if grow else 1.0
+        factor = min(cap, max(settings.min_shrink, factor))
+        e_prev = e
+        h_prev = taken
+        h = min(max_step, max(taken * factor, min_step))
+        if on_step is not None and (accepted % settings.output_every == 0
+                                    or state.time >= end):
+            index += 1
+            on_step(state, ev, StepRecord(index, state.time, taken, report.iterations,
+                                          report.residual, report.increment, True, cuts,
+                                          tuple(report.residuals), unreported, error=err,
+                                          rejected=rejected,
+                                          factorizations=report.factorizations))
+            unreported = 0
+    log.info("error-controlled run: %d steps accepted, %d rejected, %d factorisations",
+             accepted, len(settings.rejected), factorization_count(system))
+    return state
+
+
+__all__ = ["AdaptiveSettings", "error_coefficient", "error_weights", "integrate", "local_error",
+           "scheme_order", "solve_dynamic_adaptive"]
+
+
+def integrate(system, state, settings,
+              on_step: Callable[[object, object, StepRecord], None] | None = None):
+    """solve_dynamic_adaptive for AdaptiveSettings, else solve_dynamic (fixed steps)."""
+    if isinstance(settings, AdaptiveSettings):
+        return solve_dynamic_adaptive(system, state, settings, on_step)
+    from mecano_py.solvers.dynamic import solve_dynamic
+
+    return solve_dynamic(system, state, settings, on_step)
