@@ -193,8 +193,14 @@ def check(deck: Path, advise: bool = False, advise_rtol: float | None = None,
     a = d.analysis
     if a.type == "dynamic":
         scheme = a.integrator.scheme
-        click.echo(f"  analysis   dynamic, {round(a.end / a.step)} steps of {a.step:g} to "
-                   f"t = {a.end:g}, {scheme}, tolerance {a.tolerance:g}")
+        if a.accuracy is not None:
+            acc = a.accuracy
+            click.echo(f"  analysis   dynamic, error-controlled steps (rtol {acc.rtol:g}, atol "
+                       f"{acc.atol:g}, first step {acc.initial_step or a.step:g}) to "
+                       f"t = {a.end:g}, {scheme}, tolerance {a.tolerance:g}")
+        else:
+            click.echo(f"  analysis   dynamic, {round(a.end / a.step)} steps of {a.step:g} to "
+                       f"t = {a.end:g}, {scheme}, tolerance {a.tolerance:g}")
     else:
         times = api.static_settings(d).times
         click.echo(f"  analysis   {a.type}, {len(times)} increments to t = {times[-1]:g}, "

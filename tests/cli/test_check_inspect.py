@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import shutil
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -31,6 +32,23 @@ def test_check_prints_the_model_and_writes_nothing(mecano, bend45, tmp_path, mon
     assert re.search(r"^\s*free dofs\s+48$", out, re.M), out  # the clamped root removed
     assert "valid" in out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bend45.yaml"]
+
+
+def test_check_describes_error_controlled_steps(mecano, tmp_path):
+    """An `accuracy` deck has no fixed step count: check says what controls the steps."""
+    text = (Path(__file__).resolve().parents[2] / "inputs" / "heavy_top_joint.yaml").read_text(
+        encoding="utf-8")
+    assert text.count("  step: 0.001\n") == 1
+    fixed, adaptive = tmp_path / "fixed.yaml", tmp_path / "adaptive.yaml"
+    fixed.write_text(text, encoding="utf-8")
+    adaptive.write_text(text.replace("  step: 0.001\n",
+                                     "  step: 0.001\n  accuracy: {rtol: 1.0e-4}\n"),
+                        encoding="utf-8")
+    plain, controlled = mecano("check", fixed), mecano("check", adaptive)
+    assert plain.exit_code == 0 and "1000 steps of 0.001" in plain.stdout, plain.stdout
+    assert controlled.exit_code == 0, controlled.stderr
+    assert "error-controlled steps (rtol 0.0001" in controlled.stdout, controlled.stdout
+    assert "steps of 0.001" not in controlled.stdout
 
 
 def test_check_bad_deck(mecano, bend45, tmp_path):
