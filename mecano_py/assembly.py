@@ -216,7 +216,8 @@ class Evaluation:
 
     __slots__ = ("residual", "internal", "external", "tangent", "strain", "resultant",
                  "energy", "group_results", "gravity", "constraint", "constraint_jacobian",
-                 "joint_force", "joint_angle", "joint_travel", "constraint_rows")
+                 "joint_force", "joint_angle", "joint_travel", "constraint_rows",
+                 "rotation", "rotation_of", "gravity_force")
 
     def __init__(self, residual, internal, external, tangent, strain, resultant, energy,
                  group_results, gravity=None):
@@ -235,6 +236,12 @@ class Evaluation:
         self.joint_angle = None           # (k,) hinge angle, continuous across steps
         self.joint_travel = None          # (k,) u1: travel along the joint axis
         self.constraint_rows = None       # (c, 2) (joint, row) of the rows in `constraint`
+        # what the recorder reuses: the node rotation matrices (n, 3, 3) of the quaternion
+        # array `rotation_of` (the evaluated state's q, the same object) and the gravity
+        # forces (k, 6) on the rows of model.weight (None without gravity)
+        self.rotation = None
+        self.rotation_of = None
+        self.gravity_force = None
 
 
 class DynamicTerms:
@@ -380,10 +387,17 @@ class System:
         return values[self.model.loads.function]
 
     def gravity(self, t: float) -> np.ndarray:
-        """Gravity vector at ``t`` (sum of the deck's gravity loads times their functions)."""
+        """Gravity vector at ``t`` (sum of the deck's gravity loads times their functions).
+
+        The last value is kept: every Newton iteration of a step asks for the same ``t``."""
+        t = float(t)
+        last = getattr(self, "_gravity_at", None)
+        if last is not None and last[0] == t:
+            return last[1].copy()
         g = np.zeros(3)
         for vector, f in self.model.gravity:
-            g += vector * float(self.model.functions[f].value(float(t)))
+            g += vector * float(self.model.functions[f].value(t))
+        self._gravity_at = (t, g.copy())
         return g
 
     def evaluate(self, state, t: float, *, with_tangent: bool = True,
@@ -445,6 +459,7 @@ class System:
                 np.add.at(node_tan, loads.node, blocks)
         g = scale * self.gravity(t)
         weight = model.weight
+        f_g = None
         if model.gravity and weight.size:
             f_g, k_g = gravity_forces(weight, rot[weight.node], g)
             ext[weight.node] += f_g           # unique nodes (NodalInertia rows)
@@ -494,6 +509,7 @@ class System:
                    else None)
         ev = Evaluation(internal - external, internal, external, tangent, strain, resultant,
                         energy, results, g)
+        ev.rotation, ev.rotation_of, ev.gravity_force = rot, state.q, f_g
         if joints is not None:
             ev.joint_force, ev.constraint, rows_b, ev.joint_angle, ev.joint_travel = joints[:1] + \
                 joints[2:]
@@ -508,13 +524,24 @@ class System:
 
         model = self.model
         g = self.joint_group(t)
-        phi6, b6 = jk.joint_rows(g, state.x, rot)
-        raw = jk.hinge_angle(g, state.x, rot)
+        ends = jk._ends(g, state.x, rot)      # both ends of every joint, made once
+        phi6, b6 = jk.joint_rows(g, state.x, rot, ends)
+        raw = jk.hinge_angle(g, state.x, rot, ends)
         ref = state.joint_angle if state.joint_angle is not None else np.zeros(g.size)
         angle = ref + np.mod(raw - ref + np.pi, 2 * np.pi) - np.pi    # continuous
         travel = phi6[:, 0].copy()
         phi = np.concatenate([phi6, angle[:, None]], axis=1)           # (k, 7)
-        brow = np.concatenate([b6, jk.hinge_angle_row(g, state.x, rot)[:, None]], axis=1)
+        rows = self.rows
+        # the angle's row enters B and B^T lambda only where it is a constraint row (a
+        # driven hinge angle); elsewhere its multiplier is 0, so zeros stand in for it
+        used = getattr(self, "_angle_rows_used", None)
+        if used is None or used[0] is not rows:
+            used = self._angle_rows_used = (rows, bool(np.any(rows[:, 1] == 6)))
+        if used[1]:
+            a_row = jk.hinge_angle_row(g, state.x, rot, ends)
+        else:
+            a_row = np.zeros((g.size, 12))
+        brow = np.concatenate([b6, a_row[:, None]], axis=1)
         driven = model.drive_function >= 0
         if driven.any():
             funcs = model.functions
@@ -523,7 +550,6 @@ class System:
                 values[j, r] = model.drive_amplitude[j, r] * float(
                     funcs[model.drive_function[j, r]].value(float(t)))
             phi = phi - values
-        rows = self.rows
         lam = np.zeros((g.size, 7))
         mult = state.multipliers
         if mult is not None and mult.size == rows.shape[0]:
@@ -533,9 +559,9 @@ class System:
         force = np.einsum("kri,kr->ki", brow, lam)
         tan = None
         if with_tangent:
-            tan = jk.joint_hessian(g, state.x, rot, lam[:, :6])
+            tan = jk.joint_hessian(g, state.x, rot, lam[:, :6], ends)
             if np.any(lam[:, 6]):    # only driven hinge angles have a multiplier
-                tan = tan + jk.angle_hessian(g, state.x, rot, lam[:, 6])
+                tan = tan + jk.angle_hessian(g, state.x, rot, lam[:, 6], ends)
         return (force, tan, phi[rows[:, 0], rows[:, 1]], brow[rows[:, 0], rows[:, 1]],
                 angle, travel)
 
@@ -566,16 +592,31 @@ class System:
             for e in (0, 1):
                 b[:, 6 * e:6 * e + 6] = np.einsum("ci,cij->cj", b[:, 6 * e:6 * e + 6],
                                                   t_maps[ends[:, e]])
-        node_map = model.node_map
-        carriers = ends if node_map is None else node_map[ends]
-        cols = self.pattern.free_index[(6 * carriers[:, :, None] + np.arange(6)).reshape(-1, 12)]
-        c = rows_b.shape[0]
-        r = np.repeat(np.arange(c), 12).reshape(c, 12)
-        keep = cols >= 0
         import scipy.sparse as sp
 
-        return sp.csr_matrix((b[keep], (r[keep], cols[keep])),
-                             shape=(c, self.pattern.n_free))
+        c = rows_b.shape[0]
+        shape = (c, self.pattern.n_free)
+        tpl = getattr(self, "_b_template", None)
+        if tpl is None or tpl[0] != shape:
+            node_map = model.node_map
+            carriers = ends if node_map is None else node_map[ends]
+            cols = self.pattern.free_index[(6 * carriers[:, :, None]
+                                            + np.arange(6)).reshape(-1, 12)]
+            r = np.repeat(np.arange(c), 12).reshape(c, 12)
+            keep = cols >= 0
+            # the CSR structure that coordinates (r, cols) give (sorted, duplicates summed),
+            # made once: the rows never change their columns
+            linear = r[keep] * shape[1] + cols[keep]
+            uniq, slot = np.unique(linear, return_inverse=True)
+            if np.bincount(slot).max(initial=0) > 2:     # > 2 terms: the order would matter
+                return sp.csr_matrix((b[keep], (r[keep], cols[keep])), shape=shape)
+            indptr = np.searchsorted(uniq // max(shape[1], 1), np.arange(c + 1))
+            tpl = self._b_template = (shape, keep, slot.ravel(), uniq % max(shape[1], 1),
+                                      indptr, uniq.size)
+        _, keep, slot, indices, indptr, nnz = tpl
+        # at most two terms per entry (a ground end's zero columns): a sum in any order
+        data = np.bincount(slot, weights=b[keep], minlength=nnz)
+        return sp.csr_matrix((data, indices.copy(), indptr.copy()), shape=shape)
 
     def _add_inertia(self, state, rot, dyn: DynamicTerms, node_force, node_tan, e_force,
                      e_tan, with_tangent, inertia_forces) -> None:
@@ -584,14 +625,29 @@ class System:
         ni = model.inertia
         if ni.size:
             k = ni.node
-            vel, acc = dyn.velocity[k], dyn.acceleration[k]
-            res = inertia_forces(ni, rot[k], vel[:, 3:], acc[:, :3], acc[:, 3:],
+            # every node carries inertia, in order (rigid bodies alone): whole arrays, no
+            # gathers or scatters (the same values)
+            every = getattr(self, "_inertia_everywhere", None)
+            if every is None:
+                every = self._inertia_everywhere = bool(
+                    k.size == model.n_nodes and np.array_equal(k, np.arange(model.n_nodes)))
+            if every:
+                vel, acc, r_k, tinv = dyn.velocity, dyn.acceleration, rot, dyn.tinv
+            else:
+                vel, acc, r_k, tinv = dyn.velocity[k], dyn.acceleration[k], rot[k], None
+            res = inertia_forces(ni, r_k, vel[:, 3:], acc[:, :3], acc[:, 3:],
                                  with_tangent=with_tangent)
-            node_force[k] += res.force        # k: unique nodes (NodalInertia rows)
+            if every:
+                node_force += res.force
+            else:
+                node_force[k] += res.force        # k: unique nodes (NodalInertia rows)
             if with_tangent:
                 lie = dyn.c_mass * res.mass + dyn.c_gyro * res.gyro
-                lie[:, :, 3:] = lie[:, :, 3:] @ dyn.tinv[k]
-                node_tan[k] += res.stiff + lie
+                lie[:, :, 3:] = lie[:, :, 3:] @ (tinv if every else dyn.tinv[k])
+                if every:
+                    node_tan += res.stiff + lie
+                else:
+                    node_tan[k] += res.stiff + lie
         if model.element_mass is not None:
             acc_e = dyn.acceleration[model.element_nodes].reshape(-1, 12)
             e_force += np.einsum("mij,mj->mi", model.element_mass, acc_e)

@@ -10,7 +10,7 @@ import numpy as np
 
 from mecano_py import rotations as so3
 from mecano_py.deck.types import DOF_NAMES
-from mecano_py.elements.inertia import gravity_forces, gravity_potential, kinetic_energy, momentum
+from mecano_py.elements.inertia import gravity_forces, gravity_potential, kinetic_and_momentum
 
 
 def model_arrays(model) -> dict[str, np.ndarray | list[str]]:
@@ -90,11 +90,14 @@ class StepRecorder:
         self.dynamic = dynamic
         self._previous = None
         self.external_work = 0.0
+        self._supported = model.supported_nodes          # the model never changes
+        self._fixed = model.fixed[self._supported]
 
     def row(self, state, evaluation, record) -> dict[str, np.ndarray | float | int | bool]:
         model = self.model
         # work of the applied loads only: gravity has its potential energy instead
-        ext = evaluation.external.reshape(-1, 6) - self._gravity_forces(state, evaluation)
+        rot = self._rotations(state, evaluation)
+        ext = evaluation.external.reshape(-1, 6) - self._gravity_forces(state, evaluation, rot)
         if self._previous is not None:
             prev_state, prev_ext = self._previous
             dx = state.x - prev_state.x
@@ -103,9 +106,9 @@ class StepRecorder:
             du = np.concatenate([dx, dtheta], axis=1)
             # trapezoidal rule over the increment (exact for loads linear in the motion)
             self.external_work += float(0.5 * np.sum((ext + prev_ext) * du))
-        self._previous = (state.copy(), ext.copy())
-        sup = model.supported_nodes
-        rot = state.rotation_matrices()
+        # only x and q of the previous state are read
+        self._previous = (type(state)(state.time, state.x.copy(), state.q.copy()), ext)
+        sup = self._supported
         strain = float(evaluation.energy.sum())
         potential = 0.0
         if model.gravity and model.weight.size:
@@ -140,7 +143,7 @@ class StepRecorder:
             "nodes/rotation": state.q,
             "elements/strain": evaluation.strain,
             "elements/resultant": evaluation.resultant,
-            "supports/reaction": evaluation.residual.reshape(-1, 6)[sup] * model.fixed[sup],
+            "supports/reaction": evaluation.residual.reshape(-1, 6)[sup] * self._fixed,
             "energy/strain": strain,
             "energy/potential": potential,
             "energy/external_work": self.external_work,
@@ -178,12 +181,24 @@ class StepRecorder:
                 out[f"joints/{name}/travel"] = float(evaluation.joint_travel[j])
         return out
 
-    def _gravity_forces(self, state, evaluation) -> np.ndarray:
+    @staticmethod
+    def _rotations(state, evaluation) -> np.ndarray:
+        """Node rotation matrices (n, 3, 3): the evaluation's when it was made at ``state``."""
+        rot = getattr(evaluation, "rotation", None)
+        if rot is not None and getattr(evaluation, "rotation_of", None) is state.q:
+            return rot
+        return state.rotation_matrices()
+
+    def _gravity_forces(self, state, evaluation, rot=None) -> np.ndarray:
+        if rot is None:
+            rot = self._rotations(state, evaluation)
         out = np.zeros((self.model.n_nodes, 6))
         w = self.model.weight
         if self.model.gravity and w.size:
-            f, _ = gravity_forces(w, state.rotation_matrices()[w.node], evaluation.gravity)
-            np.add.at(out, w.node, f)
+            f = getattr(evaluation, "gravity_force", None)
+            if f is None or getattr(evaluation, "rotation_of", None) is not state.q:
+                f, _ = gravity_forces(w, rot[w.node], evaluation.gravity)
+            out[w.node] += f         # unique nodes (NodalInertia rows)
         return out
 
     def _kinetic_and_momentum(self, state, rot):
@@ -194,8 +209,7 @@ class StepRecorder:
         kinetic, p, h = 0.0, np.zeros(3), np.zeros(3)
         if ni.size:
             k = ni.node
-            kinetic = kinetic_energy(ni, rot[k], v[k, :3], v[k, 3:])
-            p, h = momentum(ni, state.x[k], rot[k], v[k, :3], v[k, 3:])
+            kinetic, p, h = kinetic_and_momentum(ni, state.x[k], rot[k], v[k, :3], v[k, 3:])
         if model.element_mass is not None:
             ve = v[model.element_nodes].reshape(-1, 12)
             kinetic += 0.5 * float(np.einsum("mi,mij,mj->", ve, model.element_mass, ve))

@@ -15,6 +15,9 @@ second derivatives be taken by complex step where a closed form would be unwield
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_left
+
 import numpy as np
 
 # Taylor coefficients in x = theta^2 of the coefficient functions (generated with sympy):
@@ -97,6 +100,7 @@ def _term_limits(coeffs: tuple[float, ...]) -> np.ndarray:
 
 
 _LIMITS = {name: _term_limits(c) for name, c in _SERIES.items()}
+_LIMITS_LIST = {name: lim.tolist() for name, lim in _LIMITS.items()}   # for bisect_left
 
 
 def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
@@ -111,7 +115,8 @@ def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
         # one rotation (a rigid body, one node): Python floats, ~20x less overhead
         x = float(theta2.reshape(-1)[0])
         if x < _SERIES_BELOW[name]:
-            n_terms = max(1, min(int(np.searchsorted(_LIMITS[name], x)), len(coeffs)))
+            # bisect_left on the same floats is np.searchsorted(side="left"), without numpy
+            n_terms = max(1, min(bisect_left(_LIMITS_LIST[name], x), len(coeffs)))
             val = 0.0
             for cf in coeffs[n_terms - 1::-1]:
                 val = val * x + cf
@@ -136,10 +141,28 @@ def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------- skew matrices
 
+_F8 = np.dtype(float)
+_SMALL = 96         # array sizes up to which gathers beat per-component slices (call overhead)
+_C1 = np.array([1, 2, 0])
+_C2 = np.array([2, 0, 1])
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (3), broadcasting; several times faster than np.cross."""
+    """a x b over the last axis (3), broadcasting; several times faster than np.cross.
+
+    Component i is ``a[i+1] b[i+2] - a[i+2] b[i+1]``, the same arithmetic as written out
+    per component, in four gathers and three array operations (small arrays: call overhead).
+    """
     a = np.asarray(a)
     b = np.asarray(b)
+    if a.size == 3 and b.size == 3 and a.dtype == _F8 and b.dtype == _F8:
+        # one vector each (a rigid body): Python floats, the same IEEE arithmetic, ~8x faster
+        a0, a1, a2 = a.ravel().tolist()
+        b0, b1, b2 = b.ravel().tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]).reshape(
+            a.shape if a.ndim >= b.ndim else b.shape)
+    if a.size <= _SMALL and b.size <= _SMALL:    # few vectors: fewer calls, the same bits
+        return a[..., _C1] * b[..., _C2] - a[..., _C2] * b[..., _C1]
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
@@ -153,6 +176,9 @@ _HAT[0, 5], _HAT[1, 6], _HAT[0, 7] = -1.0, -1.0, 1.0
 def hat(v: np.ndarray) -> np.ndarray:
     """Skew matrix of ``v`` (..., 3) -> (..., 3, 3), ``hat(v) w = v x w``."""
     v = np.asarray(v)
+    if v.size == 3 and v.dtype == _F8:
+        x, y, z = v.ravel().tolist()
+        return np.array([0.0, -z, y, z, 0.0, -x, -y, x, 0.0]).reshape(v.shape + (3,))
     if v.dtype.kind == "c":
         return (v.real @ _HAT + 1j * (v.imag @ _HAT)).reshape(v.shape + (3,))
     return (v @ _HAT).reshape(v.shape + (3,))
@@ -262,6 +288,19 @@ def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (4,):
         raise ValueError(f"expected (..., 4) for `q`, got {q.shape}")
+    if q.size == 4:
+        # one rotation: Python floats in the order of the array expressions below (np.arctan2
+        # on the floats: the same ufunc loop as for arrays)
+        q0, q1, q2, q3 = q.ravel().tolist()
+        sg = -1.0 if q0 < 0.0 else 1.0
+        w, v1, v2, v3 = sg * q0, sg * q1, sg * q2, sg * q3
+        s = math.sqrt(v1 * v1 + v2 * v2 + v3 * v3)
+        angle = 2.0 * float(np.arctan2(s, w))
+        if s > 1e-8:
+            factor = angle / s
+        else:
+            factor = 2.0 / (w if w > 0 else 1.0) * (1.0 - s * s / (3.0 * (w * w) + 1e-300))
+        return np.array([factor * v1, factor * v2, factor * v3]).reshape(q.shape[:-1] + (3,))
     sign = np.where(q[..., 0] < 0.0, -1.0, 1.0)
     w = sign * q[..., 0]
     v = sign[..., None] * q[..., 1:]
@@ -277,6 +316,15 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p q`` (rotation q first, then p), (..., 4)."""
     p = np.asarray(p)
     q = np.asarray(q)
+    if p.size == 4 and q.size == 4 and p.dtype == _F8 and q.dtype == _F8:
+        # one rotation each: Python floats in the order of the array expression below
+        pw, p1, p2, p3 = p.ravel().tolist()
+        qw, q1, q2, q3 = q.ravel().tolist()
+        return np.array([pw * qw - (p1 * q1 + p2 * q2 + p3 * q3),
+                         pw * q1 + qw * p1 + (p2 * q3 - p3 * q2),
+                         pw * q2 + qw * p2 + (p3 * q1 - p1 * q3),
+                         pw * q3 + qw * p3 + (p1 * q2 - p2 * q1)]).reshape(
+            p.shape if p.ndim >= q.ndim else q.shape)
     pw, pv = p[..., :1], p[..., 1:]
     qw, qv = q[..., :1], q[..., 1:]
     w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
@@ -294,11 +342,33 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
+# quat_to_matrix: entry e of R is base[e] + coef[e] (q_i q_j + sign[e] q_k q_l), with the
+# products taken from the outer product q q^T (flat index 4 i + j); e.g. R00 = 1 - 2 (yy + zz)
+_QM_A = np.array([10, 6, 7, 6, 5, 11, 7, 11, 5])      # yy, xy, xz, xy, xx, yz, xz, yz, xx
+_QM_B = np.array([15, 3, 2, 3, 15, 1, 2, 1, 10])      # zz, wz, wy, wz, zz, wx, wy, wx, yy
+_QM_SIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
+_QM_COEF = np.array([-2.0, 2.0, 2.0, 2.0, -2.0, 2.0, 2.0, 2.0, -2.0])
+_QM_BASE = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+
+
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix (..., 3, 3) of unit quaternions (..., 4)."""
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (4,):
         raise ValueError(f"expected (..., 4) for `q`, got {q.shape}")
+    # the same arithmetic as the written-out entries (1 - 2 (y y + z z), 2 (x y - w z), ...):
+    # negation and adding 0 are exact, so the result is bitwise that of the explicit form
+    if q.size == 4:
+        # one rotation: Python floats, the explicit entries (bitwise the same as below)
+        w, x, y, z = q.ravel().tolist()
+        return np.array([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]
+                        ).reshape(q.shape[:-1] + (3, 3))
+    if q.size <= _SMALL:
+        pq = (q[..., :, None] * q[..., None, :]).reshape(q.shape[:-1] + (16,))
+        out = _QM_BASE + _QM_COEF * (pq[..., _QM_A] + _QM_SIGN * pq[..., _QM_B])
+        return out.reshape(q.shape[:-1] + (3, 3))
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     out = np.empty(q.shape[:-1] + (3, 3))
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)

@@ -22,6 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+try:   # numpy's C einsum: what np.einsum(..., optimize=False) calls, minus the Python wrapper
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # pragma: no cover - other numpy layouts
+    _einsum = np.einsum
+
 from mecano_py import rotations as so3
 
 FREE, AXIS, ALL, CROSS = 0, 1, 2, 3
@@ -78,11 +83,19 @@ def _ends(g: JointGroup, x: np.ndarray, rot: np.ndarray):
     for col in (0, 1):
         idx = g.nodes[:, col]
         ground = idx == GROUND
-        xe = np.where(ground[:, None], 0.0, x[np.maximum(idx, 0)]).astype(dtype)
-        turned = np.eye(3) if g.ground_rotation is None else g.ground_rotation
-        re = np.where(ground[:, None, None], turned, rot[np.maximum(idx, 0)]).astype(dtype)
+        if not ground.any():       # no ground at this end: the gathers alone (same values)
+            out.append((x[idx].astype(dtype, copy=False), rot[idx].astype(dtype, copy=False)))
+            continue
+        xe = np.where(ground[:, None], 0.0, x[np.maximum(idx, 0)]).astype(dtype, copy=False)
+        turned = _EYE3 if g.ground_rotation is None else g.ground_rotation
+        re = np.where(ground[:, None, None], turned, rot[np.maximum(idx, 0)]).astype(
+            dtype, copy=False)
         out.append((xe, re))
     return out
+
+
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
 
 
 def _frame_a(g: JointGroup, ra):
@@ -93,13 +106,13 @@ def _frame_a(g: JointGroup, ra):
     return fa
 
 
-def _rows(g: JointGroup, xa, ra, xb, rb):
-    """Phi (k, 6) and the frame vectors used by the Jacobian."""
-    fa = _frame_a(g, ra)                 # joint frame of A, global
-    fb = rb @ g.frame_b                  # B's copy of it, global
-    d = xb + np.einsum("kij,kj->ki", rb, g.offset_b) - xa - np.einsum("kij,kj->ki", ra,
+def _rows(g: JointGroup, xa, ra, xb, rb, frames=None):
+    """Phi (k, 6) and the frame vectors used by the Jacobian; ``frames`` = (F_A, F_B) when
+    already made."""
+    fa, fb = frames if frames is not None else _frames(g, ra, rb)
+    d = xb + _einsum("kij,kj->ki", rb, g.offset_b) - xa - _einsum("kij,kj->ki", ra,
                                                                        g.offset_a)
-    u = np.einsum("kji,kj->ki", fa, d)
+    u = _einsum("kji,kj->ki", fa, d)
     phi = np.zeros(u.shape[:-1] + (6,), dtype=u.dtype)
     phi[:, :3] = u
     if g.phi0 is not None:
@@ -109,16 +122,28 @@ def _rows(g: JointGroup, xa, ra, xb, rb):
     f = [fb[:, :, i] for i in range(3)]
 
     def dot(a, b):
-        return np.einsum("ki,ki->k", a, b)
+        return _einsum("ki,ki->k", a, b)
 
     axis = (m == AXIS)
     lock = (m == ALL)
     cross = (m == CROSS)
-    phi[:, 3] = np.where(axis, dot(e[1], f[0]), np.where(lock, dot(e[1], f[2]),
-                                                          np.where(cross, dot(e[0], f[1]), 0)))
-    phi[:, 4] = np.where(axis, dot(e[2], f[0]), np.where(lock, dot(e[2], f[0]), 0))
-    phi[:, 5] = np.where(lock, dot(e[0], f[1]), 0)
+    any_axis, any_lock, any_cross = bool(axis.any()), bool(lock.any()), bool(cross.any())
+
+    def pick(sel, present, a, b, other):
+        # np.where(sel, a . b, other); the dot only when some joint selects it
+        return np.where(sel, dot(e[a], f[b]), other) if present else other
+
+    if any_axis or any_lock or any_cross:     # all spherical: the rows 3..5 stay 0
+        phi[:, 3] = pick(axis, any_axis, 1, 0, pick(lock, any_lock, 1, 2,
+                                                    pick(cross, any_cross, 0, 1, 0)))
+        phi[:, 4] = pick(axis, any_axis, 2, 0, pick(lock, any_lock, 2, 0, 0))
+        phi[:, 5] = pick(lock, any_lock, 0, 1, 0)
     return phi, u, d
+
+
+def _frames(g: JointGroup, ra, rb):
+    """(F_A, F_B) global: the joint frame of A and B's copy of it."""
+    return _frame_a(g, ra), rb @ g.frame_b
 
 
 # which (A axis, B axis) each rotational row dots, per mode
@@ -126,17 +151,18 @@ _PAIRS = {AXIS: ((1, 0), (2, 0), None), ALL: ((1, 2), (2, 0), (0, 1)), CROSS: ((
                                                                               None)}
 
 
-def joint_rows(g: JointGroup, x: np.ndarray, rot: np.ndarray):
-    """Phi (k, 6) and B (k, 6, 12) = d Phi / d (x_A, theta_A, x_B, theta_B)."""
-    (xa, ra), (xb, rb) = _ends(g, x, rot)
+def joint_rows(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None):
+    """Phi (k, 6) and B (k, 6, 12) = d Phi / d (x_A, theta_A, x_B, theta_B); ``ends`` =
+    ``_ends(g, x, rot)`` when already made."""
+    (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
     return _rows_and_jacobian(g, xa, ra, xb, rb)
 
 
 def _rows_and_jacobian(g: JointGroup, xa, ra, xb, rb):
-    phi, u, d = _rows(g, xa, ra, xb, rb)
+    fa, fb = _frames(g, ra, rb)
+    phi, u, d = _rows(g, xa, ra, xb, rb, (fa, fb))
     k = g.size
     b = np.zeros((k, 6, 12), dtype=phi.dtype)
-    fa = _frame_a(g, ra)
     fat = np.swapaxes(fa, 1, 2)
     # u = F_A^T d: dd = dx_B - R_B hat(c_B) dth_B - dx_A + R_A hat(c_A) dth_A;
     # d(F_A^T) d = hat(u) L_A^T dth_A
@@ -147,7 +173,6 @@ def _rows_and_jacobian(g: JointGroup, xa, ra, xb, rb):
     b[:, :3, 3:6] = fat @ ra @ so3.hat(g.offset_a) + turning
     b[:, :3, 6:9] = fat
     b[:, :3, 9:12] = -fat @ rb @ so3.hat(g.offset_b)
-    fb = rb @ g.frame_b
     for mode, pairs in _PAIRS.items():
         sel = np.flatnonzero(g.rot_mode == mode)
         if sel.size == 0:
@@ -161,16 +186,16 @@ def _rows_and_jacobian(g: JointGroup, xa, ra, xb, rb):
             e_b = fb[sel, :, j]
             e_a = fa[sel, :, i]
             # d(e_iA . e_jB) = (a_i x R_A^T e_jB) . dth_A + (b_j x R_B^T e_iA) . dth_B
-            b[sel, 3 + row, 3:6] = so3.cross(a_i, np.einsum("kji,kj->ki", ra[sel], e_b))
-            b[sel, 3 + row, 9:12] = so3.cross(b_j, np.einsum("kji,kj->ki", rb[sel], e_a))
+            b[sel, 3 + row, 3:6] = so3.cross(a_i, _einsum("kji,kj->ki", ra[sel], e_b))
+            b[sel, 3 + row, 9:12] = so3.cross(b_j, _einsum("kji,kj->ki", rb[sel], e_a))
     # the ground end has no dofs
     b[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
     b[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0
     return phi, b
 
 
-def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
-                  ) -> np.ndarray:
+def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray,
+                  ends=None) -> np.ndarray:
     """d (B^T lambda) / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step.
 
     ``lam`` (k, 6) multipliers of the rows (0 where inactive). Each direction is a complex
@@ -179,7 +204,7 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
     """
     k = g.size
     step = 1e-30
-    ends = _ends(g, x, rot)
+    ends = _ends(g, x, rot) if ends is None else ends
     out = np.zeros((k, 12, 12))
     # positions enter B only through u in the theta_A rows: f_thA = L_A hat(lam_u) u, so
     # d f_thA / dx_A = -L_A hat(lam_u) F_A^T and d f_thA / dx_B = +L_A hat(lam_u) F_A^T
@@ -199,14 +224,29 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
         xa = np.tile(ends[0][0], (n, 1)).astype(complex)
         xb = np.tile(ends[1][0], (n, 1)).astype(complex)
         _, bz = _rows_and_jacobian(gt, xa, pa, xb, pb)
-        vals = np.einsum("kri,kr->ki", bz, np.tile(lam, (n, 1))).imag / step
+        vals = _einsum("kri,kr->ki", bz, np.tile(lam, (n, 1))).imag / step
         for d, (end, c) in enumerate(dirs):
             out[:, :, 6 * end + 3 + c] = vals[d * k:(d + 1) * k]
     return _without_ground(g, out)
 
 
+_TILED: dict = {}     # id(g) -> (g, n, tiled): the model's joints are tiled once
+
+
 def _tiled(g: JointGroup, n: int) -> JointGroup:
-    """The joints of ``g`` repeated ``n`` times (block d holds copy d)."""
+    """The joints of ``g`` repeated ``n`` times (block d holds copy d); the last few are
+    kept (``g`` is frozen and held by the entry, so its id stays its own)."""
+    hit = _TILED.get(id(g))
+    if hit is not None and hit[0] is g and hit[1] == n:
+        return hit[2]
+    tiled = _tile(g, n)
+    if len(_TILED) > 8:
+        _TILED.clear()
+    _TILED[id(g)] = (g, n, tiled)
+    return tiled
+
+
+def _tile(g: JointGroup, n: int) -> JointGroup:
     from dataclasses import fields, replace
 
     def rep(a):
@@ -235,9 +275,9 @@ def _without_ground(g: JointGroup, blocks: np.ndarray) -> np.ndarray:
     return blocks
 
 
-def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
+def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None) -> np.ndarray:
     """Relative rotation about the joint axis e1, atan2(e3A.e2B, e2A.e2B), in (-pi, pi]."""
-    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
     return _angle(g, ra, rb)
 
 
@@ -245,8 +285,8 @@ def _angle_terms(g: JointGroup, ra, rb):
     """Both frames (global) and (s, c) = (e3A.e2B, e2A.e2B) of the hinge angle."""
     fa = ra @ g.frame_a
     fb = rb @ g.frame_b
-    s = np.einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
-    c = np.einsum("ki,ki->k", fa[:, :, 1], fb[:, :, 1])
+    s = _einsum("ki,ki->k", fa[:, :, 2], fb[:, :, 1])
+    c = _einsum("ki,ki->k", fa[:, :, 1], fb[:, :, 1])
     return fa, fb, s, c
 
 
@@ -255,9 +295,9 @@ def _angle(g: JointGroup, ra, rb):
     return np.arctan2(s, c)
 
 
-def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
+def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None) -> np.ndarray:
     """d theta / d (x_A, theta_A, x_B, theta_B), (k, 12)."""
-    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
     return _angle_row(g, ra, rb)
 
 
@@ -266,8 +306,8 @@ def _angle_row(g: JointGroup, ra, rb):
     out = np.zeros((g.size, 12), dtype=s.dtype)
 
     def ddot(i, j):
-        da = so3.cross(g.frame_a[:, :, i], np.einsum("kji,kj->ki", ra, fb[:, :, j]))
-        db = so3.cross(g.frame_b[:, :, j], np.einsum("kji,kj->ki", rb, fa[:, :, i]))
+        da = so3.cross(g.frame_a[:, :, i], _einsum("kji,kj->ki", ra, fb[:, :, j]))
+        db = so3.cross(g.frame_b[:, :, j], _einsum("kji,kj->ki", rb, fa[:, :, i]))
         return da, db
 
     sa, sb = ddot(2, 1)
@@ -280,11 +320,11 @@ def _angle_row(g: JointGroup, ra, rb):
     return out
 
 
-def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
-                  ) -> np.ndarray:
+def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray,
+                  ends=None) -> np.ndarray:
     """d (lam theta') / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step."""
     step = 1e-30
-    (xa, ra), (xb, rb) = _ends(g, x, rot)
+    (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
     k = g.size
     out = np.zeros((k, 12, 12))
     dirs = [(end, c) for end in (0, 1) for c in range(3)]   # the angle needs no positions
@@ -307,7 +347,7 @@ def motion_term(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends_velocity: np
     pb = (xb + 1j * step * vb, rb @ so3.exp(1j * step * wb))
     _, bz = _rows_and_jacobian(g, pa[0], pa[1], pb[0], pb[1])
     out = np.zeros((g.size, 7))
-    out[:, :6] = np.einsum("kri,ki->kr", bz, ends_velocity).imag / step
+    out[:, :6] = _einsum("kri,ki->kr", bz, ends_velocity).imag / step
     az = _angle_row(g, pa[1], pb[1])
-    out[:, 6] = np.where(with_angle, np.einsum("ki,ki->k", az, ends_velocity).imag / step, 0)
+    out[:, 6] = np.where(with_angle, _einsum("ki,ki->k", az, ends_velocity).imag / step, 0)
     return out

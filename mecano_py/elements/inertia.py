@@ -23,6 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+try:   # numpy's C einsum: what np.einsum(..., optimize=False) calls, minus the Python wrapper
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # pragma: no cover - other numpy layouts
+    _einsum = np.einsum
+
 from mecano_py.rotations import cross, hat
 
 
@@ -89,13 +94,13 @@ def inertia_forces(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray,
     r = rotation
     hs = hat(s)
     ho = hat(omega)
-    j_om = np.einsum("kij,kj->ki", j, omega)
+    j_om = _einsum("kij,kj->ki", j, omega)
     oxs = cross(omega, s)
     w = cross(ang_accel, s) + cross(omega, oxs)          # -hat(s) A + Omega x (Omega x s)
-    ra = np.einsum("kji,kj->ki", r, accel)                      # R^T a
+    ra = _einsum("kji,kj->ki", r, accel)                      # R^T a
     force = np.empty((k, 6))
-    force[:, :3] = m[:, None] * accel + np.einsum("kij,kj->ki", r, w)
-    force[:, 3:] = (np.einsum("kij,kj->ki", j, ang_accel) + cross(omega, j_om)
+    force[:, :3] = m[:, None] * accel + _einsum("kij,kj->ki", r, w)
+    force[:, 3:] = (_einsum("kij,kj->ki", j, ang_accel) + cross(omega, j_om)
                     + cross(s, ra))
     if not with_tangent:
         return InertiaResult(force, None, None, None)
@@ -118,7 +123,7 @@ def gravity_forces(ni: NodalInertia, rotation: np.ndarray, g: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Gravity on the centres of mass: forces (k, 6) and d forces / d (x, theta) (k, 6, 6)."""
     k = ni.size
-    rg = np.einsum("kji,j->ki", rotation, g)                   # R^T g
+    rg = _einsum("kji,j->ki", rotation, g)                   # R^T g
     force = np.empty((k, 6))
     force[:, :3] = ni.mass[:, None] * g
     force[:, 3:] = cross(ni.first_moment, rg)
@@ -130,26 +135,42 @@ def gravity_forces(ni: NodalInertia, rotation: np.ndarray, g: np.ndarray
 def kinetic_energy(ni: NodalInertia, rotation: np.ndarray, velocity: np.ndarray,
                    omega: np.ndarray) -> float:
     """1/2 m v.v + v . R (Omega x s) + 1/2 Omega . J_o Omega, summed."""
-    ros = np.einsum("kij,kj->ki", rotation, cross(omega, ni.first_moment))
-    return float(np.sum(0.5 * ni.mass * np.einsum("ki,ki->k", velocity, velocity)
-                        + np.einsum("ki,ki->k", velocity, ros)
-                        + 0.5 * np.einsum("ki,kij,kj->k", omega, ni.inertia, omega)))
+    ros = _einsum("kij,kj->ki", rotation, cross(omega, ni.first_moment))
+    return float(np.sum(0.5 * ni.mass * _einsum("ki,ki->k", velocity, velocity)
+                        + _einsum("ki,ki->k", velocity, ros)
+                        + 0.5 * _einsum("ki,kij,kj->k", omega, ni.inertia, omega)))
 
 
 def gravity_potential(ni: NodalInertia, x: np.ndarray, rotation: np.ndarray,
                       g: np.ndarray) -> float:
     """-g . (m x + R s), summed: potential energy of gravity."""
-    rs = np.einsum("kij,kj->ki", rotation, ni.first_moment)
+    rs = _einsum("kij,kj->ki", rotation, ni.first_moment)
     return float(-np.sum((ni.mass[:, None] * x + rs) @ g))
 
 
 def momentum(ni: NodalInertia, x: np.ndarray, rotation: np.ndarray, velocity: np.ndarray,
              omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear momentum and angular momentum about the global origin, global frame."""
-    ros = np.einsum("kij,kj->ki", rotation, cross(omega, ni.first_moment))
+    ros = _einsum("kij,kj->ki", rotation, cross(omega, ni.first_moment))
     p = ni.mass[:, None] * velocity + ros
     # L = x x p + R (J_o Omega + s x R^T v): body-frame part about the node, turned
-    h_node = (np.einsum("kij,kj->ki", ni.inertia, omega)
-              + cross(ni.first_moment, np.einsum("kji,kj->ki", rotation, velocity)))
-    angular = cross(x, p) + np.einsum("kij,kj->ki", rotation, h_node)
+    h_node = (_einsum("kij,kj->ki", ni.inertia, omega)
+              + cross(ni.first_moment, _einsum("kji,kj->ki", rotation, velocity)))
+    angular = cross(x, p) + _einsum("kij,kj->ki", rotation, h_node)
     return p.sum(axis=0), angular.sum(axis=0)
+
+
+def kinetic_and_momentum(ni: NodalInertia, x: np.ndarray, rotation: np.ndarray,
+                         velocity: np.ndarray, omega: np.ndarray
+                         ) -> tuple[float, np.ndarray, np.ndarray]:
+    """:func:`kinetic_energy` and :func:`momentum` (global frame, about the origin) at once,
+    sharing R (Omega x s): the same arithmetic as the two functions, so the same bits."""
+    ros = _einsum("kij,kj->ki", rotation, cross(omega, ni.first_moment))
+    kinetic = float(np.sum(0.5 * ni.mass * _einsum("ki,ki->k", velocity, velocity)
+                           + _einsum("ki,ki->k", velocity, ros)
+                           + 0.5 * _einsum("ki,kij,kj->k", omega, ni.inertia, omega)))
+    p = ni.mass[:, None] * velocity + ros
+    h_node = (_einsum("kij,kj->ki", ni.inertia, omega)
+              + cross(ni.first_moment, _einsum("kji,kj->ki", rotation, velocity)))
+    angular = cross(x, p) + _einsum("kij,kj->ki", rotation, h_node)
+    return kinetic, p.sum(axis=0), angular.sum(axis=0)

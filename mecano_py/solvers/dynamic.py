@@ -23,10 +23,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from mecano_py import rotations as so3
-from mecano_py.assembly import DynamicTerms
+from mecano_py.assembly import DynamicTerms, factorize
 from mecano_py.elements.beam import advance_history
 from mecano_py.errors import ConvergenceError, ModelError
 from mecano_py.solvers.newton import NewtonSettings, newton_solve
@@ -95,7 +94,7 @@ def mass_matrix(system, state):
     if model.attached_node.size:
         e_blocks, node_blocks, _ = system.condense_blocks(state.rotation_matrices(), e_blocks,
                                                           node_blocks)
-    return system.pattern.matrix(e_blocks, node_blocks)
+    return system.pattern.matrix(e_blocks, node_blocks, dense=system.dense)
 
 
 def _constraint_acceleration_rhs(system, state, velocity) -> np.ndarray:
@@ -182,8 +181,6 @@ def unheld_dofs(system, state) -> dict[str, list[str]]:
     Such a dof has a zero column in every iteration matrix K + c M (+ B), so no time step
     can be solved; tests/robustness/test_extremes_mechanisms.py.
     """
-    import scipy.sparse as sp
-
     model = system.model
     free = system.pattern.free
     ev = system.evaluate(state, state.time, with_tangent=True, dynamics=_unit_terms(model))
@@ -192,7 +189,8 @@ def unheld_dofs(system, state) -> dict[str, list[str]]:
         mats.append(ev.constraint_jacobian)
     held = np.zeros(free.size)
     for a in mats:
-        held += np.asarray(abs(sp.csr_matrix(a)).sum(axis=0)).ravel()[:free.size]
+        # sparse or dense (small models): column sums without importing scipy for the latter
+        held += np.asarray(abs(a).sum(axis=0)).ravel()[:free.size]
     out: dict[str, list[str]] = {}
     for dof in free[held == 0]:
         out.setdefault(model.node_names[dof // 6], []).append(DOF_NAMES[dof % 6])
@@ -213,6 +211,8 @@ def _check_massless_modes(system, state) -> None:
     b = ev.constraint_jacobian
     if b is not None and b.shape[0]:
         matrix = sp.bmat([[matrix, b.T], [b, None]], format="csc")
+    import scipy.sparse.linalg as spla
+
     try:
         spla.splu(matrix)
         return
@@ -278,7 +278,8 @@ def initial_dynamic_state(system, state):
             b = ev.constraint_jacobian
             mass = sp.bmat([[mass, b.T], [b, None]], format="csc")
             rhs = np.concatenate([rhs, _constraint_acceleration_rhs(system, st, v0)])
-        lu = spla.splu(mass.tocsc())
+        # a small model without joints has a dense mass matrix: no scipy import for it
+        lu = factorize(mass)
         sol = lu.solve(rhs)
         if np.all(np.isfinite(sol)):
             acc[free] = sol[:free.size]
@@ -330,6 +331,8 @@ def _consistent_velocity(system, state, v0: np.ndarray) -> np.ndarray:
     if np.abs(b @ vf - c).max(initial=0.0) <= 1e-12 * max(1.0, np.abs(vf).max(initial=0.0)):
         return v0
     m = mass_matrix(system, state)
+    import scipy.sparse.linalg as spla
+
     try:
         lu = spla.splu(sp.bmat([[m, b.T], [b, None]], format="csc"))
         sol = lu.solve(np.concatenate([m @ vf, c]))
@@ -353,6 +356,42 @@ def _advance(base, d):
                       multipliers=base.multipliers, joint_angle=base.joint_angle)
 
 
+class _Iterate:
+    """Newton iterate of a time step: the increment ``d`` (n, 6) over the step itself, not
+    the configuration. Over a step a node may turn by more than pi (a top spinning at
+    150 rad/s with h = 0.05 turns 7.5 rad), which log(R_n^T R_{n+1}) could not recover. A
+    Newton correction dtheta (material spin at t_{n+1}) changes d by T(d)^-1 dtheta, exactly
+    to first order. ``cfg`` is the configuration base exp(d); T(d)^-1 and the motion are
+    kept once made (``d`` is never changed in place)."""
+
+    __slots__ = ("d", "cfg", "_tinv", "motion")
+
+    def __init__(self, system, base, d):
+        self.cfg = system.enforce(_advance(base, d))
+        att = system.model.attached_node
+        if att.size:   # attached nodes: the increment that their enforced motion makes
+            d = d.copy()
+            d[att, :3] = self.cfg.x[att] - base.x[att]
+            d[att, 3:] = d[system.model.attached_body, 3:]
+        self.d = d
+        self._tinv = None
+        self.motion = None     # (a, v, vd) at the step's end for this d, once computed
+
+    @property
+    def multipliers(self):
+        return self.cfg.multipliers
+
+    @multipliers.setter
+    def multipliers(self, value):
+        self.cfg.multipliers = value
+
+    def tinv(self) -> np.ndarray:
+        """T(theta)^-1 (n, 3, 3) of the rotational increments (computed once)."""
+        if self._tinv is None:
+            self._tinv = so3.tangent_inv(self.d[:, 3:])
+        return self._tinv
+
+
 def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSettings,
               reference: float = 0.0):
     """One step of size ``h`` from ``base`` (with velocity, acceleration, pseudo set).
@@ -370,52 +409,30 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
         vd1 = ((1 - p.alpha_m) * a1 + p.alpha_m * a_n - p.alpha_f * vd_n) / (1 - p.alpha_f)
         return a1, v1, vd1
 
-    # The iterate is the increment d itself, not the configuration: over a step a node may
-    # turn by more than pi (a top spinning at 150 rad/s with h = 0.05 turns 7.5 rad), which
-    # log(R_n^T R_{n+1}) could not recover. A Newton correction dtheta (material spin at
-    # t_{n+1}) changes d by T(d)^-1 dtheta, exactly to first order.
-    class Iterate:
-        __slots__ = ("d", "cfg")
-
-        @property
-        def multipliers(self):
-            return self.cfg.multipliers
-
-        @multipliers.setter
-        def multipliers(self, value):
-            self.cfg.multipliers = value
-
-        def __init__(self, d):
-            self.cfg = system.enforce(_advance(base, d))
-            att = system.model.attached_node
-            if att.size:   # attached nodes: the increment that their enforced motion makes
-                d = d.copy()
-                d[att, :3] = self.cfg.x[att] - base.x[att]
-                d[att, 3:] = d[system.model.attached_body, 3:]
-            self.d = d
-
     def evaluate(it, with_tangent=True):
-        _, v1, vd1 = motion(it.d)
-        dyn = DynamicTerms(v1, vd1, c_mass, c_gyro, so3.tangent_inv(it.d[:, 3:]))
+        if it.motion is None:
+            it.motion = motion(it.d)
+        _, v1, vd1 = it.motion
+        dyn = DynamicTerms(v1, vd1, c_mass, c_gyro, it.tinv())
         return system.evaluate(it.cfg, t1, with_tangent=with_tangent, dynamics=dyn)
 
     def move(it, dq):
         step = dq.reshape(-1, 6)
         d = it.d.copy()
         d[:, :3] += step[:, :3]
-        d[:, 3:] += np.einsum("nij,nj->ni", so3.tangent_inv(it.d[:, 3:]), step[:, 3:])
-        return Iterate(d)
+        d[:, 3:] += np.einsum("nij,nj->ni", it.tinv(), step[:, 3:])
+        return _Iterate(system, base, d)
 
     # predictor: constant true acceleration over the step
     a_pred = (vd_n - p.alpha_m * a_n) / (1 - p.alpha_m)
     d_pred = h * v_n + h * h * ((0.5 - p.beta) * a_n + p.beta * a_pred)
     d_pred[system.model.fixed] = 0.0
-    it, ev, report = newton_solve(system, Iterate(d_pred), t1, newton, reference,
+    it, ev, report = newton_solve(system, _Iterate(system, base, d_pred), t1, newton, reference,
                                   evaluate=evaluate, move=move)
     new = it.cfg
     if report.converged:
-        a1, v1, vd1 = motion(it.d)
-        rot = new.rotation_matrices()
+        a1, v1, vd1 = it.motion if it.motion is not None else motion(it.d)
+        rot = ev.rotation if ev.rotation_of is new.q else new.rotation_matrices()
         histories = [None if hist is None else advance_history(g, res, rot)
                      for (g, _), hist, res in zip(system.model.groups, base.histories,
                                                   ev.group_results, strict=True)]

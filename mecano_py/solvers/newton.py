@@ -43,14 +43,39 @@ def _saddle_point(k, b, scale: float):
     """[[K, s B^T], [s B, 0]] as CSC, built from coordinates (sparse.bmat costs ~1 ms)."""
     import scipy.sparse as sp
 
+    n = k.shape[0]
+    size = n + b.shape[0]
+    canonical = (sp.issparse(k) and k.format == "csr" and b.format == "csr"
+                 and k.has_canonical_format and b.has_canonical_format)
+    if canonical:
+        # the same CSC that the coordinates give (sorted; no entry repeats: K and B are
+        # canonical and lie in different blocks), its structure found once per pattern
+        key = (n, size, k.indptr.tobytes(), k.indices.tobytes(), b.indptr.tobytes(),
+               b.indices.tobytes())
+        tpl = _SADDLE.get(key)
+        if tpl is not None:
+            order, indices, indptr = tpl
+            bd = scale * b.data
+            data = np.concatenate([k.data, bd, bd])[order]
+            return sp.csc_matrix((data, indices.copy(), indptr.copy()), shape=(size, size))
     kc = k.tocoo()
     bc = b.tocoo()
-    n = k.shape[0]
     rows = np.concatenate([kc.row, bc.col, bc.row + n])
     cols = np.concatenate([kc.col, bc.row + n, bc.col])
     data = np.concatenate([kc.data, scale * bc.data, scale * bc.data])
-    size = n + b.shape[0]
-    return sp.csc_matrix((data, (rows, cols)), shape=(size, size))
+    out = sp.csc_matrix((data, (rows, cols)), shape=(size, size))
+    if canonical:
+        linear = cols.astype(np.int64) * size + rows
+        order = np.argsort(linear, kind="stable")
+        if np.unique(linear).size == linear.size and np.array_equal(out.data, data[order]) \
+                and np.array_equal(out.indices, rows[order]):
+            if len(_SADDLE) > 16:
+                _SADDLE.clear()
+            _SADDLE[key] = (order, out.indices.copy(), out.indptr.copy())
+    return out
+
+
+_SADDLE: dict = {}    # sparsity structures of K and B -> (order, indices, indptr) of the CSC
 
 
 def _violation(model, ev) -> float:
@@ -103,7 +128,7 @@ class NewtonReport:
 class _JacobianCache:
     """What one system keeps between Newton solves: the last factorisation and counters."""
 
-    __slots__ = ("__weakref__", "lu", "scale", "diag", "size", "factorizations")
+    __slots__ = ("__weakref__", "lu", "scale", "diag", "size", "factorizations", "weights")
 
     def __init__(self) -> None:
         self.lu = None
@@ -111,6 +136,7 @@ class _JacobianCache:
         self.diag = None
         self.size = -1
         self.factorizations = 0     # over the system's life, both modes
+        self.weights = None         # (key, (r_w, d_w, d_scale)) of the system's model
 
 
 _CACHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -137,12 +163,33 @@ def forget_jacobian(system) -> None:
     c.lu, c.diag, c.size = None, None, -1
 
 
-def _weights(model) -> tuple[np.ndarray, np.ndarray]:
-    """Row weights of residuals and increments over all dofs (forces/moments, lengths/angles)."""
+_EPS = float(np.finfo(float).eps)
+def _model_weights(model, cache=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(r_w, d_w, d_scale) over all dofs; d_scale is the length of each dof (length_scale
+    for translations, 1 for rotations). Kept in ``cache`` (a system's) as read-only arrays."""
+    key = (id(model), model.length_scale, model.n_nodes)
+    if cache is not None and cache.weights is not None and cache.weights[0] == key:
+        return cache.weights[1]
     lc = model.length_scale
     r_w = np.tile(np.array([1.0, 1.0, 1.0, 1.0 / lc, 1.0 / lc, 1.0 / lc]), model.n_nodes)
     d_w = np.tile(np.array([1.0 / lc, 1.0 / lc, 1.0 / lc, 1.0, 1.0, 1.0]), model.n_nodes)
-    return r_w, d_w
+    d_scale = np.where(np.arange(6 * model.n_nodes) % 6 < 3, lc, 1.0)
+    out = (r_w, d_w, d_scale)
+    if cache is not None:
+        for arr in out:
+            arr.flags.writeable = False
+        cache.weights = (key, out)
+    return out
+
+
+def _weights(model) -> tuple[np.ndarray, np.ndarray]:
+    """Row weights of residuals and increments over all dofs (forces/moments, lengths/angles)."""
+    return _model_weights(model)[:2]
+
+
+def _norm(v: np.ndarray) -> float:
+    """Euclidean norm of a real 1-D array: sqrt(v . v), as np.linalg.norm computes it."""
+    return math.sqrt(float(v @ v))
 
 
 def newton_solve(system, state, t: float, settings: NewtonSettings, reference: float = 0.0,
@@ -166,9 +213,9 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
             return system.move(st, dq, settings.retraction)
     model = system.model
     free = system.pattern.free
-    r_w, d_w = _weights(model)
-    r_w_free = r_w[free]
     cache = _cache(system)
+    r_w, d_w, d_scale = _model_weights(model, cache)
+    r_w_free = r_w[free]
     reuse = settings.jacobian == "reuse"
     # reuse: the tangent is assembled only when the kept factorisation is to be replaced
     ev = evaluate(state, not reuse or cache.lu is None)
@@ -176,27 +223,25 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
     last_inc = 0.0
     turn_limit = math.inf
     polished = False     # the one extra correction of the constraint rows is done
-    d_scale = np.where(np.arange(system.pattern.n_dofs) % 6 < 3, model.length_scale, 1.0)
     for it in range(settings.max_iterations + 1):
-        ref = max(np.linalg.norm(r_w * ev.external), np.linalg.norm(r_w * ev.internal),
-                  reference)
+        ref = max(_norm(r_w * ev.external), _norm(r_w * ev.internal), reference)
         report.reference = ref
-        res = np.linalg.norm(r_w_free * ev.residual[free])
-        if not np.isfinite(res):
+        res = _norm(r_w_free * ev.residual[free])
+        if not math.isfinite(res):
             report.reason = "residual is not finite"
             break
         # round-off floor: the forces that a relative error eps in the coordinates makes
         # through the tangent's diagonal (stiff axial members: EA |x| / L_e); no tolerance
         # below it can be met, so it is never asked for
         diag_k = np.abs(ev.tangent.diagonal()) if ev.tangent is not None else cache.diag
-        floor = 0.0 if diag_k is None else ROUNDOFF_FACTOR * np.finfo(float).eps * \
-            np.linalg.norm(r_w_free * diag_k * d_scale[free])
+        floor = 0.0 if diag_k is None else ROUNDOFF_FACTOR * _EPS * \
+            _norm(r_w_free * diag_k * d_scale[free])
         ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
         if it == 0 and res <= floor:
             # the floor never excuses a load not balanced at all: a tiny transverse load on
             # a straight slender beam lies below the floor of its axial stiffness, yet one
             # iteration resolves it (tests/robustness/test_extremes_beams.py)
-            ext = np.linalg.norm(r_w_free * ev.external[free])
+            ext = _norm(r_w_free * ev.external[free])
             if res > 0.5 * ext > 0.0:
                 floor = 0.0
         violation = _violation(model, ev)
