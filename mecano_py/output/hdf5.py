@@ -158,6 +158,7 @@ class ResultWriter:
         self.path = os.fspath(path)
         self._write_interval = float(write_interval)
         self._buffer: list[dict[str, np.ndarray]] = []
+        self._castable: set = set()   # (field, dtype) pairs already checked
         self._written = 0
         self._last_write = -math.inf
         self._fields = self._validate_fields(fields)
@@ -282,13 +283,29 @@ class ResultWriter:
             raise ValueError(f"step {self._steps}: {'; '.join(parts)} "
                              f"(declared: {', '.join(self._fields)})")
         arrays: dict[str, np.ndarray] = {}
+        castable = self._castable
         for path, (shape, dtype) in self._fields.items():
-            array = np.asarray(values[path])
+            value = values[path]
+            if type(value) is float:    # most scalar fields: no numpy call to check them
+                if not math.isfinite(value):
+                    raise ValueError(f"field `{path}`: 1 non-finite value(s) (NaN/inf) in "
+                                     f"step {self._steps}; refusing to write them")
+                if shape != ():
+                    raise ValueError(f"field `{path}`: expected shape {shape}, got ()")
+                if (path, float) not in castable:
+                    if not np.can_cast(np.float64, dtype, casting="same_kind"):
+                        raise ValueError(f"field `{path}`: expected dtype {dtype}, got float64")
+                    castable.add((path, float))
+                arrays[path] = value
+                continue
+            array = np.asarray(value)
             if array.shape != shape:
                 raise ValueError(f"field `{path}`: expected shape {shape}, got {array.shape}")
-            if not np.can_cast(array.dtype, dtype, casting="same_kind"):
-                raise ValueError(f"field `{path}`: expected dtype {dtype}, got {array.dtype}")
-            if array.dtype.kind in "fc" and not np.all(np.isfinite(array)):
+            if (path, array.dtype) not in castable:
+                if not np.can_cast(array.dtype, dtype, casting="same_kind"):
+                    raise ValueError(f"field `{path}`: expected dtype {dtype}, got {array.dtype}")
+                castable.add((path, array.dtype))
+            if array.dtype.kind in "fc" and not np.isfinite(array).all():
                 bad = int(np.count_nonzero(~np.isfinite(array)))
                 raise ValueError(f"field `{path}`: {bad} non-finite value(s) (NaN/inf) in step "
                                  f"{self._steps}; refusing to write them")
