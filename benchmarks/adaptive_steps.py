@@ -40,16 +40,13 @@ from mecano_py import rotations as so3  # noqa: E402
 from mecano_py.assembly import System  # noqa: E402
 from mecano_py.solvers.adaptive import AdaptiveSettings, solve_dynamic_adaptive  # noqa: E402
 from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic  # noqa: E402
-from mecano_py.state import initial_state  # noqa: E402
 
 GA = "{scheme: generalized-alpha, rho_inf: 0.9}"
 
 
 def start(model):
     system = System(model)
-    st = initial_state(model)
-    if model.joints is not None:
-        st.multipliers = np.zeros(system.rows.shape[0])
+    st = system.initial_state()
     st, _ = initial_dynamic_state(system, st)
     return system, st
 

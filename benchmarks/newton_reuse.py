@@ -28,15 +28,12 @@ from mecano_py.assembly import System  # noqa: E402
 from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic  # noqa: E402
 from mecano_py.solvers.newton import factorization_count  # noqa: E402
 from mecano_py.solvers.static import solve_static  # noqa: E402
-from mecano_py.state import initial_state  # noqa: E402
 
 
 def run(deck, mode: str, contraction: float, end: float | None):
     model = api.build_model(deck)
     system = System(model)
-    st = initial_state(model)
-    if model.joints is not None:
-        st.multipliers = np.zeros(system.rows.shape[0])
+    st = system.initial_state()
     its = 0
 
     def count(_s, _e, r):

@@ -18,8 +18,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
-
 from mecano_py.deck import Deck, load_deck, loads_deck
 from mecano_py.errors import ConvergenceError, OptionError
 from mecano_py.model import Model, build_model
@@ -152,14 +150,12 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     from mecano_py.recording import StepRecorder, model_arrays, step_fields
     from mecano_py.solvers.newton import factorization_count
     from mecano_py.solvers.static import StepRecord, solve_static
-    from mecano_py.state import initial_state
 
     dynamic = deck.analysis.type == "dynamic"
     settings = dynamic_settings(deck) if dynamic else static_settings(deck)
     system = System(model)
-    state = initial_state(model)
+    state = system.initial_state()
     if model.joints is not None:
-        state.multipliers = np.zeros(system.rows.shape[0])
         for name in system.redundant:
             log.info("redundant constraint dropped: %s", name)
     recorder = StepRecorder(model, dynamic=dynamic)

@@ -325,6 +325,16 @@ class System:
         self.redundant = [f"{names[j]}: {self.ROW_NAMES[r_]}" for j, r_ in self.rows[dropped]]
         self.rows = self.rows[keep]
 
+    def initial_state(self):
+        """The model's reference state, with one multiplier per kept constraint row (the
+        redundant rows dropped)."""
+        from mecano_py.state import initial_state
+
+        state = initial_state(self.model)
+        if self.model.joints is not None:
+            state.multipliers = np.zeros(self.rows.shape[0])
+        return state
+
     # -- nodes attached to rigid bodies (eliminated) -----------------------------------------
 
     def enforce(self, state):

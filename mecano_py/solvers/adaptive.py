@@ -228,6 +228,7 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
         1e-2 * math.sqrt(settings.rtol) * span
     h = min(max(h, min_step), max_step)
     inv_w = error_weights(system, settings.rtol, settings.atol)
+    settings.rejected.clear()            # the log of this run only, if settings are reused
     kappa = accumulation_exponent(settings.accumulation)
     k = 3.0 - kappa                      # E ~ h^k
     # PI control as in Hairer's DOPRI5: h E^-(1/k - 0.75 b2) E_prev^b2, b2 = 0.2 / k

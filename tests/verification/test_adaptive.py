@@ -63,9 +63,7 @@ T_TOP = 0.05
 
 def _start(model):
     system = System(model)
-    st = initial_state(model)
-    if model.joints is not None:
-        st.multipliers = np.zeros(system.rows.shape[0])
+    st = system.initial_state()
     st, _ = initial_dynamic_state(system, st)
     return system, st
 
