@@ -1,27 +1,34 @@
 """Error-controlled time steps: achieved global error versus rtol, against fixed steps.
 
-For rtol = 1e-3 ... 1e-6 it prints, per problem: rtol, the global error at the end (max
-over nodes of |dx| / L and |dtheta| rad, the controller's norm), error / rtol, accepted
-and rejected steps, wall time, and the fixed step of the same error (from err = c h^2
-fitted on two fixed runs, then run): its steps, measured error and wall time.
+For rtol = 1e-3 ... 1e-6 it prints, per problem: the global error at the end and its maximum
+over the accepted steps' times (max over nodes of |dx| / L and |dtheta| rad, the
+controller's norm), both / rtol; the attempts (accepted + rejected steps, Newton failures
+included); and, for each of the two errors, the fewest fixed steps whose error is no larger
+(found by running fixed steps: a fit err = c h^2 gives the start, then n is moved one by
+one; the fixed run's maximum is over its own steps), with the ratio attempts / fixed steps
+(< 1: the error control saves steps).
 
 Problems: the heavy top with its node at the pivot (inputs/heavy_top.yaml, generalized-alpha
 0.9, to t = 0.05; reference: DOP853 on Euler's equations at 1e-12, as in
-tests/verification/test_heavy_top.py), the same top with its node at the centre of mass and
-a spherical joint (inputs/heavy_top_joint.yaml, to 0.05; reference: fixed step 2e-6, error
-< 3e-9), and the spin-up (inputs/spin_up.yaml, 10 elements, to t = 3; reference:
-Richardson extrapolation of fixed steps 5e-4 and 2.5e-4).
+tests/verification/test_heavy_top.py, at every time asked), the same top with its node at
+the centre of mass and a spherical joint (inputs/heavy_top_joint.yaml, to 0.05; reference:
+fixed step 2e-6, error < 3e-9), and the spin-up (inputs/spin_up.yaml, 10 elements, to t = 3;
+``--long``: to the deck's own end, t = 30; reference: Richardson extrapolation of fixed steps
+5e-4 and 2.5e-4, to 30: 1e-3 and 5e-4). Between the reference's steps the reference is a
+cubic Hermite interpolant (positions with velocities; rotations in the Lie algebra with the
+angular velocities), 1e-12 accurate on a 1e-3 grid of the spin-up.
 
     cd /work/main && python benchmarks/adaptive_steps.py           # ~10 min
     cd /work/main && python benchmarks/adaptive_steps.py --quick   # rtol 1e-3 .. 1e-5
-    cd /work/main && python benchmarks/adaptive_steps.py --estimate acceleration \
-        --accumulation 1                                           # the estimate before
+    cd /work/main && python benchmarks/adaptive_steps.py --only spin-up --long   # ~40 min
+    cd /work/main && python benchmarks/adaptive_steps.py --cache /tmp/refs  # keep references
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import re
 import sys
 import time
@@ -38,6 +45,7 @@ from test_heavy_top import J_P, MASS, OMEGA0, C, G, deck_text, euler_reference  
 from mecano_py import api  # noqa: E402
 from mecano_py import rotations as so3  # noqa: E402
 from mecano_py.assembly import System  # noqa: E402
+from mecano_py.errors import ConvergenceError  # noqa: E402
 from mecano_py.solvers.adaptive import AdaptiveSettings, solve_dynamic_adaptive  # noqa: E402
 from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic  # noqa: E402
 
@@ -51,56 +59,174 @@ def start(model):
     return system, st
 
 
-def fixed(model, deck, n, end):
+def _sample(st, with_velocity=False):
+    out = (st.time, st.x.copy(), st.rotation_matrices())
+    return out + (st.velocity.copy(),) if with_velocity else out
+
+
+def fixed(model, deck, n, end, with_velocity=False):
+    """Fixed steps end / n: (final state, samples (t, x, R[, v]) at every step, wall s)."""
     system, st = start(model)
     s = dataclasses.replace(api.dynamic_settings(deck), step=end / n, end=end)
+    samples = [_sample(st, with_velocity)]
     t0 = time.perf_counter()
-    out = solve_dynamic(system, st, s)
-    return out, time.perf_counter() - t0
+    out = solve_dynamic(system, st, s, lambda a, _b, _r: samples.append(_sample(a, with_velocity)))
+    return out, samples, time.perf_counter() - t0
 
 
 def adaptive(model, deck, rtol, end, **options):
+    """(final state, samples at the accepted steps, accepted, attempts, wall s)."""
     system, st = start(model)
     ds = api.dynamic_settings(deck)
     s = AdaptiveSettings(end=end, integrator=ds.integrator, rtol=rtol, newton=ds.newton,
                          **options)
-    records = []
+    samples = [_sample(st)]
     t0 = time.perf_counter()
-    out = solve_dynamic_adaptive(system, st, s, lambda _a, _b, r: records.append(r))
-    return out, time.perf_counter() - t0, len(records), len(s.rejected)
+    out = solve_dynamic_adaptive(system, st, s, lambda a, _b, _r: samples.append(_sample(a)))
+    wall = time.perf_counter() - t0
+    return out, samples, len(samples) - 1, len(samples) - 1 + len(s.rejected), wall
 
 
-def error(state, x_ref, r_ref, length):
-    dx = np.linalg.norm(state.x - x_ref, axis=1).max() / length
-    rel = np.einsum("nji,njk->nik", r_ref, state.rotation_matrices())
+def error(x, r, x_ref, r_ref, length):
+    """max over nodes of |x - x_ref| / L and |log(R_ref^T R)| (rad)."""
+    dx = np.linalg.norm(x - x_ref, axis=1).max() / length
+    rel = np.einsum("nji,njk->nik", r_ref, r)
     return max(dx, np.linalg.norm(so3.log(rel), axis=1).max())
 
 
-def study(name, model, deck, end, ref, rtols, **options):
-    x_ref, r_ref = ref
+class GridReference:
+    """A reference known on a fine grid of steps (t, x, R, v): cubic Hermite in between."""
+
+    def __init__(self, ts, xs, rs, vs):
+        self.ts, self.xs, self.rs, self.vs = ts, xs, rs, vs
+
+    def at(self, times):
+        out = []
+        for t in times:
+            k = min(max(int(np.searchsorted(self.ts, t) - 1), 0), len(self.ts) - 2)
+            h = self.ts[k + 1] - self.ts[k]
+            s = (t - self.ts[k]) / h
+            h10, h01, h11 = s ** 3 - 2 * s ** 2 + s, -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
+            h00 = 1 - h01
+            v0, v1 = self.vs[k], self.vs[k + 1]
+            x = h00 * self.xs[k] + h10 * h * v0[:, :3] + h01 * self.xs[k + 1] \
+                + h11 * h * v1[:, :3]
+            psi = h10 * h * v0[:, 3:] + h11 * h * v1[:, 3:] + h01 * so3.log(
+                np.einsum("nji,njk->nik", self.rs[k], self.rs[k + 1]))
+            out.append((x, np.einsum("nij,njk->nik", self.rs[k], so3.exp(psi))))
+        return out
+
+
+class EulerReference:
+    """The pivot top: node fixed at x0, rotation from DOP853 on Euler's equations."""
+
+    def __init__(self, x0):
+        self.x0 = x0
+
+    def at(self, times):
+        rot, _ = euler_reference(J_P, MASS * C, G, OMEGA0, list(times))
+        return [(self.x0, rot[i:i + 1]) for i in range(len(times))]
+
+
+def errors(samples, ref, length):
+    """(error at the last sample, max over the samples)."""
+    refs = ref.at([s[0] for s in samples])
+    e = [error(s[1], s[2], xr, rr, length) for s, (xr, rr) in zip(samples, refs, strict=True)]
+    return e[-1], max(e)
+
+
+def fewest_fixed(model, deck, end, ref, target, which, guess, cache):
+    """The fewest fixed steps whose error (which: 0 end, 1 max over steps) is <= target."""
     lc = model.length_scale
+
+    def err(n):
+        if n not in cache:
+            try:
+                _, samples, _ = fixed(model, deck, n, end)
+                cache[n] = errors(samples, ref, lc)
+            except ConvergenceError:    # too coarse to finish (the spin-up to 30 at >= 0.03)
+                cache[n] = (np.inf, np.inf)
+        return cache[n][which]
+
+    # bracket geometrically from the fitted guess, then bisect (the error falls with n)
+    hi = max(2, guess)
+    lo = hi
+    if err(hi) <= target:
+        while lo > 2 and err(lo) <= target:
+            hi, lo = lo, max(2, min(lo - 1, int(lo / 1.1)))
+        if err(lo) <= target:
+            return lo
+    else:
+        while err(hi) > target:
+            lo, hi = hi, max(hi + 1, int(hi * 1.1))
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if err(mid) <= target else (mid, hi)
+    return hi
+
+
+def study(name, model, deck, end, ref, rtols, **options):
+    lc = model.length_scale
+    cache: dict[int, tuple[float, float]] = {}
     n1 = 50
-    f1, _ = fixed(model, deck, n1, end)
-    f2, _ = fixed(model, deck, 2 * n1, end)
-    e1, e2 = error(f1, x_ref, r_ref, lc), error(f2, x_ref, r_ref, lc)
-    c = e2 * (end / (2 * n1)) ** -2                  # err = c h^2 (the finer run)
-    print(f"\n{name}: fixed-step error {e1:.3e} / {e2:.3e} at {n1} / {2 * n1} steps "
-          f"(order {np.log2(e1 / e2):.2f}), c = {c:.3g}")
-    print(f"{'rtol':>8} {'error':>10} {'err/rtol':>8} {'steps':>6} {'rejected':>8} "
-          f"{'wall s':>7} | {'fixed steps':>11} {'its error':>10} {'wall s':>7}")
+    for n in (n1, 2 * n1):
+        _, samples, _ = fixed(model, deck, n, end)
+        cache[n] = errors(samples, ref, lc)
+    c_end = cache[2 * n1][0] * (end / (2 * n1)) ** -2
+    c_max = cache[2 * n1][1] * (end / (2 * n1)) ** -2
+    print(f"\n{name}: fixed-step error (end / max) {cache[n1][0]:.3e} / {cache[n1][1]:.3e} "
+          f"at {n1} steps, {cache[2 * n1][0]:.3e} / {cache[2 * n1][1]:.3e} at {2 * n1} "
+          f"(order {np.log2(cache[n1][0] / cache[2 * n1][0]):.2f})")
+    print(f"{'rtol':>7} {'end/rtol':>8} {'max/rtol':>8} {'attempts':>8} {'rejected':>8} "
+          f"{'wall s':>6} | {'fixed, end':>10} {'ratio':>5} | {'fixed, max':>10} {'ratio':>5}")
+    rows = []
     for rtol in rtols:
-        out, wall, steps, rejected = adaptive(model, deck, rtol, end, **options)
-        err = error(out, x_ref, r_ref, lc)
-        n_eq = max(1, round(end / np.sqrt(err / c)))
-        fo, fw = fixed(model, deck, n_eq, end)
-        print(f"{rtol:8.0e} {err:10.3e} {err / rtol:8.2f} {steps:6d} {rejected:8d} "
-              f"{wall:7.2f} | {n_eq:11d} {error(fo, x_ref, r_ref, lc):10.3e} {fw:7.2f}")
+        out, samples, accepted, attempts, wall = adaptive(model, deck, rtol, end, **options)
+        e_end, e_max = errors(samples, ref, lc)
+        n_end = fewest_fixed(model, deck, end, ref, e_end, 0,
+                             round(end / np.sqrt(e_end / c_end)), cache)
+        n_max = fewest_fixed(model, deck, end, ref, e_max, 1,
+                             round(end / np.sqrt(e_max / c_max)), cache)
+        print(f"{rtol:7.0e} {e_end / rtol:8.3f} {e_max / rtol:8.3f} {attempts:8d} "
+              f"{attempts - accepted:8d} {wall:6.2f} | {n_end:10d} {attempts / n_end:5.2f} | "
+              f"{n_max:10d} {attempts / n_max:5.2f}", flush=True)
+        rows.append((rtol, e_end / rtol, e_max / rtol, attempts, n_end, n_max))
+    return rows
+
+
+def _cached(cache_dir, key, make):
+    if cache_dir is None:
+        return make()
+    path = Path(cache_dir) / f"adaptive_steps_{key}.pkl"
+    if path.exists():
+        return pickle.loads(path.read_bytes())
+    value = make()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(pickle.dumps(value))
+    return value
+
+
+def richardson(model, deck, n, end):
+    """Order-2 Richardson extrapolation of fixed steps end / n and end / 2n on the coarse
+    grid: x = (4 x_b - x_a) / 3, R = R_b exp(log(R_a^T R_b) / 3); velocities of the finer."""
+    _, a, _ = fixed(model, deck, n, end, with_velocity=True)
+    _, b, _ = fixed(model, deck, 2 * n, end, with_velocity=True)
+    b = b[::2]
+    ts = np.array([s[0] for s in a])
+    xs = np.array([(4 * q[1] - p[1]) / 3 for p, q in zip(a, b, strict=True)])
+    rs = []
+    for p, q in zip(a, b, strict=True):
+        rel = so3.log(np.einsum("nji,njk->nik", p[2], q[2]))
+        rs.append(np.einsum("nij,njk->nik", q[2], so3.exp(rel / 3)))
+    return ts, xs, np.array(rs), np.array([q[3] for q in b])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--only", choices=["top", "top-joint", "spin-up"])
+    ap.add_argument("--long", action="store_true", help="spin-up to the deck's end, t = 30")
+    ap.add_argument("--cache", default=None, help="directory to keep the references in")
     ap.add_argument("--estimate", choices=["position", "acceleration", "velocity"],
                     default="position", help="local error estimate (acceleration: the "
                     "estimate before 2026-12)")
@@ -110,38 +236,42 @@ def main() -> None:
     options = {"estimate": args.estimate}
     if args.accumulation is not None:
         options["accumulation"] = args.accumulation
-    print(f"options: {options}")
+    d = AdaptiveSettings(end=1.0, integrator=None, rtol=1.0)
+    print(f"options: {options}; controller: {d.controller}, safety {d.safety}, accept "
+          f"{d.accept}, growth {d.min_shrink} ... {d.max_growth} (first {d.first_growth}), "
+          f"stretch {d.stretch}, accumulation {d.accumulation}")
     rtols = (1e-3, 1e-4, 1e-5) if args.quick else (1e-3, 1e-4, 1e-5, 1e-6)
 
     if args.only in (None, "top"):
         end = 0.05
         deck = api.loads_deck(deck_text(GA, 0.0005, end))
         model = api.build_model(deck)
-        rot, _ = euler_reference(J_P, MASS * C, G, OMEGA0, [0.0, end])
         study("heavy top, node at the pivot, t = 0.05", model, deck, end,
-              (model.x0, rot[-1:]), rtols, **options)
+              EulerReference(model.x0), rtols, **options)
 
     if args.only in (None, "top-joint"):
         end = 0.05
         deck = api.load_deck(ROOT / "inputs" / "heavy_top_joint.yaml")
         model = api.build_model(deck)
-        ref, _ = fixed(model, deck, 25000, end)
+
+        def make_joint():
+            _, s, _ = fixed(model, deck, 25000, end, with_velocity=True)
+            return tuple(np.array([q[i] for q in s]) for i in range(4))
+
+        ref = GridReference(*_cached(args.cache, "top_joint", make_joint))
         study("heavy top, node at the centre of mass + spherical joint, t = 0.05", model,
-              deck, end, (ref.x, ref.rotation_matrices()), rtols, **options)
+              deck, end, ref, rtols, **options)
 
     if args.only in (None, "spin-up"):
-        end = 3.0
-        text = re.sub(r"end: 30\n", "end: 3\n", (ROOT / "inputs" / "spin_up.yaml").read_text())
+        text = (ROOT / "inputs" / "spin_up.yaml").read_text()
+        end, n_ref = (30.0, 30000) if args.long else (3.0, 6000)
+        if not args.long:
+            text = re.sub(r"end: 30\n", "end: 3\n", text)
         deck = api.loads_deck(text)
         model = api.build_model(deck)
-        a, _ = fixed(model, deck, 6000, end)
-        b, _ = fixed(model, deck, 12000, end)
-        # Richardson (order 2): x = (4 x_b - x_a) / 3, R = R_b exp(log(R_a^T R_b) / 3)
-        x_ref = (4 * b.x - a.x) / 3
-        rel = so3.log(np.einsum("nji,njk->nik", a.rotation_matrices(), b.rotation_matrices()))
-        r_ref = np.einsum("nij,njk->nik", b.rotation_matrices(), so3.exp(rel / 3))
-        study("spin-up, 10 elements, t = 3", model, deck, end, (x_ref, r_ref), rtols,
-              **options)
+        ref = GridReference(*_cached(args.cache, f"spin_up_{end:g}",
+                                     lambda: richardson(model, deck, n_ref, end)))
+        study(f"spin-up, 10 elements, t = {end:g}", model, deck, end, ref, rtols, **options)
 
 
 if __name__ == "__main__":

@@ -69,6 +69,9 @@ SCHEMES = {
     "hht 0.05": "{scheme: hht, alpha: 0.05}",
     "gen-alpha 0.9": "{scheme: generalized-alpha, rho_inf: 0.9}",
     "gen-alpha 0.5": "{scheme: generalized-alpha, rho_inf: 0.5}",
+    # the relations on spatial angular rates (mecano_py/solvers/spatial.py)
+    "newmark spatial": "{scheme: newmark, rotations: spatial}",
+    "gen-alpha 0.9 spatial": "{scheme: generalized-alpha, rho_inf: 0.9, rotations: spatial}",
 }
 STEPS = (0.01, 0.005, 0.002, 0.001, 0.0005, 0.00025)
 

@@ -9,7 +9,8 @@ side in one run, as ratios.
    Exudyn: ObjectBeamGeometricallyExact on Euler-parameter nodes, 6 load steps asked,
    its default Newton (no line search, adaptive step reduction), EigenSparse.
 2. Heavy top (inputs/heavy_top_joint.yaml: node at the centre of mass, spherical joint,
-   generalized-alpha 0.9) to t = 5 at several steps: centre-of-mass error at t = 5 against
+   generalized-alpha 0.9, with the material relations of the deck and with `rotations:
+   spatial`) to t = 5 at several steps: centre-of-mass error at t = 5 against
    the DOP853 solution of benchmarks/heavy_top.py (tests/verification/test_heavy_top.py)
    versus wall time; Exudyn's best variants on the same top (Lie-group node at the centre of
    mass, generalized-alpha rho_inf 0.5, with and without a Jacobian per step; its defaults
@@ -284,13 +285,14 @@ def bend(repeats: int, exu: bool) -> None:
 
 # --- 2. heavy top -----------------------------------------------------------------------------
 
-def mecano_top(h: float) -> dict:
+def mecano_top(h: float, rotations: str = "material") -> dict:
     sys.path.insert(0, str(ROOT))
     from mecano_py import api
 
     text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text()
     for old, new in (("  end: 1.0\n", f"  end: {TOP_END}\n"),
-                     ("  step: 0.001\n", f"  step: {h}\n")):
+                     ("  step: 0.001\n", f"  step: {h}\n"),
+                     ("rho_inf: 0.9}", f"rho_inf: 0.9, rotations: {rotations}}}")):
         if text.count(old) != 1:
             raise SystemExit(f"heavy_top_joint.yaml: expected one `{old.strip()}` line")
         text = text.replace(old, new)
@@ -305,6 +307,7 @@ def mecano_top(h: float) -> dict:
 
 
 def top_reference():
+    sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "tests" / "verification"))
     from test_heavy_top import J_P, MASS, OMEGA0, C, G, euler_reference
 
@@ -312,15 +315,21 @@ def top_reference():
     return rot[-1] @ C
 
 
-def top(steps: list[float], xsteps: list[float], repeats: int, exu: bool) -> None:
+def top(steps: list[float], xsteps: list[float], repeats: int, exu: bool,
+        spatial_steps: list[float] = (0.005, 0.004, 0.002)) -> None:
     print(f"\n## 2. Heavy top (node at the centre of mass, spherical joint), t = {TOP_END}\n")
     ref = top_reference()
     rows = []
-    for h in steps:
-        runs = [mecano_top(h) for _ in range(repeats if TOP_END / h <= 2500 else 1)]
-        err = math.dist(runs[-1]["com"], ref)
-        rows.append(("mecano_py gen-alpha 0.9", h, err, med([r["wall"] for r in runs]),
-                     med([r["cpu"] for r in runs]), runs[-1]["its_per_step"], runs[-1]["ok"]))
+    # the material relations (the default) on the finest steps only: they are 20-50 times
+    # less accurate on this top; `rotations: spatial` is the setting a user would choose
+    for rotations, hs in (("material", steps[-2:]), ("spatial", spatial_steps)):
+        for h in hs:
+            runs = [mecano_top(h, rotations)
+                    for _ in range(repeats if TOP_END / h <= 2500 else 1)]
+            err = math.dist(runs[-1]["com"], ref)
+            rows.append((f"mecano_py gen-alpha 0.9 {rotations}", h, err,
+                         med([r["wall"] for r in runs]), med([r["cpu"] for r in runs]),
+                         runs[-1]["its_per_step"], runs[-1]["ok"]))
     xrows = []
     if exu:
         for name, jac in (("Exudyn LG-COM rho0.5", False), ("Exudyn LG-COM rho0.5 jacPerStep",
@@ -337,7 +346,8 @@ def top(steps: list[float], xsteps: list[float], repeats: int, exu: bool) -> Non
         e = f"{err:.3e}" if ok else "failed"
         print(f"| {name} | {h:g} | {e} | {wall:.3f} | {cpu:.3f} | {its:.2f} | "
               f"{1e6 * wall * h / TOP_END:.0f} |")
-    good = sorted([(r[2], r[3]) for r in rows if r[6] and r[2] > 0])
+    good = sorted([(r[2], r[3]) for r in rows
+                   if r[6] and r[2] > 0 and r[0].endswith("spatial")])
     if exu and len(good) >= 2:
         print("\nat equal error (our wall time interpolated in log-log; outside our runs "
               "err ~ h^2, time ~ 1/h):\n")
@@ -402,7 +412,8 @@ def main() -> None:
     if "top" in parts:
         steps = [0.002, 0.001] if a.quick else [0.002, 0.001, 0.0005]
         xsteps = [0.002, 0.001] if a.quick else [0.002, 0.001, 0.0005, 0.0002]
-        top(steps, xsteps, 1 if a.quick else 3, exu)
+        spatial_steps = [0.004, 0.002] if a.quick else [0.005, 0.004, 0.002]
+        top(steps, xsteps, 1 if a.quick else 3, exu, spatial_steps)
     if "truss" in parts:
         truss()
 

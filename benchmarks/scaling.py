@@ -22,6 +22,8 @@ The slope is the least-squares exponent of time per iteration against N for N >=
     cd /work/main && python benchmarks/scaling.py --max 100000  # the full ladder to 1e5
     python benchmarks/scaling.py --quick                        # N <= 160, 1 repeat
     options: --modes static,dynamic  --programs mecano,exudyn  --exudyn-max N  --repeats k
+             --sizes 640,2560,10240 (instead of the ladder)
+             --malloc balanced|fast|compact|system (MECANO_MALLOC, mecano_py/memory.py)
 """
 
 from __future__ import annotations
@@ -221,9 +223,12 @@ def exudyn_worker(n: int, mode: str, repeats: int) -> dict:
     return out
 
 
-def run_case(program: str, n: int, mode: str, repeats: int, timeout: float) -> dict:
+def run_case(program: str, n: int, mode: str, repeats: int, timeout: float,
+             malloc: str | None = None) -> dict:
     arg = json.dumps({"program": program, "N": n, "mode": mode, "repeats": repeats})
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    if malloc is not None:        # mecano_py/memory.py (Exudyn's process is not affected)
+        env["MECANO_MALLOC"] = malloc
     try:
         p = subprocess.run([sys.executable, __file__, "--worker", arg], capture_output=True,
                            text=True, timeout=timeout, env=env)
@@ -255,15 +260,20 @@ def slope(rows: list[dict]) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--max", type=int, default=10240, help="largest N (default 10240)")
+    ap.add_argument("--sizes", default=None,
+                    help="comma-separated N to run instead of the ladder (e.g. 640,2560,10240)")
     ap.add_argument("--exudyn-max", type=int, default=None, help="largest N for Exudyn")
     ap.add_argument("--modes", default="static,dynamic")
     ap.add_argument("--programs", default="mecano,exudyn")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", type=Path, default=None, help="write all rows to this file")
+    ap.add_argument("--malloc", choices=("balanced", "fast", "compact", "system"), default=None,
+                    help="MECANO_MALLOC for the mecano runs (mecano_py/memory.py)")
     a = ap.parse_args()
     top = 160 if a.quick else a.max
-    ladder = [n for n in LADDER if n <= top]
+    ladder = ([int(v) for v in a.sizes.split(",")] if a.sizes
+              else [n for n in LADDER if n <= top])
     repeats = 1 if a.quick else a.repeats
     programs = a.programs.split(",")
     if "exudyn" in programs:
@@ -280,7 +290,7 @@ def main() -> None:
                 if prog == "exudyn" and n > xmax:
                     continue
                 rep = repeats if n <= 2560 else 1
-                r = run_case(prog, n, mode, rep, timeout=3600)
+                r = run_case(prog, n, mode, rep, timeout=3600, malloc=a.malloc)
                 rows.append(r)
                 if r.get("ok"):
                     print(f"{mode:7s} {prog:6s} N={n:6d} its={r['iterations']:4d} "

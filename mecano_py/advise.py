@@ -20,6 +20,11 @@
   ground joint, ground spring or imposed motion.
 - ``load-on-fixed-dof``: a nodal load with components on supported dofs (they go straight
   into the reaction and deform nothing).
+- ``spinning-body``: in a dynamic deck with the material rate relations, a node whose
+  inertia about it is axisymmetric (two principal moments within SYMMETRY_RTOL) and whose
+  initial angular velocity is dominated (SPIN_DOMINANCE) by a spin about the symmetry axis
+  that turns the body by more than SPIN_PER_STEP rad per step: the body-frame nutation
+  then limits the step, and ``integrator: {rotations: spatial}`` avoids it (docs/theory.md).
 """
 
 from __future__ import annotations
@@ -37,6 +42,9 @@ from mecano_py.errors import OptionError
 DEFAULT_RTOL = 1e-3      # relative deformation / discretisation error a cheaper model may add
 LINEAR_REGIME = 1e-2     # deflection / length below which the response is treated as linear
 TIME_SAMPLES = 201       # samples of each time function over [0, end] for its largest value
+SYMMETRY_RTOL = 0.02     # two principal moments this close make a body axisymmetric
+SPIN_DOMINANCE = 5.0     # spin rate over transverse rate above which a body "spins"
+SPIN_PER_STEP = 0.05     # rad of spin per time step above which the frame matters
 
 
 @dataclass(frozen=True)
@@ -344,6 +352,41 @@ def _loads_on_fixed(deck, model) -> list[Finding]:
     return out
 
 
+def _spinning_bodies(deck, model) -> list[Finding]:
+    a = deck.analysis
+    if a.type != "dynamic" or getattr(a.integrator, "rotations", "material") != "material":
+        return []
+    ni = model.inertia
+    out = []
+    for row, node in enumerate(ni.node):
+        name = model.node_names[node]
+        init = deck.initial.get(name)
+        if init is None or not any(init.angular_velocity):
+            continue
+        moments, axes = np.linalg.eigh(ni.inertia[row])
+        for k in range(3):
+            others = [i for i in range(3) if i != k]
+            j1, j2 = moments[others]
+            if abs(j1 - j2) > SYMMETRY_RTOL * max(j1, j2):
+                continue
+            omega = np.asarray(init.angular_velocity, float)   # = body frame at t = 0
+            spin = float(abs(omega @ axes[:, k]))
+            transverse = float(np.linalg.norm(omega - (omega @ axes[:, k]) * axes[:, k]))
+            if spin * a.step <= SPIN_PER_STEP or spin < SPIN_DOMINANCE * transverse:
+                continue
+            nutation = abs(moments[k] / j1 - 1.0) * spin
+            bodies = [rb.name for rb in deck.rigid_bodies.values() if rb.node == name]
+            what = f"rigid body `{bodies[0]}`" if bodies else f"node `{name}`"
+            out.append(Finding("spinning-body", f"initial.{name}", (
+                f"{what} spins at {spin:.3g} rad/s about its symmetry axis ({spin * a.step:.2g}"
+                f" rad per step): with the material rate relations the step must resolve its "
+                f"body-frame nutation at {nutation:.3g} rad/s; `integrator: {{rotations: "
+                f"spatial}}` follows the slow motion of the axis instead, typically 20-75 "
+                f"times more accurate at the same step (docs/theory.md)")))
+            break
+    return out
+
+
 def advise(deck, model, *, rtol: float = DEFAULT_RTOL, study: dict | None = None) -> Advice:
     """Dof shares and findings for ``deck`` (built into ``model``); ``study`` is the JSON of
     ``mecano study -o`` (an element ladder) to judge meshes by. OptionError for bad rtol."""
@@ -351,7 +394,8 @@ def advise(deck, model, *, rtol: float = DEFAULT_RTOL, study: dict | None = None
         raise OptionError(f"advice tolerance {rtol:g}: expected a number in (0, 1)")
     shares, total = dof_shares(deck, model)
     findings = (_beam_checks(deck, model, rtol, study) + _unused(deck)
-                + _free_parts(deck, model) + _loads_on_fixed(deck, model))
+                + _free_parts(deck, model) + _loads_on_fixed(deck, model)
+                + _spinning_bodies(deck, model))
     return Advice(deck=str(deck.path or "<deck>"), rtol=rtol, shares=shares, total=total,
                   findings=findings)
 

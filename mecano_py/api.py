@@ -84,7 +84,7 @@ def static_settings(deck: Deck):
                             max_rotation_step=a.max_rotation_step, jacobian=a.jacobian,
                             contraction=a.contraction)
     return StaticSettings(times=load_levels(a.steps, a.end, a.times), newton=newton,
-                          max_cuts=a.max_cuts, predictor=a.predictor)
+                          max_cuts=a.max_cuts, predictor=a.predictor, chord_fit=a.chord_fit)
 
 
 def dynamic_settings(deck: Deck):
@@ -104,7 +104,7 @@ def dynamic_settings(deck: Deck):
         extra = {} if c.accumulation is None else {"accumulation": c.accumulation}
         return AdaptiveSettings(end=a.end, integrator=IntegratorParams.from_deck(a.integrator),
                                 rtol=c.rtol, atol=c.atol, newton=newton, estimate=c.estimate,
-                                **extra,
+                                horizon=c.horizon, **extra,
                                 initial_step=c.initial_step if c.initial_step else a.step,
                                 min_step=c.min_step, max_step=c.max_step,
                                 output_every=a.output_every)
@@ -146,11 +146,12 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     docs/reliability.md). ``steps`` counts the copied steps too, ``iterations`` not.
     """
     from mecano_py.assembly import System
-    from mecano_py.output import ResultWriter
+    from mecano_py.memory import configure_malloc
     from mecano_py.recording import StepRecorder, model_arrays, step_fields
     from mecano_py.solvers.newton import factorization_count
     from mecano_py.solvers.static import StepRecord, solve_static
 
+    configure_malloc()      # MECANO_MALLOC: glibc's thresholds, once (mecano_py/memory.py)
     dynamic = deck.analysis.type == "dynamic"
     settings = dynamic_settings(deck) if dynamic else static_settings(deck)
     system = System(model)
@@ -188,6 +189,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         # buffer the steps of half a second of wall time per write (HDF5 costs ~0.3 ms per
         # dataset and step otherwise, more than a small model's step; statics too: the
         # 45-degree bend's 7 stored steps cost more to write one by one than to solve)
+        from mecano_py.output import ResultWriter  # h5py: imported only to write a file
+
         try:
             writer = ResultWriter(out, attrs=attrs, model=model_arrays(model), fields=fields,
                                   write_interval=WRITE_INTERVAL)
@@ -207,6 +210,11 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
 
     factorized = [factorization_count(system)]
     monitor = EnergyMonitor(model) if dynamic else None
+    branches = None
+    if not dynamic and model.joints is not None:   # branch changes of linkages in statics
+        from mecano_py.solvers.diagnose import BranchMonitor
+
+        branches = BranchMonitor(system)
 
     def store(st, ev, record) -> None:
         nonlocal iterations, final
@@ -223,6 +231,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
             row = recorder.row(st, ev, record)
         if monitor is not None:
             monitor.observe(row)
+        if branches is not None:
+            branches.observe(ev, record)
         if progress is not None:
             progress(record)
         log.info("t = %.6g: %d iterations, residual %.2e", record.time, record.iterations,
@@ -255,6 +265,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         else:
             ev0 = system.evaluate(state, state.time)
             store(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
+            ev0 = None     # its tangent would stay alive through the run otherwise
             solve_static(system, state, settings, store)
     except ConvergenceError as exc:
         status, message = "diverged", str(exc)
@@ -266,8 +277,13 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         close("failed", f"{type(exc).__name__}: {exc}")
         raise
     warnings = monitor.warnings() if monitor is not None else []
+    if branches is not None:
+        warnings += branches.warnings()
     for text in warnings:
         log.warning("%s", text)
+    if message and status == "diverged" and monitor is not None and monitor.warnings():
+        # the likely cause of a dynamic divergence: say it where the failure is read
+        message = f"{message}; before that, {monitor.warnings()[0]}"
     # a completed run has no message of its own: its warnings go there, for readers of the file
     close(status, message or "; ".join(f"warning: {w}" for w in warnings))
     if in_place is not None:

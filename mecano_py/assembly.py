@@ -3,9 +3,10 @@
 The pattern holds every 12 x 12 element block and a 6 x 6 block per node (for load
 stiffness and, later, point masses and springs), restricted to free dofs. Per iteration
 only values are scattered: ``np.bincount`` of the stacked blocks into the CSR data array.
-Small systems (at most DENSE_MAX free dofs, no joints) are assembled dense and solved by
-numpy's LU: faster than SuperLU at that size, and ``mecano run`` on a small deck then never
-imports scipy (whose import costs more than the whole solve of such a deck).
+Small systems (at most DENSE_MAX free dofs; with joints, DENSE_SADDLE_MAX free dofs plus
+constraint rows) are assembled dense (the tangent and, with joints, B) and solved by numpy's
+LU: faster than SuperLU at that size, and ``mecano run`` on a small deck without joints then
+never imports scipy (whose import costs more than the whole solve of such a deck).
 """
 
 from __future__ import annotations
@@ -15,6 +16,10 @@ import numpy as np
 from mecano_py.rotations import quat_to_matrix as so3_matrices
 
 DENSE_MAX = 120          # free dofs up to which an unconstrained system is solved dense
+# free dofs + constraint rows up to which a system with joints is solved dense (saddle-point
+# matrix dense, LAPACK's LU instead of SuperLU: the same solution to round-off, not to the
+# bit); 0 keeps every constrained system sparse
+DENSE_SADDLE_MAX = 120
 LARGE = 1000             # matrix size from which the column ordering is chosen per pattern
 
 
@@ -52,7 +57,7 @@ class _DenseLU:
     def __init__(self, a: np.ndarray) -> None:
         self.a = np.array(a)
         self.shape = self.a.shape
-        if not np.all(np.isfinite(self.a)):
+        if not np.isfinite(self.a).all():
             raise RuntimeError("matrix has non-finite entries")
 
     def solve(self, b: np.ndarray) -> np.ndarray:
@@ -86,18 +91,20 @@ def factorize(matrix):
     spec = _ORDERING.get(key)
     if spec is not None:
         return spla.splu(a, permc_spec=spec)
-    lu = spla.splu(a)
+    # one factorisation alive at a time (peak memory): COLAMD's is made again if it wins
+    colamd_nnz = spla.splu(a).nnz
     try:
         natural = spla.splu(a, permc_spec="NATURAL")
     except RuntimeError:
         natural = None
     if len(_ORDERING) > 64:
         _ORDERING.clear()
-    if natural is not None and natural.nnz <= 1.1 * lu.nnz:
+    if natural is not None and natural.nnz <= 1.1 * colamd_nnz:
         _ORDERING[key] = "NATURAL"
         return natural
+    natural = None
     _ORDERING[key] = "COLAMD"
-    return lu
+    return spla.splu(a)
 
 
 class Pattern:
@@ -148,40 +155,58 @@ class Pattern:
         cols_of_pairs = free_index[6 * p_col[:, None] + np.arange(6)]        # (P, 6)
         col_list = cols_of_pairs[cols_of_pairs >= 0]     # each node row's columns, in order
         list_start = np.concatenate([[0], np.cumsum(row_width)])[:-1]
-        within = np.arange(self.indptr[-1]) - np.repeat(self.indptr[:-1], row_nnz)
-        self.indices = col_list[np.repeat(list_start[row_node], row_nnz) + within]
+        # the position of each entry in its row's column list (two nnz temporaries, not four)
+        where = np.repeat(list_start[row_node] - self.indptr[:-1], row_nnz)
+        where += np.arange(self.indptr[-1])
+        self.indices = col_list[where]
+        del where
         self._nnz = int(self.indptr[-1])
         if self._nnz < 2**31:
             self.indptr = self.indptr.astype(np.int32)
             self.indices = self.indices.astype(np.int32)
 
-        def slots(row_nodes: np.ndarray, col_nodes: np.ndarray) -> np.ndarray:
-            """CSR positions of the 6 x 6 blocks (row node, col node), -1 at fixed dofs."""
+        # CSR position of every block entry; entries at fixed dofs go to a spare bin (nnz),
+        # so that the values are scattered as they come, without a masked copy. Made in
+        # the final index type and order (no (m, 12, 12) int64 temporaries: peak memory).
+        itype = np.int32 if self._nnz < 2**31 - 1 else np.int64
+        indptr = np.asarray(self.indptr)
+
+        def parts(row_nodes: np.ndarray, col_nodes: np.ndarray):
+            """Row starts (k, 6) (-1 at fixed dofs), offsets of the pairs (row node, col
+            node) in their rows (k,), local columns (k, 6) of the col nodes (-1 fixed)."""
             pair = np.searchsorted(pairs, row_nodes.astype(np.int64) * n_nodes + col_nodes)
             rows = free_index[6 * row_nodes[:, None] + np.arange(6)]          # (k, 6)
-            start = np.where(rows >= 0, np.asarray(self.indptr)[np.maximum(rows, 0)], -1)
-            cols = local_free[col_nodes]                                     # (k, 6)
-            pos = start[:, :, None] + offset[pair][:, None, None] + cols[:, None, :]
-            return np.where((rows[:, :, None] >= 0) & (cols[:, None, :] >= 0), pos, -1)
+            start = np.where(rows >= 0, indptr[np.maximum(rows, 0)], -1)
+            return start, offset[pair], local_free[col_nodes]
+
+        def slots(start, off, cols, start_at, off_at, cols_at) -> np.ndarray:
+            """start + off + cols broadcast by the index tuples, nnz where a dof is fixed."""
+            pos = start.astype(itype)[start_at] + off.astype(itype)[off_at]
+            pos = pos + cols.astype(itype)[cols_at]
+            pos[(start < 0)[start_at] | (cols < 0)[cols_at]] = self._nnz
+            return pos.ravel()
 
         # element blocks (m, 12, 12) = (m, I, a, J, b) with I, J the element's two ends
         e_i = np.repeat(element_nodes, 2, axis=1).ravel()          # (m, I, J) -> node I
         e_j = np.tile(element_nodes, (1, 2)).ravel()               # (m, I, J) -> node J
-        e_slots = slots(e_i, e_j).reshape(m, 2, 2, 6, 6).transpose(0, 1, 3, 2, 4)
+        ends = element_nodes.ravel()
+        start, _, _ = parts(ends, ends)
+        _, off, _ = parts(e_i, e_j)
+        cols = local_free[ends]
+        self._e_slot = slots(start.reshape(m, 2, 6), off.reshape(m, 2, 2), cols.reshape(m, 2, 6),
+                             (slice(None), slice(None), slice(None), None, None),
+                             (slice(None), slice(None), None, slice(None), None),
+                             (slice(None), None, None, slice(None), slice(None)))
         target = diag if node_map is None else node_map
-        # CSR position of every block entry; entries at fixed dofs go to a spare bin (nnz),
-        # so that the values are scattered as they come, without a masked copy
-        itype = np.int32 if self._nnz < 2**31 - 1 else np.int64
-        self._e_slot = np.where(e_slots >= 0, e_slots, self._nnz).ravel().astype(itype)
-        n_slots = slots(target, target)
-        self._n_slot = np.where(n_slots >= 0, n_slots, self._nnz).ravel().astype(itype)
+        self._n_slot = slots(*parts(target, target), (slice(None), slice(None), None),
+                             (slice(None), None, None), (slice(None), None, slice(None)))
         self._dense_slots = None
         self.element_dofs = (6 * original_nodes[:, :, None] + np.arange(6)).reshape(-1, 12)
 
     def matrix(self, element_blocks: np.ndarray, node_blocks: np.ndarray, *,
                dense: bool = False):
-        """CSR matrix over free dofs from (m, 12, 12) element and (n, 6, 6) nodal blocks;
-        with ``dense`` a DenseMatrix (n_free, n_free) of the same values."""
+        """CSR matrix over free dofs from (m, 12, 12) element (None: all zero) and (n, 6, 6)
+        nodal blocks; with ``dense`` a DenseMatrix (n_free, n_free) of the same values."""
         n = self.n_free
         e_slot, n_slot, size = self._e_slot, self._n_slot, self._nnz
         if dense:
@@ -191,8 +216,11 @@ class Pattern:
                 self._dense_slots = (where[e_slot], where[n_slot])
             e_slot, n_slot = self._dense_slots
             size = n * n
-        data = np.bincount(e_slot, weights=element_blocks.reshape(-1),
-                           minlength=size + 1).astype(float, copy=False)   # int if empty
+        if element_blocks is None:     # no element blocks (a lumped mass): the same zeros
+            data = np.zeros(size + 1)
+        else:
+            data = np.bincount(e_slot, weights=element_blocks.reshape(-1),
+                               minlength=size + 1).astype(float, copy=False)   # int if empty
         data += np.bincount(n_slot, weights=node_blocks.reshape(-1), minlength=size + 1)
         if dense:
             return data[:size].reshape(n, n).view(DenseMatrix)
@@ -252,9 +280,12 @@ class DynamicTerms:
     d(velocity)/d(increment) of the integrator; ``tinv`` (n, 3, 3) is T^-1 of each node's
     rotation increment over the step (the Newton unknowns are material spins of the new
     rotation, the integrator works on the increment's rotation vector).
+    ``rate_jacobians``: None, or (dOmega/dtheta, dA/dtheta) (n, 3, 3) when the rotational
+    rates do not follow c_gyro T^-1 and c_mass T^-1 (the spatial relations,
+    solvers/spatial.py).
     """
 
-    __slots__ = ("velocity", "acceleration", "c_mass", "c_gyro", "tinv")
+    __slots__ = ("velocity", "acceleration", "c_mass", "c_gyro", "tinv", "rate_jacobians")
 
     def __init__(self, velocity, acceleration, c_mass, c_gyro, tinv):
         self.velocity = velocity
@@ -262,6 +293,7 @@ class DynamicTerms:
         self.c_mass = c_mass
         self.c_gyro = c_gyro
         self.tinv = tinv
+        self.rate_jacobians = None
 
 
 class PreloadSystem:
@@ -292,8 +324,9 @@ class System:
                                model.node_map)
         self.rows = model.constraint_rows        # the constraint rows solved for
         self.redundant: list[str] = []
-        # small unconstrained systems: dense tangent, numpy LU (see DENSE_MAX)
-        self.dense = model.joints is None and self.pattern.n_free <= DENSE_MAX
+        # small systems: dense tangent (and B, and saddle-point matrix), numpy LU (DENSE_MAX)
+        self.dense = (self.pattern.n_free <= DENSE_MAX if model.joints is None else
+                      self.pattern.n_free + self.rows.shape[0] <= DENSE_SADDLE_MAX)
         if model.joints is not None and self.rows.size:
             self._drop_redundant_rows()
 
@@ -349,8 +382,17 @@ class System:
         return state
 
     def move(self, state, dq, retraction: str = "se3"):
-        """``state.moved(dq, retraction)`` with the attached nodes following their bodies."""
-        return self.enforce(state.moved(dq, retraction))
+        """``state.moved(dq, retraction)`` with the attached nodes following their bodies.
+
+        Supported translations stay where they are: the SE(3) retraction turns a node's
+        free translation by its turn (x + R T(dtheta)^T R^T dx), which moved a supported
+        component by ~ dx dtheta / 2 per correction (a batten corner of the deployable
+        truss drifted by 8e-7 m along its support)."""
+        out = state.moved(dq, retraction)
+        fixed = self.model.fixed[:, :3]
+        if retraction == "se3" and fixed.any():
+            out.x[fixed] = state.x[fixed]
+        return self.enforce(out)
 
     def _attachment_maps(self, rot: np.ndarray) -> np.ndarray:
         """T (n, 6, 6): d(node dofs)/d(carrying node dofs); identity except attached nodes,
@@ -388,13 +430,36 @@ class System:
         return v.reshape(-1)
 
     def load_factors(self, t: float) -> np.ndarray:
-        """Value of each load's time function at ``t``, (k,)."""
+        """Value of each load's time function at ``t``, (k,).
+
+        The last value is kept: every Newton iteration of a step asks for the same ``t``."""
+        last = getattr(self, "_factors_at", None)
+        if last is not None and last[0] == float(t):
+            return last[1].copy()
+        out = self._load_factors(t)
+        self._factors_at = (float(t), out.copy())
+        return out
+
+    def _load_factors(self, t: float) -> np.ndarray:
         funcs = self.model.functions
         used = set(self.model.loads.function.tolist())
         values = np.zeros(len(funcs))
         for f in used:
             values[f] = float(funcs[f].value(float(t)))
         return values[self.model.loads.function]
+
+    def _load_kinds(self, loads):
+        """Masks of the nodal loads (the model never changes, so they are found once):
+        forces, moments, follower forces, dead moments, the nodes of forces and of moments,
+        and whether any load is a follower force / a dead moment."""
+        kinds = getattr(self, "_kinds_of", None)
+        if kinds is None or kinds[0] is not loads:
+            is_f, is_m = ~loads.is_moment, loads.is_moment
+            sel_f, sel_m = is_f & loads.is_follower, is_m & ~loads.is_follower
+            kinds = self._kinds_of = (loads, (is_f, is_m, sel_f, sel_m, loads.node[is_f],
+                                              loads.node[is_m],
+                                              (bool(sel_f.any()), bool(sel_m.any()))))
+        return kinds[1]
 
     def gravity(self, t: float) -> np.ndarray:
         """Gravity vector at ``t`` (sum of the deck's gravity loads times their functions).
@@ -416,7 +481,6 @@ class System:
         and gravity (a static pre-load ramps it from 0 to 1 at t = 0)."""
         from mecano_py.elements.beam import beam_forces  # local: keeps import of assembly light
         from mecano_py.elements.inertia import gravity_forces, inertia_forces
-        from mecano_py.elements.springs import spring_forces
         from mecano_py.rotations import hat
 
         model = self.model
@@ -454,17 +518,23 @@ class System:
             amp = loads.vector * lam[:, None]
             r_l = rot[loads.node]
             # forces: global = amp (dead) or R amp (follower); moments: material = R^T amp (dead)
-            is_f, is_m = ~loads.is_moment, loads.is_moment
-            fol, dead = loads.is_follower, ~loads.is_follower
-            glob = np.where((is_f & fol)[:, None], np.einsum("kij,kj->ki", r_l, amp), amp)
-            mat = np.where((is_m & dead)[:, None], np.einsum("kji,kj->ki", r_l, amp), amp)
-            np.add.at(ext[:, :3], loads.node[is_f], glob[is_f])
-            np.add.at(ext[:, 3:], loads.node[is_m], mat[is_m])
-            if with_tangent:
+            is_f, is_m, sel_f, sel_m, node_f, node_m, turned = self._load_kinds(loads)
+            # (np.where with a mask that is False everywhere gives amp itself)
+            glob = np.where(sel_f[:, None], np.einsum("kij,kj->ki", r_l, amp), amp) \
+                if turned[0] else amp
+            mat = np.where(sel_m[:, None], np.einsum("kji,kj->ki", r_l, amp), amp) \
+                if turned[1] else amp
+            if node_f.size:
+                np.add.at(ext[:, :3], node_f, glob[is_f])
+            if node_m.size:
+                np.add.at(ext[:, 3:], node_m, mat[is_m])
+            # dead forces and follower moments have no load stiffness: the blocks are only
+            # formed when some load has (adding zero blocks changes no bit of node_tan)
+            if with_tangent and (turned[0] or turned[1]):
                 blocks = np.zeros((loads.size, 6, 6))
-                sel = is_f & fol      # d(R F_b)/dtheta = -R hat(F_b): residual gains +R hat(F_b)
+                sel = sel_f           # d(R F_b)/dtheta = -R hat(F_b): residual gains +R hat(F_b)
                 blocks[sel, :3, 3:] = r_l[sel] @ hat(amp[sel])
-                sel = is_m & dead     # d(R^T M)/dtheta = hat(R^T M): residual gains -hat(R^T M)
+                sel = sel_m           # d(R^T M)/dtheta = hat(R^T M): residual gains -hat(R^T M)
                 blocks[sel, 3:, 3:] = -hat(mat[sel])
                 np.add.at(node_tan, loads.node, blocks)
         g = scale * self.gravity(t)
@@ -480,6 +550,8 @@ class System:
             self._add_inertia(state, rot, dynamics, node_force, node_tan, e_force, e_tan,
                               with_tangent, inertia_forces)
         if model.springs is not None:
+            from mecano_py.elements.springs import spring_forces
+
             sp = spring_forces(model.springs, state.x, rot,
                                None if dynamics is None else dynamics.velocity)
             e_force = np.concatenate([e_force, sp.force])
@@ -488,7 +560,11 @@ class System:
                 s_tan = sp.stiffness
                 if dynamics is not None:   # dampers: d force / d velocity, chained as inertia
                     damp = dynamics.c_gyro * sp.damping
-                    jac = dynamics.tinv[model.springs.nodes.clip(min=0)]   # (k, 2, 3, 3)
+                    ends = model.springs.nodes.clip(min=0)
+                    if dynamics.rate_jacobians is None:
+                        jac = dynamics.tinv[ends]   # (k, 2, 3, 3)
+                    else:   # dOmega/dtheta over c_gyro: damp already carries c_gyro
+                        jac = dynamics.rate_jacobians[0][ends] / dynamics.c_gyro
                     damp[:, :, 3:6] = damp[:, :, 3:6] @ jac[:, 0]
                     damp[:, :, 9:12] = damp[:, :, 9:12] @ jac[:, 1]
                     s_tan = s_tan + damp
@@ -536,7 +612,8 @@ class System:
         g = self.joint_group(t)
         ends = jk._ends(g, state.x, rot)      # both ends of every joint, made once
         phi6, b6 = jk.joint_rows(g, state.x, rot, ends)
-        raw = jk.hinge_angle(g, state.x, rot, ends)
+        terms = jk.angle_terms(g, ends)       # shared by the angle, its row and Hessian
+        raw = jk.hinge_angle(g, state.x, rot, ends, terms)
         ref = state.joint_angle if state.joint_angle is not None else np.zeros(g.size)
         angle = ref + np.mod(raw - ref + np.pi, 2 * np.pi) - np.pi    # continuous
         travel = phi6[:, 0].copy()
@@ -548,17 +625,27 @@ class System:
         if used is None or used[0] is not rows:
             used = self._angle_rows_used = (rows, bool(np.any(rows[:, 1] == 6)))
         if used[1]:
-            a_row = jk.hinge_angle_row(g, state.x, rot, ends)
+            a_row = jk.hinge_angle_row(g, state.x, rot, ends, terms)
         else:
             a_row = np.zeros((g.size, 12))
         brow = np.concatenate([b6, a_row[:, None]], axis=1)
-        driven = model.drive_function >= 0
-        if driven.any():
-            funcs = model.functions
-            values = np.zeros_like(phi)
-            for j, r in np.argwhere(driven):
-                values[j, r] = model.drive_amplitude[j, r] * float(
-                    funcs[model.drive_function[j, r]].value(float(t)))
+        drives = getattr(self, "_drives", None)
+        if drives is None:    # (joint, row, amplitude, function) of the driven rows, once
+            drives = self._drives = [
+                (j, r, model.drive_amplitude[j, r], model.functions[model.drive_function[j, r]])
+                for j, r in np.argwhere(model.drive_function >= 0)]
+        if drives:
+            # the drives' values at t, kept for the next evaluation at the same t (every
+            # Newton iteration of a step or increment; an expression costs ~0.1 ms)
+            last = getattr(self, "_drive_values", None)
+            if last is not None and last[0] == float(t) and last[1].shape == phi.shape:
+                values = last[1]
+            else:
+                values = np.zeros_like(phi)
+                for j, r, amplitude, func in drives:
+                    values[j, r] = amplitude * float(func.value(float(t)))
+                values.flags.writeable = False
+                self._drive_values = (float(t), values)
             phi = phi - values
         lam = np.zeros((g.size, 7))
         mult = state.multipliers
@@ -566,12 +653,12 @@ class System:
             lam[rows[:, 0], rows[:, 1]] = mult
         elif mult is not None and np.any(mult):
             raise ValueError(f"{mult.size} multipliers for {rows.shape[0]} constraint rows")
-        force = np.einsum("kri,kr->ki", brow, lam)
+        force = jk._einsum("kri,kr->ki", brow, lam)    # np.einsum's C core, the same sums
         tan = None
         if with_tangent:
             tan = jk.joint_hessian(g, state.x, rot, lam[:, :6], ends)
-            if np.any(lam[:, 6]):    # only driven hinge angles have a multiplier
-                tan = tan + jk.angle_hessian(g, state.x, rot, lam[:, 6], ends)
+            if used[1] and np.any(lam[:, 6]):    # only driven hinge angles have a multiplier
+                tan = tan + jk.angle_hessian(g, state.x, rot, lam[:, 6], ends, terms)
         return (force, tan, phi[rows[:, 0], rows[:, 1]], brow[rows[:, 0], rows[:, 1]],
                 angle, travel)
 
@@ -583,7 +670,11 @@ class System:
 
         model = self.model
         g = model.joints
-        if model.turn_function is None or not np.any(model.turn_function >= 0):
+        turning = getattr(self, "_turning", None)
+        if turning is None:
+            turning = self._turning = bool(model.turn_function is not None
+                                           and np.any(model.turn_function >= 0))
+        if not turning:
             return g
         psi = np.zeros((g.size, 3))
         for j in np.flatnonzero(model.turn_function >= 0):
@@ -592,12 +683,16 @@ class System:
         return replace(g, ground_rotation=so3_exp(psi))
 
     def _constraint_matrix(self, rows_b: np.ndarray, rot: np.ndarray, t_maps):
-        """B (c, free) as CSR from the rows (c, 12) over each joint's two ends."""
+        """B (c, free) as CSR from the rows (c, 12) over each joint's two ends; a DenseMatrix
+        of the same values for a dense system."""
         model = self.model
-        jr = self.rows[:, 0]
-        ends = model.joints.nodes[jr]                                  # (c, 2)
-        ends = np.where(ends < 0, ends[:, ::-1], ends)                 # ground: zero columns
-        b = rows_b.copy()
+        kept = getattr(self, "_b_ends", None)
+        if kept is None or kept[0] is not self.rows:      # the rows' ends, found once
+            ends = model.joints.nodes[self.rows[:, 0]]                     # (c, 2)
+            ends = np.where(ends < 0, ends[:, ::-1], ends)                 # ground: zero columns
+            kept = self._b_ends = (self.rows, ends)
+        ends = kept[1]
+        b = rows_b if t_maps is None else rows_b.copy()    # only read below, unless mapped
         if t_maps is not None:
             for e in (0, 1):
                 b[:, 6 * e:6 * e + 6] = np.einsum("ci,cij->cj", b[:, 6 * e:6 * e + 6],
@@ -619,13 +714,18 @@ class System:
             linear = r[keep] * shape[1] + cols[keep]
             uniq, slot = np.unique(linear, return_inverse=True)
             if np.bincount(slot).max(initial=0) > 2:     # > 2 terms: the order would matter
-                return sp.csr_matrix((b[keep], (r[keep], cols[keep])), shape=shape)
+                out = sp.csr_matrix((b[keep], (r[keep], cols[keep])), shape=shape)
+                return out.toarray().view(DenseMatrix) if self.dense else out
             indptr = np.searchsorted(uniq // max(shape[1], 1), np.arange(c + 1))
             tpl = self._b_template = (shape, keep, slot.ravel(), uniq % max(shape[1], 1),
-                                      indptr, uniq.size)
-        _, keep, slot, indices, indptr, nnz = tpl
+                                      indptr, uniq.size, uniq)
+        _, keep, slot, indices, indptr, nnz, where = tpl
         # at most two terms per entry (a ground end's zero columns): a sum in any order
         data = np.bincount(slot, weights=b[keep], minlength=nnz)
+        if self.dense:      # the CSR's values at their places (row * free + column)
+            out = np.zeros(shape[0] * shape[1])
+            out[where] = data
+            return out.reshape(shape).view(DenseMatrix)
         return sp.csr_matrix((data, indices.copy(), indptr.copy()), shape=shape)
 
     def _add_inertia(self, state, rot, dyn: DynamicTerms, node_force, node_tan, e_force,
@@ -653,7 +753,13 @@ class System:
                 node_force[k] += res.force        # k: unique nodes (NodalInertia rows)
             if with_tangent:
                 lie = dyn.c_mass * res.mass + dyn.c_gyro * res.gyro
-                lie[:, :, 3:] = lie[:, :, 3:] @ (tinv if every else dyn.tinv[k])
+                if dyn.rate_jacobians is None:
+                    lie[:, :, 3:] = lie[:, :, 3:] @ (tinv if every else dyn.tinv[k])
+                else:
+                    d_omega, d_acc = dyn.rate_jacobians
+                    if not every:
+                        d_omega, d_acc = d_omega[k], d_acc[k]
+                    lie[:, :, 3:] = res.mass[:, :, 3:] @ d_acc + res.gyro[:, :, 3:] @ d_omega
                 if every:
                     node_tan += res.stiff + lie
                 else:

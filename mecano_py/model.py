@@ -8,17 +8,20 @@ which is the global frame at t = 0), in that order.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mecano_py.constraints.joints import JointGroup
 from mecano_py.deck.types import DOF_NAMES, Deck, DistributedLoad, GravityLoad, NodalLoad
 from mecano_py.elements.beam import FORMULATIONS, BeamGroup
 from mecano_py.elements.inertia import NodalInertia, combine, rigid_body_inertia
-from mecano_py.elements.springs import AXIAL, BUSHING, GROUND, SpringGroup, make_group, table_array
 from mecano_py.errors import ModelError
 from mecano_py.functions import DEFAULT_RAMP, ConstantFunction, TimeFunction
 from mecano_py.rotations import cross
+
+if TYPE_CHECKING:   # imported where used: a model without joints or springs never loads them
+    from mecano_py.constraints.joints import JointGroup
+    from mecano_py.elements.springs import SpringGroup
 
 
 @dataclass(frozen=True)
@@ -356,10 +359,10 @@ def _joint_frame(axis, axis_b) -> np.ndarray:
 
 def _joints(deck: Deck, index: dict[str, int], x0: np.ndarray, fn_index: dict[str, int]):
     """JointGroup of the deck's joints and of the motions of nodes, with the drivers."""
-    from mecano_py.constraints.joints import GROUND, KINDS, JointGroup
-
     if not deck.joints and not deck.motions:
         return None, (), (), None, None, None, None
+    from mecano_py.constraints.joints import GROUND, KINDS, JointGroup
+
     rows = []          # (a, b, frame, point, lock_u, rot_mode, name, kind)
     for j in deck.joints.values():
         a, b = (GROUND if n == "ground" else index[n] for n in j.nodes)
@@ -463,6 +466,8 @@ def _springs(deck: Deck, index: dict[str, int], x0: np.ndarray) -> SpringGroup |
     """The deck's springs as one group (axial and bushing rows side by side)."""
     if not deck.springs:
         return None
+    from mecano_py.elements.springs import AXIAL, BUSHING, GROUND, make_group, table_array
+
     defs = list(deck.springs.values())
     k = len(defs)
     nodes = np.array([[GROUND if name == "ground" else index[name] for name in d.nodes]

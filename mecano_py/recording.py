@@ -57,6 +57,7 @@ def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...]
             extra[f"joints/{name}/travel"] = ((), "f8")
     if model.joints is not None:
         extra["steps/constraint_violation"] = ((), "f8")
+        extra["energy/drive_work"] = ((), "f8")
     return extra | {
         "steps/time": ((), "f8"),
         "steps/step_size": ((), "f8"),
@@ -90,6 +91,7 @@ class StepRecorder:
         self.dynamic = dynamic
         self._previous = None
         self.external_work = 0.0
+        self.drive_work = 0.0       # work of the joints' forces on the nodes (imposed motions)
         self._supported = model.supported_nodes          # the model never changes
         self._fixed = model.fixed[self._supported]
 
@@ -98,16 +100,21 @@ class StepRecorder:
         # work of the applied loads only: gravity has its potential energy instead
         rot = self._rotations(state, evaluation)
         ext = evaluation.external.reshape(-1, 6) - self._gravity_forces(state, evaluation, rot)
+        joint = self.joint_node_forces(evaluation)
         if self._previous is not None:
-            prev_state, prev_ext = self._previous
+            prev_state, prev_ext, prev_joint = self._previous
             dx = state.x - prev_state.x
             dtheta = so3.rotvec_from_quat(
                 so3.quat_multiply(so3.quat_conjugate(prev_state.q), state.q))
             du = np.concatenate([dx, dtheta], axis=1)
             # trapezoidal rule over the increment (exact for loads linear in the motion)
             self.external_work += float(0.5 * np.sum((ext + prev_ext) * du))
+            if joint is not None and prev_joint is not None:
+                # ideal joints do no work on an admissible motion (O(h^3) per increment
+                # here): what is left is the work of the imposed motions
+                self.drive_work += float(0.5 * np.sum((joint + prev_joint) * du))
         # only x and q of the previous state are read
-        self._previous = (type(state)(state.time, state.x.copy(), state.q.copy()), ext)
+        self._previous = (type(state)(state.time, state.x.copy(), state.q.copy()), ext, joint)
         sup = self._supported
         strain = float(evaluation.energy.sum())
         potential = 0.0
@@ -147,7 +154,21 @@ class StepRecorder:
             "energy/strain": strain,
             "energy/potential": potential,
             "energy/external_work": self.external_work,
-        }
+        } | ({} if model.joints is None else {"energy/drive_work": self.drive_work})
+
+    def joint_node_forces(self, evaluation) -> np.ndarray | None:
+        """(n, 6) forces and material moments the joints exert on the nodes (-B^T lambda at
+        each joint end), or None without joints."""
+        g = self.model.joints
+        force = getattr(evaluation, "joint_force", None)
+        if g is None or force is None:
+            return None
+        out = np.zeros((self.model.n_nodes, 6))
+        for end in (0, 1):
+            nodes = g.nodes[:, end]
+            held = nodes >= 0
+            np.add.at(out, nodes[held], -force[held, 6 * end:6 * end + 6])
+        return out
 
     def _joint_rows(self, state, evaluation, rot) -> dict[str, np.ndarray | float]:
         """Reaction (force, moment about the joint point) the joint exerts on its second end

@@ -86,6 +86,7 @@ class RestartPoint:
     previous: object                # State at step K - 1 (statics' predictor), or None
     rows: dict[str, np.ndarray]     # every field, steps 0..K
     external_work: float            # /energy/external_work at K (the recorder's sum)
+    drive_work: float = 0.0         # /energy/drive_work at K (models with joints)
 
 
 def _plain(value):
@@ -245,8 +246,9 @@ def load_restart(source: str | os.PathLike, step: int | None, deck, model, syste
     if not dynamic and k > 0:   # the statics' secant predictor looks one increment back
         previous = State(float(at("steps/time", k - 1)), at("nodes/position", k - 1),
                          at("nodes/rotation", k - 1), histories)
+    drive = float(at("energy/drive_work")) if "energy/drive_work" in rows else 0.0
     return RestartPoint(source, k, state, previous, rows,
-                        float(at("energy/external_work")))
+                        float(at("energy/external_work")), drive)
 
 
 def restore_recorder(recorder, system, point: RestartPoint) -> None:
@@ -254,8 +256,10 @@ def restore_recorder(recorder, system, point: RestartPoint) -> None:
     state = point.state
     ev = system.evaluate(state, state.time, with_tangent=False)
     ext = ev.external.reshape(-1, 6) - recorder._gravity_forces(state, ev)
-    recorder._previous = (state.copy(), ext.copy())
+    joint = recorder.joint_node_forces(ev)
+    recorder._previous = (state.copy(), ext.copy(), None if joint is None else joint.copy())
     recorder.external_work = point.external_work
+    recorder.drive_work = point.drive_work
 
 
 def copy_rows(writer, point: RestartPoint) -> int:

@@ -20,6 +20,11 @@ from bisect import bisect_left
 
 import numpy as np
 
+try:   # numpy's C einsum: what np.einsum(..., optimize=False) calls, minus the Python wrapper
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # pragma: no cover - other numpy layouts
+    _einsum = np.einsum
+
 # Taylor coefficients in x = theta^2 of the coefficient functions (generated with sympy):
 #   a = sin t / t, b = (1 - cos t)/t^2, c = (t - sin t)/t^3, d = (1 - (t/2) cot(t/2))/t^2,
 #   and "<f>p" = f'(t) / t, the factor that appears in d f / d psi = f'(t)/t * psi.
@@ -103,6 +108,9 @@ _LIMITS = {name: _term_limits(c) for name, c in _SERIES.items()}
 _LIMITS_LIST = {name: lim.tolist() for name, lim in _LIMITS.items()}   # for bisect_left
 
 
+_RECENT: dict = {}   # (name, shape, bytes of theta2) -> value, small float arrays only
+
+
 def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
     """Coefficient function ``name`` (see ``_SERIES``) of ``theta2 = psi . psi``; complex-safe.
 
@@ -123,6 +131,33 @@ def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
         else:
             val = float(_closed(name, np.sqrt(x)))
         return np.full(theta2.shape, val)
+    if 0 < theta2.size <= _SMALL and theta2.dtype == _F8:
+        # a few rotations (a small model's elements): the series below in Python floats, the
+        # same IEEE operations element by element (x * t then + c), when all take the series
+        # (a NaN makes the sum NaN and goes to the array path, as do values past the switch)
+        key = (name, theta2.shape, theta2.tobytes())
+        hit = _RECENT.get(key)
+        if hit is not None:     # the same angles met just before (one evaluation asks for
+            return hit.copy()   # a, b, c and their derivatives of one psi several times)
+        xs = theta2.ravel().tolist()
+        hi, lo, total = max(xs), min(xs), sum(xs)
+        if hi < _SERIES_BELOW[name] and total == total:
+            top = hi if hi >= -lo else -lo           # max |x|, as np.max(np.abs(theta2))
+            n_terms = max(1, min(bisect_left(_LIMITS_LIST[name], top), len(coeffs))) \
+                if top > 0 else 1
+            first = coeffs[n_terms - 1]
+            rest = coeffs[n_terms - 2::-1] if n_terms > 1 else ()
+            out = []
+            for x in xs:
+                val = first
+                for cf in rest:
+                    val = val * x + cf
+                out.append(val)
+            result = np.array(out).reshape(theta2.shape)
+            if len(_RECENT) >= 64:
+                _RECENT.clear()
+            _RECENT[key] = result
+            return result.copy()
     small = np.real(theta2) < _SERIES_BELOW[name]
     top = float(np.max(np.abs(theta2))) if theta2.size else 0.0
     n_terms = int(np.searchsorted(_LIMITS[name], top, side="left"))
@@ -199,10 +234,14 @@ def _check3(v: np.ndarray, name: str) -> np.ndarray:
     return v
 
 
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
+
 def _family(psi: np.ndarray, c1: np.ndarray, c2: np.ndarray, c0: float = 1.0) -> np.ndarray:
     h = hat(psi)
-    eye = np.broadcast_to(np.eye(3), h.shape)
-    return c0 * eye + c1[..., None, None] * h + c2[..., None, None] * (h @ h)
+    # c0 I broadcast over h's leading axes: the same sums as a broadcast (..., 3, 3) identity
+    return c0 * _EYE3 + c1[..., None, None] * h + c2[..., None, None] * (h @ h)
 
 
 # --------------------------------------------------------------------------- the maps
@@ -210,22 +249,23 @@ def _family(psi: np.ndarray, c1: np.ndarray, c2: np.ndarray, c0: float = 1.0) ->
 def exp(psi: np.ndarray) -> np.ndarray:
     """Rotation matrix ``exp(hat(psi))`` (Rodrigues), (..., 3) -> (..., 3, 3)."""
     psi = _check3(psi, "psi")
-    t2 = np.einsum("...i,...i->...", psi, psi)
+    t2 = _einsum("...i,...i->...", psi, psi)
     return _family(psi, coefficient("a", t2), coefficient("b", t2))
 
 
 def tangent(psi: np.ndarray) -> np.ndarray:
     """``T(psi) = I - b hat(psi) + c hat(psi)^2``: material spin per unit change of psi."""
     psi = _check3(psi, "psi")
-    t2 = np.einsum("...i,...i->...", psi, psi)
+    t2 = _einsum("...i,...i->...", psi, psi)
     return _family(psi, -coefficient("b", t2), coefficient("c", t2))
 
 
 def tangent_inv(psi: np.ndarray) -> np.ndarray:
     """``T(psi)^-1 = I + hat(psi)/2 + d hat(psi)^2``; singular at |psi| = 2 pi, 4 pi, ..."""
     psi = _check3(psi, "psi")
-    t2 = np.einsum("...i,...i->...", psi, psi)
-    return _family(psi, 0.5 * np.ones_like(t2), coefficient("d", t2))
+    t2 = _einsum("...i,...i->...", psi, psi)
+    half = np.full(np.shape(t2), 0.5, dtype=np.result_type(t2, 1.0))   # 0.5 * ones_like(t2)
+    return _family(psi, half, coefficient("d", t2))
 
 
 _MAP_COEFFS = {
@@ -249,26 +289,56 @@ def derivative_applied(kind: str, psi: np.ndarray, v: np.ndarray, transpose: boo
     c1name, c2name, sign = _MAP_COEFFS[kind]
     if transpose:
         sign = -sign
-    t2 = np.einsum("...i,...i->...", psi, psi)
+    t2, hat_v, sym, outer_1, outer_2 = _derivative_parts(psi, v)
     if c1name is None:
-        c1 = sign * 0.5 * np.ones_like(t2)
-        c1p = np.zeros_like(t2)
+        kind = np.result_type(t2, 1.0)     # sign * 0.5 * ones_like(t2), exactly
+        c1 = np.full(np.shape(t2), sign * 0.5, dtype=kind)
+        c1p = np.zeros(np.shape(t2), dtype=kind)
     else:
         c1 = sign * coefficient(c1name, t2)
         c1p = sign * coefficient(c1name + "p", t2)
     c2 = coefficient(c2name, t2)
     c2p = coefficient(c2name + "p", t2)
-    pv = np.einsum("...i,...i->...", psi, v)
+    d = (-c1[..., None, None] * hat_v
+         + c2[..., None, None] * sym
+         + c1p[..., None, None] * outer_1
+         + c2p[..., None, None] * outer_2)
+    return d
+
+
+_PARTS: dict = {}    # key -> parts of the last few small real derivative_applied calls
+
+
+def _derivative_parts(psi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The parts of ``derivative_applied`` that depend on psi and v only: psi.psi, hat(v),
+    psi v^T + (psi.v) I - 2 v psi^T, (psi x v) psi^T, (psi x (psi x v)) psi^T.
+
+    The last few small real (psi, v) are kept (read-only): a beam evaluation asks for the
+    derivatives of exp and of tangent^T at the same (psi, v)."""
+    small = psi.dtype == _F8 and v.dtype == _F8 and psi.size <= _SMALL
+    if small:
+        key = (psi.shape, v.shape, psi.tobytes(), v.tobytes())
+        hit = _PARTS.get(key)
+        if hit is not None:
+            return hit
+    t2 = _einsum("...i,...i->...", psi, psi)
+    pv = _einsum("...i,...i->...", psi, v)
     pxv = cross(psi, v)
     pxpxv = cross(psi, pxv)
-    eye = np.eye(3)
-    outer = np.einsum
-    d = (-c1[..., None, None] * hat(v)
-         + c2[..., None, None] * (outer("...i,...j->...ij", psi, v) + pv[..., None, None] * eye
-                                  - 2.0 * outer("...i,...j->...ij", v, psi))
-         + c1p[..., None, None] * outer("...i,...j->...ij", pxv, psi)
-         + c2p[..., None, None] * outer("...i,...j->...ij", pxpxv, psi))
-    return d
+    outer = _einsum
+    parts = (t2, hat(v),
+             outer("...i,...j->...ij", psi, v) + pv[..., None, None] * _EYE3
+             - 2.0 * outer("...i,...j->...ij", v, psi),
+             outer("...i,...j->...ij", pxv, psi),
+             outer("...i,...j->...ij", pxpxv, psi))
+    if small:
+        for part in parts:
+            if isinstance(part, np.ndarray):
+                part.flags.writeable = False
+        if len(_PARTS) >= 8:
+            _PARTS.clear()
+        _PARTS[key] = parts
+    return parts
 
 
 # --------------------------------------------------------------------------- quaternions
@@ -276,7 +346,7 @@ def derivative_applied(kind: str, psi: np.ndarray, v: np.ndarray, transpose: boo
 def quat_from_rotvec(psi: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) of ``exp(hat(psi))``."""
     psi = _check3(psi, "psi")
-    t2 = np.einsum("...i,...i->...", psi, psi)
+    t2 = _einsum("...i,...i->...", psi, psi)
     # sin(t/2)/t from the series of a: sin(t/2)/(t/2) = a(t^2/4)
     half_sinc = 0.5 * coefficient("a", 0.25 * t2)
     w = np.cos(0.5 * np.sqrt(t2))
@@ -304,8 +374,10 @@ def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
     sign = np.where(q[..., 0] < 0.0, -1.0, 1.0)
     w = sign * q[..., 0]
     v = sign[..., None] * q[..., 1:]
-    s = np.linalg.norm(v, axis=-1)
+    s = _norm_last(v)
     angle = 2.0 * np.arctan2(s, w)
+    if (s > 1e-8).all():     # no angle near zero: the first branch below everywhere
+        return (angle / s)[..., None] * v
     with np.errstate(divide="ignore", invalid="ignore"):
         factor = np.where(s > 1e-8, angle / np.where(s > 1e-8, s, 1.0),
                           2.0 / np.where(w > 0, w, 1.0) * (1.0 - s**2 / (3.0 * w**2 + 1e-300)))
@@ -337,9 +409,14 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
 
 
+def _norm_last(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """np.linalg.norm(x, axis=-1) of a real array, the same operations without its wrapper."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1, keepdims=keepdims))
+
+
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / _norm_last(q, keepdims=True)
 
 
 # quat_to_matrix: entry e of R is base[e] + coef[e] (q_i q_j + sign[e] q_k q_l), with the
@@ -383,17 +460,23 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return out
 
 
+_QV_PLUS = np.array([7, 2, 3])     # flat indices of r21, r02, r10
+_QV_MINUS = np.array([5, 6, 1])    # ... of r12, r20, r01
+
+
 def matrix_to_quat(r: np.ndarray) -> np.ndarray:
     """Unit quaternion (w >= 0) of rotation matrices (..., 3, 3), Shepperd's branch choice."""
     r = np.asarray(r, dtype=float)
     if r.shape[-2:] != (3, 3):
         raise ValueError(f"expected (..., 3, 3) for `r`, got {r.shape}")
-    tr = np.trace(r, axis1=-2, axis2=-1)
+    tr = r.trace(axis1=-2, axis2=-1)
     if tr.size and tr.min() > -0.5:
         # every angle below ~138 deg: the w-pivot formula alone is accurate (1 + tr >= 0.5)
         s = np.sqrt(1.0 + tr) * 2.0
-        q = np.stack([0.25 * s, (r[..., 2, 1] - r[..., 1, 2]) / s,
-                      (r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 1, 0] - r[..., 0, 1]) / s], -1)
+        q = np.empty(tr.shape + (4,))    # the components np.stack would join, in place
+        q[..., 0] = 0.25 * s
+        flat = r.reshape(r.shape[:-2] + (9,))      # (r21 - r12, r02 - r20, r10 - r01) / s
+        q[..., 1:] = (flat[..., _QV_PLUS] - flat[..., _QV_MINUS]) / s[..., None]
         return quat_normalize(q)
     diag = np.stack([r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
     choice = np.argmax(np.concatenate([tr[..., None], diag], axis=-1), axis=-1)

@@ -10,10 +10,13 @@ It locks a chosen set of relative motions, measured in F_A:
   e2A.e3B = e3A.e1B = e1A.e2B = 0, the frames stay aligned); CROSS (universal: e1A.e2B = 0).
 
 The rows Phi (k, 6) are masked by ``active`` (k, 6). Their Jacobian B with respect to
-(dx_A, dtheta_A, dx_B, dtheta_B) (material spins) is analytic; the derivative of B^T lambda
-(the constraint's contribution to the tangent) is taken by complex step on the rotations,
-exact to round-off. Drivers add a time function to one row: the hinge angle (row 3 of a
-hinge reports and can drive theta = atan2(e3A.e2B, e2A.e2B)) or the slider travel u1.
+(dx_A, dtheta_A, dx_B, dtheta_B) (material spins) is analytic, and so is the derivative of
+B^T lambda (the constraint's contribution to the tangent, the joints' geometric stiffness:
+``joint_hessian``, ``angle_hessian``; the complex-step versions on the rotations, exact to
+round-off, are kept as their test references). Drivers add a time function to one row: the
+hinge angle (row 3 of a hinge reports and can drive theta = atan2(e3A.e2B, e2A.e2B)) or the
+slider travel u1. What does not change over a run (ends, ground masks, gathered axes) is
+made once per group (``_static``), so a small model pays few numpy calls per evaluation.
 """
 
 from __future__ import annotations
@@ -76,33 +79,103 @@ class JointGroup:
         return act
 
 
+class _Static:
+    """What the kernels use of a joint group that does not change over a run: ends, ground
+    masks, gathered axes, mode selections (made once per group; the same values as made
+    in place, so the rows, B and their derivatives keep their bits)."""
+
+    def __init__(self, g: JointGroup) -> None:
+        k = g.size
+        self.idx = [g.nodes[:, 0], g.nodes[:, 1]]
+        self.safe = [np.maximum(i, 0) for i in self.idx]
+        self.ground = [i == GROUND for i in self.idx]
+        self.any_ground = [bool(m.any()) for m in self.ground]
+        self.all_ground = [bool(m.all()) for m in self.ground]
+        self.zeros3 = np.zeros((k, 3))
+        self.zeros3.flags.writeable = False
+        self.eye = np.broadcast_to(_EYE3, (k, 3, 3))
+        self.glob = g.global_frame if (g.global_frame is not None
+                                       and g.global_frame.any()) else None
+        self.frame_a_t = np.swapaxes(g.frame_a, 1, 2)
+        self.hat_oa = so3.hat(g.offset_a)
+        self.hat_ob = so3.hat(g.offset_b)
+        m = g.rot_mode
+        self.masks = {mode: m == mode for mode in (AXIS, ALL, CROSS)}
+        self.present = {mode: bool(sel.any()) for mode, sel in self.masks.items()}
+        self.every = {mode: bool(sel.all()) for mode, sel in self.masks.items()}
+        # the rotation rows (k, 3 rows) of B and of the Hessian: which exist (the pairs of
+        # each joint's mode, _PAIRS), the axes they dot, body axes a_i and b_j
+        self.rot_on = _PAIR_ON[m]
+        self.any_rot = bool(self.rot_on.any())
+        self.all_rot = bool(self.rot_on.all())     # every joint rigid or prismatic
+        self.rows = rows = np.arange(k)[:, None]
+        self.pair_i, self.pair_j = _PAIR_I[m], _PAIR_J[m]
+        self.any_lock = bool(g.lock_u.any())
+        self.rot_a = self.frame_a_t[rows, _PAIR_I[m]]
+        self.rot_b = np.swapaxes(g.frame_b, 1, 2)[rows, _PAIR_J[m]]
+
+
+_STATIC: dict = {}    # id(g) -> (fields of g, _Static); a few groups kept
+
+
+def _static(g: JointGroup) -> _Static:
+    """The _Static of ``g``, found by identity of its constant arrays (so the copies that
+    ``joint_group`` makes with a turned ground share it)."""
+    st = g.__dict__.get("_static")
+    if st is not None:
+        return st
+    refs = (g.nodes, g.frame_a, g.frame_b, g.offset_a, g.offset_b, g.lock_u, g.rot_mode,
+            g.global_frame)
+    key = tuple(map(id, refs))
+    hit = _STATIC.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], refs, strict=True)):
+        st = hit[1]
+    else:
+        st = _Static(g)
+        if len(_STATIC) > 16:
+            _STATIC.clear()
+        _STATIC[key] = (refs, st)
+    g.__dict__["_static"] = st     # on the (frozen) group itself: no lookup next time
+    return st
+
+
 def _ends(g: JointGroup, x: np.ndarray, rot: np.ndarray):
     """Positions (k, 3) and rotations (k, 3, 3) of both ends, the ground as identity at 0."""
     out = []
-    dtype = np.result_type(x, rot)
+    st = _static(g)
+    real = x.dtype == _F8 and rot.dtype == _F8
+    dtype = _F8 if real else np.result_type(x, rot)
     for col in (0, 1):
-        idx = g.nodes[:, col]
-        ground = idx == GROUND
-        if not ground.any():       # no ground at this end: the gathers alone (same values)
-            out.append((x[idx].astype(dtype, copy=False), rot[idx].astype(dtype, copy=False)))
+        if not st.any_ground[col]:    # no ground at this end: the gathers alone (same values)
+            idx = st.idx[col]
+            if real:
+                out.append((x[idx], rot[idx]))
+            else:
+                out.append((x[idx].astype(dtype, copy=False),
+                            rot[idx].astype(dtype, copy=False)))
             continue
-        xe = np.where(ground[:, None], 0.0, x[np.maximum(idx, 0)]).astype(dtype, copy=False)
         turned = _EYE3 if g.ground_rotation is None else g.ground_rotation
-        re = np.where(ground[:, None, None], turned, rot[np.maximum(idx, 0)]).astype(
-            dtype, copy=False)
+        if st.all_ground[col] and real:   # the ground at every joint (read-only arrays)
+            out.append((st.zeros3, st.eye if g.ground_rotation is None else turned))
+            continue
+        ground, safe = st.ground[col], st.safe[col]
+        xe = np.where(ground[:, None], 0.0, x[safe]).astype(dtype, copy=False)
+        re = np.where(ground[:, None, None], turned, rot[safe]).astype(dtype, copy=False)
         out.append((xe, re))
     return out
 
 
 _EYE3 = np.eye(3)
 _EYE3.flags.writeable = False
+_F8 = np.dtype(float)
 
 
 def _frame_a(g: JointGroup, ra):
     """The joint frame of end A in the global frame: R_A L_A, or L_A where it is global."""
     fa = ra @ g.frame_a
-    if g.global_frame is not None and g.global_frame.any():
-        fa = np.where(g.global_frame[:, None, None], g.frame_a, fa)
+    glob = _static(g).glob
+    if glob is not None:
+        fa = np.where(glob[:, None, None], g.frame_a, fa)
     return fa
 
 
@@ -117,27 +190,25 @@ def _rows(g: JointGroup, xa, ra, xb, rb, frames=None):
     phi[:, :3] = u
     if g.phi0 is not None:
         phi[:, :3] -= g.phi0[:, :3]
-    m = g.rot_mode
-    e = [fa[:, :, i] for i in range(3)]
-    f = [fb[:, :, i] for i in range(3)]
+    st = _static(g)
+    if not (st.present[AXIS] or st.present[ALL] or st.present[CROSS]):
+        return phi, u, d              # all spherical: the rows 3..5 stay 0
 
     def dot(a, b):
-        return _einsum("ki,ki->k", a, b)
+        return _einsum("ki,ki->k", fa[:, :, a], fb[:, :, b])
 
-    axis = (m == AXIS)
-    lock = (m == ALL)
-    cross = (m == CROSS)
-    any_axis, any_lock, any_cross = bool(axis.any()), bool(lock.any()), bool(cross.any())
+    def pick(mode, a, b, other):
+        # np.where(sel, a . b, other); the dot only when some joint selects it, alone when
+        # every joint does (the same values)
+        if not st.present[mode]:
+            return other
+        if st.every[mode]:
+            return dot(a, b)
+        return np.where(st.masks[mode], dot(a, b), other)
 
-    def pick(sel, present, a, b, other):
-        # np.where(sel, a . b, other); the dot only when some joint selects it
-        return np.where(sel, dot(e[a], f[b]), other) if present else other
-
-    if any_axis or any_lock or any_cross:     # all spherical: the rows 3..5 stay 0
-        phi[:, 3] = pick(axis, any_axis, 1, 0, pick(lock, any_lock, 1, 2,
-                                                    pick(cross, any_cross, 0, 1, 0)))
-        phi[:, 4] = pick(axis, any_axis, 2, 0, pick(lock, any_lock, 2, 0, 0))
-        phi[:, 5] = pick(lock, any_lock, 0, 1, 0)
+    phi[:, 3] = pick(AXIS, 1, 0, pick(ALL, 1, 2, pick(CROSS, 0, 1, 0)))
+    phi[:, 4] = pick(AXIS, 2, 0, pick(ALL, 2, 0, 0))
+    phi[:, 5] = pick(ALL, 0, 1, 0)
     return phi, u, d
 
 
@@ -159,44 +230,50 @@ def joint_rows(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None):
 
 
 def _rows_and_jacobian(g: JointGroup, xa, ra, xb, rb):
+    st = _static(g)
     fa, fb = _frames(g, ra, rb)
     phi, u, d = _rows(g, xa, ra, xb, rb, (fa, fb))
     k = g.size
     b = np.zeros((k, 6, 12), dtype=phi.dtype)
     fat = np.swapaxes(fa, 1, 2)
+    # the ground end has no dofs: its columns stay 0, and are not even made where every
+    # joint has the ground at that end
+    with_a, with_b = not st.all_ground[0], not st.all_ground[1]
     # u = F_A^T d: dd = dx_B - R_B hat(c_B) dth_B - dx_A + R_A hat(c_A) dth_A;
     # d(F_A^T) d = hat(u) L_A^T dth_A
-    b[:, :3, 0:3] = -fat
-    turning = so3.hat(u) @ np.swapaxes(g.frame_a, 1, 2)      # F_A turns with A
-    if g.global_frame is not None:
-        turning = np.where(g.global_frame[:, None, None], 0.0, turning)
-    b[:, :3, 3:6] = fat @ ra @ so3.hat(g.offset_a) + turning
-    b[:, :3, 6:9] = fat
-    b[:, :3, 9:12] = -fat @ rb @ so3.hat(g.offset_b)
-    for mode, pairs in _PAIRS.items():
-        sel = np.flatnonzero(g.rot_mode == mode)
-        if sel.size == 0:
-            continue
-        for row, pair in enumerate(pairs):
-            if pair is None:
-                continue
-            i, j = pair
-            a_i = g.frame_a[sel, :, i]                      # body-frame axes
-            b_j = g.frame_b[sel, :, j]
-            e_b = fb[sel, :, j]
-            e_a = fa[sel, :, i]
-            # d(e_iA . e_jB) = (a_i x R_A^T e_jB) . dth_A + (b_j x R_B^T e_iA) . dth_B
-            b[sel, 3 + row, 3:6] = so3.cross(a_i, _einsum("kji,kj->ki", ra[sel], e_b))
-            b[sel, 3 + row, 9:12] = so3.cross(b_j, _einsum("kji,kj->ki", rb[sel], e_a))
-    # the ground end has no dofs
-    b[g.nodes[:, 0] == GROUND, :, 0:6] = 0.0
-    b[g.nodes[:, 1] == GROUND, :, 6:12] = 0.0
+    if with_a:
+        b[:, :3, 0:3] = -fat
+        turning = so3.hat(u) @ st.frame_a_t                     # F_A turns with A
+        if g.global_frame is not None:
+            turning = np.where(g.global_frame[:, None, None], 0.0, turning)
+        b[:, :3, 3:6] = fat @ ra @ st.hat_oa + turning
+    if with_b:
+        b[:, :3, 6:9] = fat
+        b[:, :3, 9:12] = -fat @ rb @ st.hat_ob
+    if st.any_rot:
+        # d(e_iA . e_jB) = (a_i x R_A^T e_jB) . dth_A + (b_j x R_B^T e_iA) . dth_B, for the
+        # three rotation rows of every joint at once (the pairs of its mode; rows a mode
+        # does not have stay 0): the same products and sums as row by row
+        rows = st.rows
+        if with_a:
+            e_b = np.swapaxes(fb, 1, 2)[rows, st.pair_j]                # (k, 3 rows, 3)
+            da = so3.cross(st.rot_a, _einsum("kji,krj->kri", ra, e_b))
+            b[:, 3:6, 3:6] = da if st.all_rot else np.where(st.rot_on[:, :, None], da, 0.0)
+        if with_b:
+            e_a = np.swapaxes(fa, 1, 2)[rows, st.pair_i]
+            db = so3.cross(st.rot_b, _einsum("kji,krj->kri", rb, e_a))
+            b[:, 3:6, 9:12] = db if st.all_rot else np.where(st.rot_on[:, :, None], db, 0.0)
+    if st.any_ground[0] and with_a:
+        b[st.ground[0], :, 0:6] = 0.0
+    if st.any_ground[1] and with_b:
+        b[st.ground[1], :, 6:12] = 0.0
     return phi, b
 
 
-def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray,
-                  ends=None) -> np.ndarray:
-    """d (B^T lambda) / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step.
+def joint_hessian_complex_step(g: JointGroup, x: np.ndarray, rot: np.ndarray,
+                               lam: np.ndarray, ends=None) -> np.ndarray:
+    """d (B^T lambda) / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step: the
+    reference that the analytic :func:`joint_hessian` is tested against.
 
     ``lam`` (k, 6) multipliers of the rows (0 where inactive). Each direction is a complex
     perturbation x + i h e, R exp(i h hat(e)) of one end of every joint at once (the ends
@@ -268,17 +345,28 @@ def _perturbed(g: JointGroup, ra, rb, dirs, step: float):
 
 def _without_ground(g: JointGroup, blocks: np.ndarray) -> np.ndarray:
     """Zero the rows and columns of ground ends in (k, 12, 12) blocks (no dofs there)."""
+    st = _static(g)
     for end in (0, 1):
-        ground = g.nodes[:, end] == GROUND
-        blocks[ground, :, 6 * end:6 * end + 6] = 0.0
-        blocks[ground, 6 * end:6 * end + 6, :] = 0.0
+        if st.any_ground[end]:
+            ground = slice(None) if st.all_ground[end] else st.ground[end]
+            blocks[ground, :, 6 * end:6 * end + 6] = 0.0
+            blocks[ground, 6 * end:6 * end + 6, :] = 0.0
     return blocks
 
 
-def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None) -> np.ndarray:
-    """Relative rotation about the joint axis e1, atan2(e3A.e2B, e2A.e2B), in (-pi, pi]."""
+def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None,
+                terms=None) -> np.ndarray:
+    """Relative rotation about the joint axis e1, atan2(e3A.e2B, e2A.e2B), in (-pi, pi];
+    ``terms`` = ``angle_terms(g, ends)`` when already made."""
     (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
-    return _angle(g, ra, rb)
+    _, _, s, c = _angle_terms(g, ra, rb) if terms is None else terms
+    return np.arctan2(s, c)
+
+
+def angle_terms(g: JointGroup, ends):
+    """What the hinge angle, its row and its Hessian share at ``ends`` (``_ends``): both
+    frames (global) and (s, c) = (e3A.e2B, e2A.e2B)."""
+    return _angle_terms(g, ends[0][1], ends[1][1])
 
 
 def _angle_terms(g: JointGroup, ra, rb):
@@ -295,34 +383,39 @@ def _angle(g: JointGroup, ra, rb):
     return np.arctan2(s, c)
 
 
-def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None) -> np.ndarray:
+def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None,
+                    terms=None) -> np.ndarray:
     """d theta / d (x_A, theta_A, x_B, theta_B), (k, 12)."""
     (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
-    return _angle_row(g, ra, rb)
+    return _angle_row(g, ra, rb, terms)
 
 
-def _angle_row(g: JointGroup, ra, rb):
-    fa, fb, s, c = _angle_terms(g, ra, rb)
+def _angle_row(g: JointGroup, ra, rb, terms=None):
+    fa, fb, s, c = _angle_terms(g, ra, rb) if terms is None else terms
     out = np.zeros((g.size, 12), dtype=s.dtype)
-
-    def ddot(i, j):
-        da = so3.cross(g.frame_a[:, :, i], _einsum("kji,kj->ki", ra, fb[:, :, j]))
-        db = so3.cross(g.frame_b[:, :, j], _einsum("kji,kj->ki", rb, fa[:, :, i]))
-        return da, db
-
-    sa, sb = ddot(2, 1)
-    ca, cb = ddot(1, 1)
+    st = _static(g)
     r2 = s * s + c * c
-    out[:, 3:6] = (c[:, None] * sa - s[:, None] * ca) / r2[:, None]
-    out[:, 9:12] = (c[:, None] * sb - s[:, None] * cb) / r2[:, None]
-    out[g.nodes[:, 0] == GROUND, 0:6] = 0.0
-    out[g.nodes[:, 1] == GROUND, 6:12] = 0.0
+    # d(e_iA . e_jB) = (a_i x R_A^T e_jB) . dth_A + (b_j x R_B^T e_iA) . dth_B; a ground end
+    # at every joint keeps its zeros
+    if not st.all_ground[0]:
+        v = _einsum("kji,kj->ki", ra, fb[:, :, 1])                # R_A^T e2B
+        sa = so3.cross(g.frame_a[:, :, 2], v)
+        ca = so3.cross(g.frame_a[:, :, 1], v)
+        out[:, 3:6] = (c[:, None] * sa - s[:, None] * ca) / r2[:, None]
+    if not st.all_ground[1]:
+        sb = so3.cross(g.frame_b[:, :, 1], _einsum("kji,kj->ki", rb, fa[:, :, 2]))
+        cb = so3.cross(g.frame_b[:, :, 1], _einsum("kji,kj->ki", rb, fa[:, :, 1]))
+        out[:, 9:12] = (c[:, None] * sb - s[:, None] * cb) / r2[:, None]
+    for end in (0, 1):
+        if st.any_ground[end] and not st.all_ground[end]:
+            out[st.ground[end], 6 * end:6 * end + 6] = 0.0
     return out
 
 
-def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray,
-                  ends=None) -> np.ndarray:
-    """d (lam theta') / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step."""
+def angle_hessian_complex_step(g: JointGroup, x: np.ndarray, rot: np.ndarray,
+                               lam: np.ndarray, ends=None) -> np.ndarray:
+    """d (lam theta') / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), by complex step (the
+    reference of the analytic :func:`angle_hessian`)."""
     step = 1e-30
     (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
     k = g.size
@@ -351,3 +444,163 @@ def motion_term(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends_velocity: np
     az = _angle_row(g, pa[1], pb[1])
     out[:, 6] = np.where(with_angle, _einsum("ki,ki->k", az, ends_velocity).imag / step, 0)
     return out
+
+
+# --------------------------------------------------------------------------- analytic Hessians
+#
+# The joints' geometric stiffness d (B^T lambda) / dq (material spins R <- R exp(hat(dth))),
+# the derivative of the end forces that B^T lambda gives (the same quantity the complex step
+# of B^T lambda takes, exact to round-off instead of exact to the complex arithmetic). With
+# Q = R_A^T R_B, hat(a) hat(b) = b a^T - (a . b) I and Q hat(b) = hat(Q b) Q:
+# - translations, lam_u . u with a = L_A lam_u (body A) and mu = F_A lam_u (global):
+#   f_xA = -mu, f_xB = mu, f_thA = a x R_A^T (x_B + R_B c_B - x_A), f_thB = c_B x R_B^T mu;
+#   a frame fixed in the global frame: mu = L_A lam_u, f_thA = R_A^T mu x c_A;
+# - a rotation row lam e_iA . e_jB (body axes a = L_A e_i, b = L_B e_j):
+#   f_thA = lam a x R_A^T e_jB, f_thB = lam b x R_B^T e_iA;
+# so d f_thA / dth_A = hat(a) hat(R_A^T ...), d f_thA / dth_B = -(that, the R_B part) Q,
+# d f_thB / dth_B = hat(b) hat(R_B^T ...), d f_thB / dth_A = -(that) Q^T.
+
+# per rotation mode (FREE, AXIS, ALL, CROSS): A axis, B axis and presence of rows 3..5 (the
+# pairs of _PAIRS as tables)
+_PAIR_I = np.array([[0, 0, 0], [1, 2, 0], [1, 2, 0], [0, 0, 0]])
+_PAIR_J = np.array([[0, 0, 0], [0, 0, 0], [2, 0, 1], [1, 0, 0]])
+_PAIR_ON = np.array([[False] * 3, [True, True, False], [True] * 3, [True, False, False]])
+
+
+def _hat_hat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """hat(a) hat(b) = b a^T - (a . b) I for (k, 3) vectors, (k, 3, 3)."""
+    return _einsum("ki,kj->kij", b, a) - _einsum("ki,ki->k", a, b)[:, None, None] * _EYE3
+
+
+def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray,
+                  ends=None) -> np.ndarray:
+    """d (B^T lambda) / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), analytic.
+
+    ``lam`` (k, 6) multipliers of the rows (0 where inactive); forces and moments as B^T
+    lambda gives them (moments in the ends' body frames), columns per unit of the ends'
+    dofs (global translations, material spins). Rows and columns of ground ends are 0 (and
+    not computed where every joint has its ground at that end).
+    Equal to :func:`joint_hessian_complex_step` to round-off (tests/unit/test_joints.py).
+    """
+    (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
+    st = _static(g)
+    k = g.size
+    out = np.zeros((k, 12, 12))
+    need_a, need_b = not st.all_ground[0], not st.all_ground[1]
+    if not (st.any_lock or st.any_rot) or not (need_a or need_b):
+        return out
+    glob = st.glob
+    glob3 = None if glob is None else glob[:, None, None]
+    q = np.swapaxes(ra, 1, 2) @ rb                          # Q = R_A^T R_B
+    haa = hbb = ma = None    # d f_thA / d th_A, d f_thB / d th_B; d f_thA / d th_B = -ma Q
+    if st.any_lock:
+        a = _einsum("kij,kj->ki", g.frame_a, lam[:, :3])
+        mu = _einsum("kij,kj->ki", ra, a)
+        if glob is not None:
+            mu = np.where(glob[:, None], a, mu)
+        if need_b:
+            hbb = _hat_hat(g.offset_b, _einsum("kji,kj->ki", rb, mu))
+        if need_a:
+            qcb = _einsum("kij,kj->ki", q, g.offset_b)          # R_A^T R_B c_B
+            rel = _einsum("kji,kj->ki", ra, xb - xa)            # R_A^T (x_B - x_A)
+            haa = _hat_hat(a, rel + qcb)
+            ma = _hat_hat(a, qcb)
+            ha = so3.hat(a)
+            rha = ra @ ha                                        # d f_xA / d th_A
+            har = ha @ np.swapaxes(ra, 1, 2)                     # d f_thA / d x_B
+            if glob3 is not None:
+                fixed = -_hat_hat(g.offset_a, _einsum("kji,kj->ki", ra, mu))
+                haa = np.where(glob3, fixed, haa)
+                ma = np.where(glob3, 0.0, ma)
+                rha = np.where(glob3, 0.0, rha)
+                har = np.where(glob3, 0.0, har)
+            out[:, 0:3, 3:6] = rha
+            out[:, 6:9, 3:6] = -rha
+            out[:, 3:6, 0:3] = -har
+            out[:, 3:6, 6:9] = har
+    if st.any_rot:
+        lam_r = np.where(st.rot_on, lam[:, 3:6], 0.0)[:, :, None]
+        a, b = st.rot_a, st.rot_b                                # (k, 3 rows, 3) a_i, b_j
+        if need_a:
+            v = _einsum("kij,krj->kri", q, b)                    # R_A^T e_jB
+            la = lam_r * a
+            h_a = _einsum("kri,krj->kij", v, la) - _einsum("kri,kri->k", la, v)[
+                :, None, None] * _EYE3
+            haa = h_a if haa is None else haa + h_a
+            ma = h_a if ma is None else ma + h_a
+        if need_b:
+            w = _einsum("kji,krj->kri", q, a)                    # R_B^T e_iA
+            if glob is not None:                                 # e_iA = a_i: global
+                w = np.where(glob[:, None, None], _einsum("kji,krj->kri", rb, a), w)
+            lb = lam_r * b
+            h_b = _einsum("kri,krj->kij", w, lb) - _einsum("kri,kri->k", lb, w)[
+                :, None, None] * _EYE3
+            hbb = h_b if hbb is None else hbb + h_b
+    if need_a:
+        out[:, 3:6, 3:6] = haa
+        if need_b:
+            out[:, 3:6, 9:12] = -(ma @ q)
+    if need_b:
+        out[:, 9:12, 9:12] = hbb
+        if need_a:
+            ba = -(hbb @ np.swapaxes(q, 1, 2))
+            if glob3 is not None:
+                ba = np.where(glob3, 0.0, ba)
+            out[:, 9:12, 3:6] = ba
+    return _without_ground(g, out)
+
+
+def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray,
+                  ends=None, terms=None) -> np.ndarray:
+    """d (lam theta') / d (x_A, theta_A, x_B, theta_B), (k, 12, 12), analytic.
+
+    theta = atan2(s, c), s = e3A . e2B, c = e2A . e2B: theta' = (c s' - s c') / r2 with
+    r2 = s^2 + c^2, whose derivative is (s' c'^T - c' s'^T + c s'' - s c'') / r2
+    - theta' r2'^T / r2 (s'', c'' the Hessians of the two dots, as in joint_hessian).
+    Only the rotations enter. Equal to :func:`angle_hessian_complex_step` to round-off.
+    """
+    (xa, ra), (xb, rb) = _ends(g, x, rot) if ends is None else ends
+    st = _static(g)
+    k = g.size
+    out = np.zeros((k, 12, 12))
+    with_a, with_b = not st.all_ground[0], not st.all_ground[1]
+    if not (with_a or with_b):
+        return out
+    fa, fb, s, c = _angle_terms(g, ra, rb) if terms is None else terms
+    cc, ss = c[:, None], s[:, None]
+    gs, gc = [], []                      # s' and c' on the ends with dofs
+    if with_a:
+        a1, a2 = g.frame_a[:, :, 1], g.frame_a[:, :, 2]
+        v = _einsum("kji,kj->ki", ra, fb[:, :, 1])        # R_A^T e2B
+        gs.append(so3.cross(a2, v))
+        gc.append(so3.cross(a1, v))
+        aa = _hat_hat(cc * a2 - ss * a1, v)               # c s''_AA - s c''_AA
+    if with_b:
+        b1 = g.frame_b[:, :, 1]
+        ws = _einsum("kji,kj->ki", rb, fa[:, :, 2])       # R_B^T e3A
+        wc = _einsum("kji,kj->ki", rb, fa[:, :, 1])       # R_B^T e2A
+        gs.append(so3.cross(b1, ws))
+        gc.append(so3.cross(b1, wc))
+        bb = _hat_hat(b1, cc * ws - ss * wc)
+    if with_a and with_b:
+        q = np.swapaxes(ra, 1, 2) @ rb
+        h = np.empty((k, 6, 6))
+        h[:, :3, :3] = aa
+        h[:, :3, 3:] = -(aa @ q)
+        h[:, 3:, 3:] = bb
+        h[:, 3:, :3] = -(bb @ np.swapaxes(q, 1, 2))
+        gs, gc = np.concatenate(gs, axis=1), np.concatenate(gc, axis=1)
+    else:                                  # one end with dofs: its 3 x 3 block alone
+        h = aa if with_a else bb
+        gs, gc = gs[0], gc[0]
+    r2 = (s * s + c * c)[:, None, None]
+    grad = (cc * gs - ss * gc) / r2[:, 0]
+    dr2 = 2.0 * (ss * gs + cc * gc)
+    h = h + _einsum("ki,kj->kij", gs, gc) - _einsum("ki,kj->kij", gc, gs)
+    h = (h - _einsum("ki,kj->kij", grad, dr2)) / r2 * np.asarray(lam)[:, None, None]
+    if with_a and with_b:
+        out.reshape(k, 2, 6, 2, 6)[:, :, 3:, :, 3:] = h.reshape(k, 2, 3, 2, 3)
+    else:
+        sl = slice(3, 6) if with_a else slice(9, 12)
+        out[:, sl, sl] = h
+    return _without_ground(g, out)

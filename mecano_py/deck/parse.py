@@ -1330,7 +1330,7 @@ class _Reader:
     COMMON_ANALYSIS_KEYS = ("tolerance", "max_iterations", "max_cuts", "line_search",
                             "retraction", "predictor", "max_rotation_step", "newton",
                             "jacobian")
-    STATIC_KEYS = ("steps", "times")
+    STATIC_KEYS = ("steps", "times", "chord_fit")
     DYNAMIC_KEYS = ("step", "integrator", "beam_mass", "output_every", "preload_steps",
                     "accuracy")
     ANALYSIS_KEYS = ("type", *STATIC_KEYS, "end", *DYNAMIC_KEYS, *COMMON_ANALYSIS_KEYS)
@@ -1349,6 +1349,10 @@ class _Reader:
                                      "dynamic`)", m.key_node(key), p)
             self.read_static_times(m, kw)
         else:
+            if "chord_fit" in m:
+                raise self.error("`chord_fit` is only for static analyses (the Newton "
+                                 "corrections of a dynamic step are not moved by it)",
+                                 m.key_node("chord_fit"), p)
             for key in self.STATIC_KEYS:
                 if key in m:
                     raise self.error(f"`{key}` is only for static analyses; a dynamic analysis "
@@ -1366,6 +1370,8 @@ class _Reader:
             kw["retraction"] = self.choice(n, _join(p, "retraction"), ("se3", "additive"))
         if (n := m.get("predictor")) is not None:
             kw["predictor"] = self.boolean(n, _join(p, "predictor"))
+        if (n := m.get("chord_fit")) is not None:
+            kw["chord_fit"] = self.boolean(n, _join(p, "chord_fit"))
         if (n := m.get("max_rotation_step")) is not None:
             kw["max_rotation_step"] = self.bounded(n, _join(p, "max_rotation_step"), gt=0)
         self.read_newton(m, kw)
@@ -1400,7 +1406,7 @@ class _Reader:
             kw["max_iterations"] = self.integer(n, _join(np_, "max_iterations"), ge=1)
 
     ACCURACY_KEYS = ("rtol", "atol", "initial_step", "min_step", "max_step", "estimate",
-                     "accumulation")
+                     "accumulation", "horizon")
 
     def read_accuracy(self, node: Node, path: str, kw: dict[str, Any]) -> AccuracyDef:
         """``analysis.accuracy``: error-controlled steps (second-order integrators only)."""
@@ -1420,6 +1426,10 @@ class _Reader:
                                         ("position", "acceleration"))
         if (n := am.get("accumulation")) is not None:
             a["accumulation"] = self.bounded(n, _join(path, "accumulation"), ge=0, le=1)
+        if (n := am.get("horizon")) is not None:   # auto | run | a time > 0
+            a["horizon"] = self.choice(n, _join(path, "horizon"), ("auto", "run")) \
+                if isinstance(self.scalar(n, _join(path, "horizon")), str) else \
+                self.bounded(n, _join(path, "horizon"), gt=0)
         lo, hi = a.get("min_step"), a.get("max_step")
         if lo is not None and hi is not None and lo > hi:
             raise self.error(f"min_step {lo:g} exceeds max_step {hi:g}", node, path)
@@ -1498,17 +1508,19 @@ class _Reader:
             m = _Map(node, path, {})
         else:
             m = self.mapping(node, path, what="a scheme name or a mapping {scheme: ...}")
-            self.check_keys(m, ("scheme", *dict.fromkeys(k for v in INTEGRATOR_KEYS.values()
-                                                         for k in v)))
+            self.check_keys(m, ("scheme", "rotations",
+                                *dict.fromkeys(k for v in INTEGRATOR_KEYS.values() for k in v)))
             scheme = IntegratorDef.scheme
             if (snode := m.get("scheme")) is not None:
                 scheme = self.choice(snode, _join(path, "scheme"), schemes)
             valid = INTEGRATOR_KEYS[scheme]
             for key, knode, _ in m.items():
-                if key != "scheme" and key not in valid:
+                if key not in ("scheme", "rotations") and key not in valid:
                     raise self.error(f"`{key}` does not apply to the `{scheme}` scheme; valid: "
-                                     f"scheme, {', '.join(valid)}", knode, path)
+                                     f"scheme, rotations, {', '.join(valid)}", knode, path)
         kw: dict[str, Any] = {"scheme": scheme}
+        if (n := m.get("rotations")) is not None:
+            kw["rotations"] = self.choice(n, _join(path, "rotations"), ("material", "spatial"))
         if scheme == "newmark":
             kw["beta"], kw["gamma"] = 0.25, 0.5
             if (n := m.get("beta")) is not None:

@@ -241,6 +241,11 @@ class IntegratorDef:
     "hht": alpha_f = alpha with the same beta, gamma (second order);
     "generalized-alpha": from rho_inf in [0, 1] (Chung & Hulbert; Lie-group form of
     Bruls, Cardona & Arnold 2012).
+
+    ``rotations``: the frame of the angular velocities and accelerations that the scheme's
+    relations interpolate: "material" (body frame, the paper's section 7) or "spatial"
+    (global frame, with the commutator term that makes the rotation increment exact to
+    third order; far more accurate for fast-spinning bodies, docs/theory.md).
     """
 
     scheme: Literal["newmark", "damped-newmark", "hht", "generalized-alpha"] = (
@@ -249,6 +254,7 @@ class IntegratorDef:
     rho_inf: float = 0.9
     beta: float | None = None
     gamma: float | None = None
+    rotations: Literal["material", "spatial"] = "material"
 
 
 @dataclass(frozen=True)
@@ -265,6 +271,7 @@ class AccuracyDef:
     max_step: float | None = None
     estimate: str = "position"          # local error from positions or from accelerations
     accumulation: float | None = None   # kappa of E = (T / h)^kappa |e|; None = solver default
+    horizon: float | str = "auto"       # T of E: auto (run, or 1 / omega_min if held), run, s
 
 
 @dataclass(frozen=True)
@@ -279,6 +286,7 @@ class AnalysisDef:
     line_search: bool = True         # energy line search (kept full steps when they do well)
     retraction: Literal["se3", "additive"] = "se3"   # how Newton corrections move nodes
     predictor: bool = False          # secant extrapolation of the previous increment
+    chord_fit: bool = True           # statics: beam nodes re-positioned after each correction
     max_rotation_step: float = 0.25  # rad: larger Newton corrections are scaled down
     # dynamics only
     step: float | None = None        # time step h (dynamic: required; steps = end / h)

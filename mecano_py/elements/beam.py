@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mecano_py import rotations as so3
+from mecano_py.rotations import _einsum  # np.einsum's C function, minus the Python wrapper
 
 E1 = np.array([1.0, 0.0, 0.0])
 FORMULATIONS = ("objective", "paper")
@@ -116,11 +117,11 @@ def _eye_blocks(m: int, col: int) -> np.ndarray:
 
 
 def _t(a: np.ndarray) -> np.ndarray:
-    return np.swapaxes(a, -1, -2)
+    return a.swapaxes(-1, -2)
 
 
 def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.einsum("...ij,...j->...i", a, v)
+    return _einsum("...ij,...j->...i", a, v)
 
 
 def beam_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
@@ -166,7 +167,7 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     jgp = 0.5 * (t_half @ jphi)
     jgp[:, :, :3] += _t(h) @ lam_t[:, 0]
     kappa = phi / L[:, None]
-    gamma = np.einsum("mji,mj->mi", r_gp, d) / L[:, None]           # R_gp^T x'
+    gamma = _einsum("mji,mj->mi", r_gp, d) / L[:, None]           # R_gp^T x'
     b = np.zeros((m, 6, 12))                                        # d(Gamma, K)/d(x, theta)
     rgt = _t(r_gp) * il
     b[:, :3, 0:3] = -rgt
@@ -176,11 +177,12 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     b[:, :3, 9:12] = hg[:, :, 3:]
     b[:, 3:, 3:6] = jphi[:, :, :3] * il
     b[:, 3:, 9:12] = jphi[:, :, 3:] * il
+    del rgt, hg, ends, r1, r2
     strain = np.concatenate([gamma - E1, kappa], axis=1) - group.strain0
     resultant = group.stiffness * strain
     n_res, m_res = resultant[:, :3], resultant[:, 3:]
-    force = L[:, None] * np.einsum("mki,mk->mi", b, resultant)
-    energy = 0.5 * L * np.einsum("mk,mk->m", strain, resultant)
+    force = L[:, None] * _einsum("mki,mk->mi", b, resultant)
+    energy = 0.5 * L * _einsum("mk,mk->m", strain, resultant)
     if not with_tangent:
         return BeamResult(force, None, strain, resultant, energy, r_gp, kappa)
 
@@ -189,12 +191,14 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     hn = so3.hat(n_res)
     p = so3.cross(n_res, gamma)                                     # N x gamma
     dp = hn @ jg                                                    # (m, 3, 12), N fixed
+    del b, jg   # dead from here: freed for the temporaries below (peak memory)
     # translation rows: R_gp N / L at end 2, minus at end 1 (spin columns only)
     d_rn = (r_gp @ (hn @ jgp)) * il
     tangent[:, 6:9, 3:6] -= d_rn[:, :, :3]
     tangent[:, 6:9, 9:12] -= d_rn[:, :, 3:]
     tangent[:, 0:3, 3:6] += d_rn[:, :, :3]
     tangent[:, 0:3, 9:12] += d_rn[:, :, 3:]
+    del d_rn, jgp
     # spin rows (element-end frames, turned to the node frames by Lambda at the end)
     mu = m_res / L[:, None] + 0.5 * _mv(_t(t_half), p)
     w = _mv(_t(ti), mu)
@@ -202,11 +206,14 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     dmu_t = 0.25 * (so3.derivative_applied("tangent", half, p, transpose=True) @ jphi)
     dmu[:, :, 3:6] += dmu_t[:, :, :3]
     dmu[:, :, 9:12] += dmu_t[:, :, 3:]
+    del dmu_t
     dw = _t(ti) @ dmu                                               # (m, 3, 12)
+    del dmu
     extra = so3.derivative_applied("tangent_inv", phi, mu, transpose=True) @ jphi
     dw[:, :, 3:6] += extra[:, :, :3]
     dw[:, :, 9:12] += extra[:, :, 3:]
     row1 = h @ dp - q @ dw
+    del dp, extra
     extra = (0.5 * so3.derivative_applied("exp", half, p) @ jphi + q @ (so3.hat(w) @ js))
     row1[:, :, 3:6] += extra[:, :, :3]
     row1[:, :, 9:12] += extra[:, :, 3:]

@@ -243,18 +243,28 @@ class ResultWriter:
         root["started"] = _utc_now()
         for key, value in attrs.items():
             root[key] = value
+        groups: dict[str, h5py.Group] = {}
+
+        def create(path: str, **kwargs) -> h5py.Dataset:
+            # in its group, found once per group (h5py looks the parent up per path otherwise)
+            head, _, leaf = path.rpartition("/")
+            group = groups.get(head)
+            if group is None:
+                group = groups[head] = self._file.require_group(head) if head else self._file
+            return group.create_dataset(leaf, **kwargs)
+
         for key, array in model.items():
             options = _COMPRESSION if array.nbytes >= _COMPRESS_MIN_BYTES else {}
-            self._file.create_dataset(f"model/{key}", data=array, **options)
+            create(f"model/{key}", data=array, **options)
+        self._datasets = {}
         for path, (shape, dtype) in self._fields.items():
             step_bytes = dtype.itemsize * math.prod(shape)
             options = _COMPRESSION if step_bytes >= _COMPRESS_MIN_BYTES else {}
             # A zero-length axis cannot hold a chunk, so it is made extendable instead.
             maxshape = (None, *(None if d == 0 else d for d in shape))
-            self._file.create_dataset(path, shape=(0, *shape), maxshape=maxshape, dtype=dtype,
-                                      chunks=_chunk_shape(shape, dtype.itemsize), **options)
+            self._datasets[path] = create(path, shape=(0, *shape), maxshape=maxshape, dtype=dtype,
+                                          chunks=_chunk_shape(shape, dtype.itemsize), **options)
         self._file.flush()
-        self._datasets = {path: self._file[path] for path in self._fields}
 
     # -- writing ------------------------------------------------------------------------------
 

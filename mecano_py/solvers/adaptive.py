@@ -20,16 +20,25 @@ It is weighed per node with w = atol + rtol L for translations (L the model size
 w / L for rotations (a rotation error theta counts as the displacement L theta), and
 scaled by the accumulation exponent kappa (``accumulation``, default 0.9),
 
-    E = (T / h)^kappa max over nodes of (|e_x| / w, L |e_theta| / w),     T = end - start:
+    E = (T / h)^kappa max over nodes of (|e_x| / w, L |e_theta| / w):
 
-kappa = 1 ("unit-step") makes the local errors of the run sum to one tolerance, right where
-they add up (the heavy top: global error 3 rtol); kappa = 0 ("step") where they do not (a
-slow, forced motion whose local errors excite a vibration that does not accumulate them:
-the spin-up); 0.9 is the compromise measured on both (docs/theory.md). A step with E <= 1
-is accepted; the next step is about h (safety / E)^(1/k), k = 3 - kappa (the PI control of
-Hairer's DOPRI5), between ``min_shrink`` and ``max_growth`` times h. A step whose Newton
-iteration fails is retried at a quarter of its size; below ``min_step`` the run stops
-with a ConvergenceError.
+kappa = 1 ("unit-step") makes the local errors over T sum to one tolerance, right where they
+add up (the heavy top: global error 3 rtol); kappa = 0 ("step") where they do not; 0.9 is
+the compromise measured on both (docs/theory.md). T (``horizon``) is the time over which
+local errors add up: by default (``"auto"``, error_horizon) the run's span end - start for a
+model with a free motion (a top, a free flyer, a mechanism), and 1 / omega_min for a
+structure held against every motion, whose errors oscillate in its modes instead of
+drifting (the spin-up's cantilever: 0.26 s). A step with
+E <= ``accept`` (1.2) is accepted; the next step is about h (safety / E)^(1/k), k = 3 - kappa
+(the PI control of Hairer's DOPRI5, settling at E = 0.71), between ``min_shrink`` and
+``max_growth`` times h, not larger right after a rejection. Start: the first step is a
+guess (1e-2 sqrt(rtol) T unless given) that only measures the scale; the second is sized
+from its estimate alone (no PI memory, growth up to ``first_growth``) and is not grown
+before the position estimate has measured it (the acceleration estimate of the second step
+can be far off with index-3 joints). End: the steps before ``end`` are evened out, each at
+most ``stretch`` times the proposed one, so none is short. A step whose Newton iteration
+fails is retried at a quarter of its size; below ``min_step`` the run stops with a
+ConvergenceError.
 
 Variable steps and the pseudo-acceleration a_n: a_n approximates vdot(t_n + (alpha_m -
 alpha_f) h_prev), so before a step of a new size h it is rescaled to
@@ -77,8 +86,14 @@ class AdaptiveSettings:
     max_step: float | None = None
     output_every: int = 1
     safety: float = 0.9
-    max_growth: float = 2.0
+    max_growth: float = 5.0
     min_shrink: float = 0.2
+    first_growth: float = FIRST_GROWTH   # growth limit after the first step (a guess)
+    accept: float = 1.2              # a step with E <= accept is accepted (the PI control
+    #                                  settles at E ~ 0.71; E = 1.2 is a step at most 9 %
+    #                                  longer than one at E = 1: not worth a new attempt)
+    stretch: float = 1.1             # the steps before `end` may be up to 10 % longer than
+    #                                  proposed, to reach it evenly
     controller: str = "pi"           # "pi" (Gustafsson) or "standard" (I)
     rescale_pseudo: bool = True      # rescale a_n when the step size changes (see above)
     estimate: str = "position"       # third divided difference of the positions (default),
@@ -86,6 +101,8 @@ class AdaptiveSettings:
     #                                  "velocity" (from two steps' mean accelerations)
     accumulation: float | str = ACCUMULATION   # kappa of E = (T / h)^kappa |e| (1: "unit-step",
     #                                            0: "step")
+    horizon: float | str = "auto"    # T of E: "auto" = error_horizon (min(end - start,
+    #                                  1 / omega_min)), "run" = end - start, or a time (s)
     rejected: list = field(default_factory=list, compare=False)  # (t, h, E, reason) filled in
 
 
@@ -115,6 +132,48 @@ def error_weights(system, rtol: float, atol: float) -> np.ndarray:
     w = atol + rtol * lc
     per = np.array([1.0, 1.0, 1.0, lc, lc, lc]) / w
     return np.tile(per, system.model.n_nodes)[system.pattern.free]
+
+
+def error_horizon(system, state, span: float, max_dofs: int = 1000) -> float:
+    """The time over which local errors add up (s): min(span, 1 / omega_min), omega_min the
+    lowest natural frequency (rad/s) of the model at ``state`` on the joints' tangent space
+    (K z = omega^2 M z, K the tangent without inertia rates, symmetrised); ``span`` when the
+    model has a free or unstable motion (omega_min^2 <= 0: a top, a free flyer, a mechanism),
+    a singular mass matrix, or more than ``max_dofs`` free dofs. A structure held against
+    every motion does not let an error drift: it oscillates in its modes and averages out
+    beyond about 1 / omega (docs/theory.md, "Accumulation")."""
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+
+    from mecano_py.assembly import DynamicTerms
+    from mecano_py.solvers.dynamic import mass_matrix
+
+    n_free = system.pattern.free.size
+    if n_free == 0 or n_free > max_dofs or state.velocity is None:
+        return span
+
+    def dense(a):
+        return a.toarray() if sp.issparse(a) else np.asarray(a, dtype=float)
+
+    n = system.model.n_nodes
+    acc = state.acceleration if state.acceleration is not None else np.zeros((n, 6))
+    dyn = DynamicTerms(state.velocity, acc, 0.0, 0.0, np.broadcast_to(np.eye(3), (n, 3, 3)))
+    try:
+        ev = system.evaluate(state, state.time, with_tangent=True, dynamics=dyn)
+        k, m = dense(ev.tangent), dense(mass_matrix(system, state))
+        b = ev.constraint_jacobian
+        if b is not None and b.shape[0]:
+            z = sla.null_space(dense(b))
+            if z.shape[1] == 0:
+                return span
+            k, m = z.T @ k @ z, z.T @ m @ z
+        w2 = sla.eigh(0.5 * (k + k.T), 0.5 * (m + m.T), eigvals_only=True)
+    except (np.linalg.LinAlgError, ValueError):
+        return span
+    scale = max(float(np.max(np.abs(w2))), 1e-300)
+    if w2[0] <= 1e-12 * scale:      # rigid-body modes come out at ~1e-16 scale
+        return span
+    return float(min(span, 1.0 / math.sqrt(w2[0])))
 
 
 def error_norm(e3: np.ndarray) -> float:
@@ -210,7 +269,7 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
 
     ``on_step(state, evaluation, record)`` is called for every ``output_every``-th accepted
     step and the last; ``record.step_size`` is the step taken, ``record.error`` its error
-    estimate E (<= 1), ``record.rejected`` / ``record.cuts`` the attempts rejected by the
+    estimate E (<= accept), ``record.rejected`` / ``record.cuts`` the attempts rejected by the
     error test / failed in Newton before it. Rejected attempts are logged and appended to
     ``settings.rejected`` as (t, h, E, reason).
     """
@@ -228,6 +287,15 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
         1e-2 * math.sqrt(settings.rtol) * span
     h = min(max(h, min_step), max_step)
     inv_w = error_weights(system, settings.rtol, settings.atol)
+    if settings.horizon == "auto":
+        horizon = error_horizon(system, state, span)
+    elif settings.horizon == "run":
+        horizon = span
+    elif isinstance(settings.horizon, (int, float)) and settings.horizon > 0:
+        horizon = float(settings.horizon)
+    else:
+        raise OptionError(f"horizon must be `auto`, `run` or a time > 0, not "
+                          f"{settings.horizon!r}")
     settings.rejected.clear()            # the log of this run only, if settings are reused
     kappa = accumulation_exponent(settings.accumulation)
     k = 3.0 - kappa                      # E ~ h^k
@@ -248,16 +316,18 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
         grow = True
         while True:
             remaining = end - state.time
-            if h >= remaining * (1 - 1e-9):
+            if h * settings.stretch >= remaining * (1 - 1e-9):
                 h = remaining
-            elif h > 0.5 * remaining:
-                h = 0.5 * remaining      # two even steps rather than a long and a tiny one
+            elif h * settings.stretch > 0.25 * remaining:
+                # even steps to the end (each at most `stretch` times the proposed one)
+                # rather than a tiny last one
+                h = remaining / math.ceil(remaining / (h * settings.stretch) - 1e-9)
             if h < min_step and h < remaining:
                 raise ConvergenceError(
                     f"dynamic analysis stopped at t = {state.time:.6g}: the error-controlled "
                     f"step fell to {h:.3g}, below min_step {min_step:.3g} "
-                    f"({rejected} error rejections, {cuts} Newton failures in a row)",
-                    level=state.time)
+                    f"({rejected} error rejections, {cuts} Newton failures in a row)"
+                    + _why(system, state, state.time + h), level=state.time)
             base = state if (h_prev is None or not settings.rescale_pseudo) else \
                 _rescaled(state, h / h_prev)
             new, ev, report = time_step(system, base, h, p, settings.newton, force_scale)
@@ -278,10 +348,10 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
             else:
                 err = local_error(system, base, new, h, p, inv_w, ev.constraint_jacobian,
                                   previous_rate if settings.estimate == "velocity" else None)
-            err *= (span / h) ** kappa
+            err *= (horizon / h) ** kappa
             if not np.isfinite(err):
                 err = math.inf
-            if err <= 1.0:
+            if err <= settings.accept:
                 break
             rejected += 1
             settings.rejected.append((state.time, h, err, "error"))
@@ -294,7 +364,7 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
         accepted += 1
         unreported += spent
         taken = h
-        if settings.estimate == "position":
+        if d_new is not None:
             history = (history + [(d_new, h)])[-2:]
         previous_rate = ((new.velocity - state.velocity).reshape(-1)[system.pattern.free] / h,
                          h)
@@ -302,11 +372,21 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
         if end - state.time <= tiny:
             state.time = end
         # next step: PI control on E (floors as DOPRI5's: a zero estimate would stall it)
-        e = max(err, 1e-4)
-        factor = settings.safety * e ** (-b1) * e_prev ** b2
-        # the first step (from a guess) may grow by up to 100: it only measured the scale
-        cap = (FIRST_GROWTH if accepted == 1 else settings.max_growth) if grow else 1.0
-        factor = min(cap, max(settings.min_shrink, factor))
+        if accepted == 1:
+            # the first step (from a guess) only measured the scale: elementary control
+            # without the floor, growth up to first_growth
+            factor = settings.safety * max(err, 1e-300) ** (-1.0 / k)
+            cap = settings.first_growth
+            e = 1.0                      # no memory of the guess in the PI control
+        else:
+            e = max(err, 1e-4)
+            factor = settings.safety * e ** (-b1) * e_prev ** b2
+            # the acceleration estimate of the second step may be far off (index-3 joints):
+            # no growth before the position estimate has measured a step
+            cap = 1.0 if accepted == 2 and settings.estimate == "position" else \
+                settings.max_growth
+        # no growth right after a rejection or a Newton failure
+        factor = min(cap if grow else 1.0, max(settings.min_shrink, factor))
         e_prev = e
         h_prev = taken
         h = min(max_step, max(taken * factor, min_step))
@@ -324,8 +404,8 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     return state
 
 
-__all__ = ["AdaptiveSettings", "error_coefficient", "error_weights", "integrate", "local_error",
-           "scheme_order", "solve_dynamic_adaptive"]
+__all__ = ["AdaptiveSettings", "error_coefficient", "error_horizon", "error_weights", "integrate",
+           "local_error", "scheme_order", "solve_dynamic_adaptive"]
 
 
 def integrate(system, state, settings,
@@ -336,3 +416,11 @@ def integrate(system, state, settings,
     from mecano_py.solvers.dynamic import solve_dynamic
 
     return solve_dynamic(system, state, settings, on_step)
+
+
+def _why(system, state, t_failed: float) -> str:
+    """": " and the joints or drives that lock (solvers/diagnose.py), or "" if not them."""
+    from mecano_py.solvers.diagnose import explain_failure
+
+    clause = explain_failure(system, state, None, state.time, t_failed, level="t")
+    return f": {clause}" if clause else ""

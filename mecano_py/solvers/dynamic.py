@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,10 +43,18 @@ class IntegratorParams:
     beta: float
     gamma: float
     name: str = ""
+    spatial: bool = False      # relations on spatial angular rates (solvers/spatial.py)
 
     @staticmethod
     def from_deck(d) -> IntegratorParams:
         """From an IntegratorDef (see mecano_py/deck/types.py)."""
+        p = IntegratorParams._scheme(d)
+        if getattr(d, "rotations", "material") == "spatial":
+            p = replace(p, spatial=True)
+        return p
+
+    @staticmethod
+    def _scheme(d) -> IntegratorParams:
         if d.scheme == "newmark":
             beta = 0.25 if d.beta is None else d.beta
             gamma = 0.5 if d.gamma is None else d.gamma
@@ -88,7 +96,9 @@ def mass_matrix(system, state):
         zero = np.zeros((ni.size, 3))
         res = inertia_forces(ni, state.rotation_matrices()[ni.node], zero, zero, zero)
         np.add.at(node_blocks, ni.node, res.mass)
-    e_blocks = np.zeros((model.block_nodes.shape[0], 12, 12))   # beams, then springs
+    e_blocks = None        # lumped mass only: no (m, 12, 12) zeros (peak memory)
+    if model.element_mass is not None or model.attached_node.size:
+        e_blocks = np.zeros((model.block_nodes.shape[0], 12, 12))   # beams, then springs
     if model.element_mass is not None:
         e_blocks[:m] = model.element_mass
     if model.attached_node.size:
@@ -184,9 +194,11 @@ def unheld_dofs(system, state) -> dict[str, list[str]]:
     model = system.model
     free = system.pattern.free
     ev = system.evaluate(state, state.time, with_tangent=True, dynamics=_unit_terms(model))
-    mats = [mass_matrix(system, state), ev.tangent]   # the tangent: K + C + M (dampers too)
-    if ev.constraint_jacobian is not None and ev.constraint_jacobian.shape[0]:
-        mats.append(ev.constraint_jacobian)
+    tangent, b = ev.tangent, ev.constraint_jacobian
+    ev = None      # its element blocks: freed before the mass matrix is built (peak memory)
+    mats = [mass_matrix(system, state), tangent]   # the tangent: K + C + M (dampers too)
+    if b is not None and b.shape[0]:
+        mats.append(b)
     held = np.zeros(free.size)
     for a in mats:
         # sparse or dense (small models): column sums without importing scipy for the latter
@@ -409,11 +421,20 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
         vd1 = ((1 - p.alpha_m) * a1 + p.alpha_m * a_n - p.alpha_f * vd_n) / (1 - p.alpha_f)
         return a1, v1, vd1
 
+    spatial = None
+    if p.spatial:    # relations on spatial angular rates (solvers/spatial.py)
+        from mecano_py.solvers.spatial import SpatialStep
+
+        spatial = SpatialStep(base, h, p)
+        motion = spatial.motion  # noqa: F811 - the same contract, spatial relations
+
     def evaluate(it, with_tangent=True):
         if it.motion is None:
             it.motion = motion(it.d)
         _, v1, vd1 = it.motion
         dyn = DynamicTerms(v1, vd1, c_mass, c_gyro, it.tinv())
+        if spatial is not None and with_tangent:
+            dyn.rate_jacobians = spatial.jacobians(it.d, it.motion, it.tinv())
         return system.evaluate(it.cfg, t1, with_tangent=with_tangent, dynamics=dyn)
 
     def move(it, dq):
@@ -425,7 +446,10 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
 
     # predictor: constant true acceleration over the step
     a_pred = (vd_n - p.alpha_m * a_n) / (1 - p.alpha_m)
-    d_pred = h * v_n + h * h * ((0.5 - p.beta) * a_n + p.beta * a_pred)
+    if spatial is None:
+        d_pred = h * v_n + h * h * ((0.5 - p.beta) * a_n + p.beta * a_pred)
+    else:
+        d_pred = spatial.predictor(a_pred)
     d_pred[system.model.fixed] = 0.0
     it, ev, report = newton_solve(system, _Iterate(system, base, d_pred), t1, newton, reference,
                                   evaluate=evaluate, move=move)
@@ -481,8 +505,8 @@ def solve_dynamic(system, state, settings: DynamicSettings,
                 raise ConvergenceError(
                     f"dynamic analysis stopped at t = {state.time:.6g}: the step to "
                     f"{state.time + h:.6g} did not converge, even halved {settings.max_cuts} "
-                    f"times ({report.reason}; scaled residual {report.residual:.3g})",
-                    level=state.time)
+                    f"times ({report.reason}; scaled residual {report.residual:.3g})"
+                    + _why(system, state, new, state.time + h), level=state.time)
             h *= 0.5
         done += 1
         t = state.time
@@ -496,6 +520,14 @@ def solve_dynamic(system, state, settings: DynamicSettings,
                                           tuple(report.residuals), unreported))
             unreported = 0
     return state
+
+
+def _why(system, state, iterate, t_failed: float) -> str:
+    """": " and the joints or drives that lock (solvers/diagnose.py), or "" if not them."""
+    from mecano_py.solvers.diagnose import explain_failure
+
+    clause = explain_failure(system, state, iterate, state.time, t_failed, level="t")
+    return f": {clause}" if clause else ""
 
 
 def spatial_angular_velocity(state) -> np.ndarray:

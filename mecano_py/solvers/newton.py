@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mecano_py.assembly import factorize  # scipy is imported there only when needed
+from mecano_py.assembly import DenseMatrix, factorize  # scipy: imported there when needed
 
 LINE_SEARCH_ETA = 0.5   # accepted |g(alpha)| / |g(0)| in the energy line search
 ROUNDOFF_FACTOR = 4.0    # residual round-off floor, in units of eps |diag K| |x|
@@ -40,7 +40,16 @@ CONSTRAINT_ROUNDOFF = 16 * np.finfo(float).eps
 
 
 def _saddle_point(k, b, scale: float):
-    """[[K, s B^T], [s B, 0]] as CSC, built from coordinates (sparse.bmat costs ~1 ms)."""
+    """[[K, s B^T], [s B, 0]] as CSC, built from coordinates (sparse.bmat costs ~1 ms); a
+    DenseMatrix when K and B are dense (small systems, see assembly.DENSE_MAX)."""
+    if isinstance(k, DenseMatrix) and isinstance(b, DenseMatrix):
+        n, c = k.shape[0], b.shape[0]
+        out = np.zeros((n + c, n + c))
+        out[:n, :n] = k
+        sb = scale * np.asarray(b)      # the same products as the sparse path's data
+        out[n:, :n] = sb
+        out[:n, n:] = sb.T
+        return out.view(DenseMatrix)
     import scipy.sparse as sp
 
     n = k.shape[0]
@@ -82,9 +91,15 @@ def _violation(model, ev) -> float:
     """max |Phi|: translational rows divided by the model size, angular rows as they are."""
     if ev.constraint is None or ev.constraint.size == 0:
         return 0.0
-    translational = ev.constraint_rows[:, 1] < 3
-    phi = np.abs(ev.constraint)
-    return float(np.max(np.where(translational, phi / model.length_scale, phi)))
+    rows, length = ev.constraint_rows, model.length_scale
+    kept = _DIVISOR[0]
+    if kept is None or kept[0] is not rows or kept[1] != length:
+        # per row: the model size for translations, 1 for angles (phi / 1 is phi)
+        kept = _DIVISOR[0] = (rows, length, np.where(rows[:, 1] < 3, length, 1.0))
+    return float((np.abs(ev.constraint) / kept[2]).max())
+
+
+_DIVISOR: list = [None]    # (constraint rows, model size, divisors) of the last call
 
 
 def _stagnated(residuals: list[float]) -> bool:
@@ -187,6 +202,16 @@ def _weights(model) -> tuple[np.ndarray, np.ndarray]:
     return _model_weights(model)[:2]
 
 
+def _release_matrices(ev) -> None:
+    """Drop the tangent of an evaluation that newton_solve made and no longer needs (the
+    iteration matrix and the element blocks of its group results), so that its memory is
+    free for the next evaluation. Vectors (residual, forces) are kept."""
+    ev.tangent = None
+    for res in ev.group_results or ():
+        if getattr(res, "tangent", None) is not None:
+            res.tangent = None
+
+
 def _norm(v: np.ndarray) -> float:
     """Euclidean norm of a real 1-D array: sqrt(v . v), as np.linalg.norm computes it."""
     return math.sqrt(float(v @ v))
@@ -234,6 +259,7 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         # through the tangent's diagonal (stiff axial members: EA |x| / L_e); no tolerance
         # below it can be met, so it is never asked for
         diag_k = np.abs(ev.tangent.diagonal()) if ev.tangent is not None else cache.diag
+        diag_of = ev          # the evaluation whose tangent diag_k is
         floor = 0.0 if diag_k is None else ROUNDOFF_FACTOR * _EPS * \
             _norm(r_w_free * diag_k * d_scale[free])
         ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
@@ -285,8 +311,10 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
                 # s B and unknowns lambda / s with s the mean of |diag K| keep the saddle-
                 # point matrix's conditioning independent of the step size (K carries
                 # M / (beta h^2))
-                diag = np.abs(ev.tangent.diagonal())
-                scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
+                # |diag K| of this iterate's tangent, as the round-off floor used it
+                diag = diag_k if diag_of is ev else np.abs(ev.tangent.diagonal())
+                mean = float(diag.mean()) if diag.size else 0.0
+                scale = mean if mean > 0 else 1.0
                 matrix = _saddle_point(ev.tangent, ev.constraint_jacobian, scale)
                 rhs = np.concatenate([rhs, -scale * ev.constraint])
             try:
@@ -309,6 +337,10 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         if not np.all(np.isfinite(solution)):
             report.reason = "the linear solve gave non-finite values (singular matrix)"
             break
+        # this iterate's matrices (and, in full Newton, the factors) are done with: freed
+        # before the line search evaluates the next iterate (peak memory of large models)
+        matrix = lu = None
+        _release_matrices(ev)
         dq_free = solution[:free.size]
         dlam = scale * solution[free.size:] if constrained else None
         dq = np.zeros(system.pattern.n_dofs)

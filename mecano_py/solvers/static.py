@@ -21,7 +21,9 @@ class StaticSettings:
     times: tuple[float, ...]          # ends of the requested increments, increasing
     newton: NewtonSettings = NewtonSettings()
     max_cuts: int = 10
-    predictor: bool = True            # secant extrapolation of the last increment
+    predictor: bool = True            # extrapolation of the last increment (rotations
+    # composed; with chord_fit, beam nodes on the extrapolated strains: ChordFit.transport)
+    chord_fit: bool = True            # re-position beam nodes after each correction
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,12 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
     # previous: the state before the last converged increment
     force_scale = float(state.carry.get("force_scale", 0.0))   # largest residual reference
     resume = float(state.carry.get("next_step", 0.0))   # > 0: inside an increment, halved
+    move = fit = None
+    if settings.chord_fit:        # chord-consistent corrections (mecano_py/solvers/predictor.py)
+        from mecano_py.solvers.predictor import chord_fit, consistent_move
+
+        move = consistent_move(system, settings.newton.retraction)
+        fit = chord_fit(system)
     for target in settings.times:
         if t >= target - 1e-14 * max(1.0, abs(target)):
             continue                  # reached already (a restart)
@@ -81,9 +89,16 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                 t_next = target
             start = state
             if settings.predictor and previous is not None and previous.time < state.time:
-                start = state.extrapolated(previous, (t_next - t) / (state.time - previous.time))
+                factor = (t_next - t) / (state.time - previous.time)
+                start = state.extrapolated(previous, factor)
+                # the extrapolated state has positions and rotations only: the multipliers
+                # and hinge angles carry over (with joints, Newton needs the multipliers)
+                start.multipliers, start.joint_angle = state.multipliers, state.joint_angle
+                if fit is not None:   # beam nodes on the extrapolated rotations and strains
+                    start = fit.transport(state, start, previous, factor)
+            ev = None   # the last increment's evaluation: freed before this solve
             new_state, ev, report = newton_solve(system, start, t_next, settings.newton,
-                                                 reference=force_scale)
+                                                 reference=force_scale, move=move)
             total_iterations += report.iterations
             spent += report.iterations
             if not report.converged:
@@ -92,7 +107,8 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                     raise ConvergenceError(
                         f"static analysis stopped at load level {t:.6g}: the increment to "
                         f"{t_next:.6g} did not converge, even halved {settings.max_cuts} times "
-                        f"({report.reason}; scaled residual {report.residual:.3g})", level=t)
+                        f"({report.reason}; scaled residual {report.residual:.3g})"
+                        + _why(system, state, new_state, t, t_next, previous), level=t)
                 log.info("increment to %.6g failed (%s); halving", t_next, report.reason)
                 h = 0.5 * (t_next - t)
                 continue
@@ -116,6 +132,14 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
             if on_step is not None:
                 on_step(state, ev, record)
     return state, total_iterations
+
+
+def _why(system, state, iterate, t, t_next, previous) -> str:
+    """": " and the joints or drives that lock (solvers/diagnose.py), or "" if not them."""
+    from mecano_py.solvers.diagnose import explain_failure
+
+    clause = explain_failure(system, state, iterate, t, t_next, previous)
+    return f": {clause}" if clause else ""
 
 
 def load_levels(steps: int, end: float, times: tuple[float, ...] | None) -> tuple[float, ...]:

@@ -75,12 +75,14 @@ def test_parallelogram_through_its_change_points_statically(tmp_path):
     """Statics passes both change points but may change branch there: every state is on one
     of the two exact branches (to 1e-7 rad), and which one is reported in docs. Measured:
     it leaves the parallelogram for the crossed branch at pi/2 and comes back at 3 pi/2, so
-    after one crank turn the rocker is back at 0 instead of 2 pi (no message: both are
-    solutions of the joints; a static analysis has no momentum to choose)."""
+    after one crank turn the rocker is back at 0 instead of 2 pi (both are solutions of
+    the joints; a static analysis has no momentum to choose). A change of branch is now
+    warned about: tests/robustness/test_diagnose.py."""
     res, d = _solve(_parallelogram("analysis:\n  type: static\n  steps: 36\n"),
                     tmp_path / "par.h5")
     assert res.status == "completed", res.message
-    np.testing.assert_allclose(d["A"], np.linspace(0, 2 * np.pi, 37), atol=1e-10)
+    # the crank follows its drive 2 pi t at every stored increment (halvings included)
+    np.testing.assert_allclose(d["A"], 2 * np.pi * d["t"], atol=1e-10)
     par, cross = _branches(d["A"])
     off = np.minimum(abs(_wrap(d["D"] - par)), abs(_wrap(d["D"] - cross)))
     # measured 1.3e-8 at a change point (where the joints lose rank the angle error goes
@@ -113,7 +115,7 @@ def test_linkage_driven_past_its_reach_stops_at_the_toggle(tmp_path):
     """inputs/four_bar.yaml driven by its rocker (hinge D) to 1 rad: the rocker's reach ends
     where crank and coupler fold onto one line, phi_max = asin((25 - (sqrt(20) - 1)^2) / 24)
     = 0.569659. The run stops `diverged` at the last reachable increment with a message
-    naming the load level; everything stored is exact kinematics."""
+    naming the load level and the drive; everything stored is exact kinematics."""
     t = _edit(FOUR_BAR.read_text(), "  - {joint: A, angle: 6.283185307179586, function: turn}",
               "  - {joint: D, angle: 1.0, function: turn}")
     t = _edit(t, "steps: 36", "steps: 20")
@@ -124,6 +126,8 @@ def test_linkage_driven_past_its_reach_stops_at_the_toggle(tmp_path):
     assert "did not converge" in res.message
     reached = d["t"][-1]
     assert f"load level {reached:.6g}" in res.message
+    # and the cause (tests/robustness/test_diagnose.py)
+    assert "drive `D` (angle) asks for a position the linkage cannot reach" in res.message
     # the halvings (10 of 0.05) end within 0.05 / 2^10 = 5e-5 of the toggle; measured 3e-5
     assert phi_max - 6e-5 <= d["D"][-1] <= phi_max
     np.testing.assert_allclose(d["D"], d["t"] * 1.0, atol=1e-10)

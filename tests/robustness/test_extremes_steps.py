@@ -138,6 +138,48 @@ def test_the_energy_monitor_is_quiet_on_an_accurate_run(tmp_path):
     assert max(gain, -loss) <= 1e-2
 
 
+# --- a driven structure: the spin-up of inputs/spin_up.yaml -------------------------------
+
+def _spin_up(tmp_path, h: float, end: float, rho: float) -> Path:
+    text = (INPUTS / "spin_up.yaml").read_text()
+    for old, new in (("step: 0.01", f"step: {h}"), ("end: 30", f"end: {end}"),
+                     ("rho_inf: 0.9", f"rho_inf: {rho}")):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    deck = tmp_path / "spin.yaml"
+    deck.write_text(text.replace("spin_up.h5", "spin.h5"))
+    return deck
+
+
+def test_drive_work_balances_the_energy_of_the_spin_up(tmp_path):
+    """`energy/drive_work` is the work the hinge drive puts into the beam: over the first
+    4 s of the spin-up (h = 0.01, generalized-alpha 0.9), kinetic + strain energy - drive
+    work stays constant to the scheme's dissipation. Measured: the drive puts in 37.71 J
+    (kinetic 36.55 J + strain 1.155 J, together 6e-6 below it); the balance loses at most
+    2.3e-4 J (6e-6 of the work) and gains at most 6e-13 J (round-off)."""
+    res = api.run(_spin_up(tmp_path, 0.01, 4.0, 0.9))
+    assert res.status == "completed" and res.warnings == []
+    with open_result(res.output) as f:
+        e = f.energy
+        work, balance = e["drive_work"], e["total"] - e["drive_work"]
+    assert work[0] == 0.0 and work[-1] > 30.0
+    np.testing.assert_allclose(work[-1], e["kinetic"][-1] + e["strain"][-1], rtol=1e-4)
+    assert np.max(balance - balance[0]) <= 1e-10 * work[-1]
+    assert np.min(balance - balance[0]) >= -1e-4 * work[-1]
+
+
+def test_energy_fed_into_a_driven_structure_is_named_when_it_diverges(tmp_path):
+    """The spin-up with h = 0.1 and no numerical damping (rho_inf = 1): the beam's fast
+    modes take up energy the drive never put in (7e8 J against 3e3 J of drive work) and
+    Newton fails at t = 14.6; the stop message names the likely cause."""
+    res = api.run(_spin_up(tmp_path, 0.1, 16.0, 1.0))
+    assert res.status == "diverged"
+    assert "more than the imposed motions put in" in res.message
+    assert "rho_inf" in res.message and "analysis.step" in res.message
+    with open_result(res.output) as f:
+        assert f.status == "diverged" and "more than the imposed motions" in f.message
+
+
 # --- heavy top: spin 150 rad/s -------------------------------------------------------------
 
 TOP_MASS, TOP_C = 15.0, np.array([0.0, 1.0, 0.0])

@@ -259,3 +259,22 @@ def test_restart_of_a_preloaded_run_does_not_redo_the_preload(tmp_path):
     out = tmp_path / "again.h5"
     api.run(deck, output=out, restart=full.output, from_step=3)
     assert_same_run(full.output, out, 3)
+
+
+def test_restart_with_the_spatial_rate_relations_is_bitwise(tmp_path):
+    """``rotations: spatial`` keeps the state's material components (solvers/spatial.py):
+    the restart file holds all a step needs, and the continued run equals the whole one."""
+    text = (REPO / "inputs" / "heavy_top_joint.yaml").read_text(encoding="utf-8")
+    text = text.replace("rho_inf: 0.9}", "rho_inf: 0.9, rotations: spatial}")
+    text = text.replace("end: 1.0", "end: 0.02").replace("heavy_top_joint.h5", "top.h5")
+    assert "rotations: spatial" in text and "end: 0.02" in text
+    deck = tmp_path / "top.yaml"
+    deck.write_text(text, encoding="utf-8")
+    full = api.run(deck)
+    assert full.status == "completed" and full.steps == 21
+    out = tmp_path / "continued.h5"
+    result = api.run(deck, output=out, restart=full.output, from_step=7)
+    assert result.status == "completed"
+    assert_same_run(full.output, out, 7)
+    with h5py.File(full.output, "r") as a, h5py.File(out, "r") as b:
+        np.testing.assert_array_equal(a["nodes/position"][()], b["nodes/position"][()])

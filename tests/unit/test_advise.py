@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -54,7 +55,24 @@ def test_joint_multipliers_count_as_unknowns():
     a = advise.advise(deck, api.build_model(deck))
     got = {(s.kind, s.name): s.dofs for s in a.shares}
     assert got == {("body", "disk"): 6, ("joint", "pivot"): 3}   # spherical: 3 equations
-    assert a.total == 9 and a.findings == []
+    assert a.total == 9
+    assert _kinds(a) == [("spinning-body", "initial.com")]    # see the test below
+
+
+def test_a_fast_spinning_axisymmetric_body_is_pointed_to_spatial_rates():
+    deck = api.load_deck("inputs/heavy_top_joint.yaml")
+    a = advise.advise(deck, api.build_model(deck))
+    (finding,) = a.findings
+    # J_c = diag(m a^2/4, m a^2/2, m a^2/4): nutation (J_s/J_t - 1) * 150 = 150 rad/s
+    assert "spins at 150 rad/s" in finding.message and "0.15 rad per step" in finding.message
+    assert "nutation at 150 rad/s" in finding.message and "rotations: spatial" in finding.message
+    text = Path("inputs/heavy_top_joint.yaml").read_text()
+    for changed in (text.replace("rho_inf: 0.9}", "rho_inf: 0.9, rotations: spatial}"),
+                    text.replace("step: 0.001", "step: 0.0001"),          # 0.015 rad/step
+                    text.replace("angular_velocity: [0, 150,", "angular_velocity: [0, 15,")):
+        assert changed != text
+        d = api.loads_deck(changed)
+        assert advise.advise(d, api.build_model(d)).findings == [], changed
 
 
 def test_stiff_beam_under_small_loads_is_rigid():

@@ -421,6 +421,9 @@ def test_initial_conditions_defaults() -> None:
     ("{scheme: hht, alpha: 0}", IntegratorDef(scheme="hht", alpha=0.0)),
     ("generalized-alpha", IntegratorDef(scheme="generalized-alpha", rho_inf=0.9)),
     ("{rho_inf: 0}", IntegratorDef(scheme="generalized-alpha", rho_inf=0.0)),
+    ("{scheme: hht, alpha: 0.1, rotations: spatial}",
+     IntegratorDef(scheme="hht", alpha=0.1, rotations="spatial")),
+    ("{rotations: material}", IntegratorDef(rotations="material")),
 ])
 def test_integrators(spec: str | None, expected: IntegratorDef) -> None:
     text = SMALL + "analysis:\n  type: dynamic\n  end: 2\n  step: 0.1\n"
@@ -935,7 +938,11 @@ ERROR_CASES = {
         SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
         "  integrator: {scheme: newmark, rho_inf: 0.5}  #<\n",
         "analysis.integrator", "`rho_inf` does not apply to the `newmark` scheme; valid: "
-        "scheme, beta, gamma"),
+        "scheme, rotations, beta, gamma"),
+    "unknown rotations frame": (
+        SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
+        "  integrator: {scheme: newmark, rotations: body}  #<\n",
+        "analysis.integrator.rotations", "unknown value `body`"),
     "unknown scheme": (
         SMALL + "analysis:\n  type: dynamic\n  end: 1\n  step: 0.1\n"
         "  integrator: hhtt  #<\n",

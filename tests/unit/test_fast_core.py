@@ -10,6 +10,8 @@
   relative below its switch to the closed forms, and the one-value path equals the array
   path exactly; hat of complex vectors (complex-step Hessians) is the hat of both parts;
 - a small unconstrained System assembles dense, with the tangent of the sparse path.
+- a small System with joints assembles the tangent, B and the saddle-point matrix dense
+  with the sparse path's values, and its Newton solve agrees with the sparse one.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from mecano_py import api
 from mecano_py import rotations as so3
 from mecano_py.assembly import LARGE, DenseMatrix, Pattern, System, factorize
 from mecano_py.state import initial_state
+
+INPUTS = Path(__file__).resolve().parents[2] / "inputs"
 
 
 def _chain_pattern(n_nodes: int, seed: int = 0):
@@ -115,3 +119,68 @@ def test_small_system_assembles_dense_with_the_sparse_tangent():
     assert np.allclose(ev.tangent.toarray(), ev_sparse.tangent.toarray(), rtol=0,
                        atol=1e-14 * scale)
     assert np.array_equal(ev.residual, ev_sparse.residual)
+
+
+def _four_bar_state(model, system):
+    state = initial_state(model)
+    rng = np.random.default_rng(5)
+    state.x = state.x + 1e-3 * rng.normal(size=state.x.shape)
+    state.multipliers = rng.normal(size=system.rows.shape[0])
+    return state
+
+
+def test_small_constrained_system_assembles_dense_with_the_sparse_values(monkeypatch):
+    """Joints: tangent, B and the scaled saddle-point matrix [[K, s B^T], [s B, 0]] dense, with
+    the sparse path's values (B and the saddle-point blocks bit for bit: the same sums and
+    the same products s * B)."""
+    from mecano_py import assembly
+    from mecano_py.solvers.newton import _saddle_point
+
+    monkeypatch.setattr(assembly, "DENSE_SADDLE_MAX", 120)   # the path, whatever the default
+    model = api.build_model(api.load_deck(INPUTS / "four_bar.yaml"))
+    dense, sparse = System(model), System(model)
+    sparse.dense = False
+    assert dense.dense
+    state = _four_bar_state(model, dense)
+    ev_d, ev_s = dense.evaluate(state, 0.3), sparse.evaluate(state, 0.3)
+    assert isinstance(ev_d.tangent, DenseMatrix)
+    assert isinstance(ev_d.constraint_jacobian, DenseMatrix)
+    assert np.array_equal(ev_d.constraint_jacobian.toarray(), ev_s.constraint_jacobian.toarray())
+    assert np.array_equal(ev_d.residual, ev_s.residual)
+    k_s = ev_s.tangent.toarray()
+    assert np.allclose(ev_d.tangent.toarray(), k_s, rtol=0, atol=1e-14 * np.abs(k_s).max())
+    s = 3.7
+    a_d = _saddle_point(k_s.view(DenseMatrix), ev_d.constraint_jacobian, s)
+    assert isinstance(a_d, DenseMatrix)
+    assert np.array_equal(a_d.toarray(), _saddle_point(ev_s.tangent, ev_s.constraint_jacobian,
+                                                       s).toarray())
+    monkeypatch.setattr(assembly, "DENSE_SADDLE_MAX", 0)      # the switch back to sparse
+    assert not System(model).dense
+
+
+def test_dense_saddle_point_newton_matches_the_sparse_path(monkeypatch):
+    """One static increment of the four-bar by both paths: the same iterations and the same
+    solution to round-off (LU with partial pivoting vs SuperLU on a 36 x 36 saddle-point
+    matrix of condition ~60 after scaling: differences ~3e-16 seen; 1e-12 and 1e-10 for the
+    multipliers leave room for the four iterations' round-off to build up)."""
+    from mecano_py import assembly
+    from mecano_py.solvers.newton import NewtonSettings, newton_solve
+
+    monkeypatch.setattr(assembly, "DENSE_SADDLE_MAX", 120)
+    model = api.build_model(api.load_deck(INPUTS / "four_bar.yaml"))
+    dense, sparse = System(model), System(model)
+    assert dense.dense
+    sparse.dense = False
+    start = initial_state(model)
+    start.multipliers = np.zeros(dense.rows.shape[0])
+    out = []
+    for system in (dense, sparse):
+        st, ev, rep = newton_solve(system, start.copy(), 1.0 / 36, NewtonSettings())
+        assert rep.converged
+        out.append((st, rep))
+    (sd, rd), (ss, rs) = out
+    assert rd.iterations == rs.iterations >= 2
+    assert np.abs(sd.x - ss.x).max() <= 1e-12 * np.abs(ss.x).max()
+    assert np.abs(sd.q - ss.q).max() <= 1e-12
+    lam = np.abs(ss.multipliers).max()
+    assert lam > 0 and np.abs(sd.multipliers - ss.multipliers).max() <= 1e-10 * lam

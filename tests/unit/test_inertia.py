@@ -250,6 +250,17 @@ CASES = {
     "beam-consistent-generalized-alpha": (
         BEAM.replace("{integrator}", "{scheme: generalized-alpha, rho_inf: 0.8}")
         .replace("{beam_mass}", "consistent"), 0.01),
+    # the relations on spatial angular rates (solvers/spatial.py): other rate Jacobians
+    "heavy-top-generalized-alpha-spatial": (
+        (ROOT / "inputs" / "heavy_top.yaml").read_text().replace(
+            "{scheme: damped-newmark, alpha: 0.05}",
+            "{scheme: generalized-alpha, rho_inf: 0.6, rotations: spatial}"), 0.01),
+    "beam-lumped-hht-spatial": (
+        BEAM.replace("{integrator}", "{scheme: hht, alpha: 0.1, rotations: spatial}")
+        .replace("{beam_mass}", "lumped"), 0.01),
+    "beam-consistent-newmark-spatial": (
+        BEAM.replace("{integrator}", "{scheme: newmark, rotations: spatial}")
+        .replace("{beam_mass}", "consistent"), 0.01),
 }
 
 

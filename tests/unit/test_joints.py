@@ -421,3 +421,158 @@ loads: [{node: t1, force: [0, 0, -1.0e-3]}]
     assert t1[2] == pytest.approx(t2[2], abs=1e-14)
     # reaction = P / 2 up to the geometric nonlinearity, O((w / L)^2) ~ 1e-9 here
     assert abs(result.state.multipliers[0]) == pytest.approx(0.5e-3, rel=1e-6)
+
+
+# --- analytic Hessians: the geometric stiffness of each joint kind --------------------------
+
+
+def _kind_group(rng, kind):
+    """4 joints of one kind: node-node, a shared node, a ground end A and a ground end B."""
+    lock, mode = jk.KINDS[kind]
+    nodes = np.array([[0, 1], [1, 2], [jk.GROUND, 0], [2, jk.GROUND]])
+    k = nodes.shape[0]
+    return jk.JointGroup(nodes=nodes, frame_a=random_rotations(rng, k),
+                         frame_b=random_rotations(rng, k), offset_a=rng.normal(size=(k, 3)),
+                         offset_b=rng.normal(size=(k, 3)), lock_u=np.array([lock] * k),
+                         rot_mode=np.full(k, mode))
+
+
+def _bt_lam(g, lam):
+    def f(*e):
+        return np.einsum("kri,kr->ki", jk._rows_and_jacobian(g, *e)[1], lam)
+    return f
+
+
+@pytest.mark.parametrize("kind", sorted(jk.KINDS))
+def test_analytic_hessian_of_each_kind_matches_differences_and_complex_step(kind):
+    rng = np.random.default_rng(sorted(jk.KINDS).index(kind) + 40)
+    g = _kind_group(rng, kind)
+    x, rot = random_configuration(rng, 3)
+    lam = 3.0 * rng.normal(size=(g.size, 6)) * g.active
+    ends = jk._ends(g, x, rot)
+    hess = jk.joint_hessian(g, x, rot, lam, ends)
+    fd = central(g, ends, _bt_lam(g, lam))
+    fd[g.nodes[:, 0] == jk.GROUND, 0:6, :] = 0.0      # ground ends: no equations either
+    fd[g.nodes[:, 1] == jk.GROUND, 6:12, :] = 0.0
+    scale = np.abs(fd).max()
+    assert scale > 1.0                                  # not a trivial comparison
+    # central differences, h = 1e-6: truncation h^2 |f'''| ~ 1e-11, round-off eps |f| / h
+    # ~ 1e-9 on entries of O(10)
+    assert np.abs(hess - fd).max() <= 1e-7 * scale
+    # the complex step differentiates the same B^T lambda exactly to round-off: the two
+    # agree to a few eps of the largest entry (1e-13 leaves a factor ~100)
+    cs = jk.joint_hessian_complex_step(g, x, rot, lam, ends)
+    assert np.abs(hess - cs).max() <= 1e-13 * np.abs(cs).max()
+    if kind == "hinge":     # the driven angle's Hessian, the same two references
+        mu = rng.normal(size=g.size)
+        ha = jk.angle_hessian(g, x, rot, mu, ends)
+
+        def lam_row(xa, ra, xb, rb):
+            out = jk._angle_row(g, ra, rb) * mu[:, None]
+            out[g.nodes[:, 0] == jk.GROUND, 0:6] = 0.0
+            out[g.nodes[:, 1] == jk.GROUND, 6:12] = 0.0
+            return out
+
+        fd = central(g, ends, lam_row)
+        assert np.abs(ha - fd).max() <= 1e-7 * max(1.0, np.abs(fd).max())
+        cs = jk.angle_hessian_complex_step(g, x, rot, mu, ends)
+        assert np.abs(ha - cs).max() <= 1e-13 * np.abs(cs).max()
+
+
+def test_analytic_hessian_with_global_frames_and_turned_ground():
+    """Equality joints (frame fixed globally), rotation modes and ground ends turned by a
+    rotation motion, all mixed: the analytic Hessian is the complex step's (round-off)."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(7)
+    g = random_group(rng)
+    g = replace(g, global_frame=rng.random(g.size) < 0.5, phi0=rng.normal(size=(g.size, 6)),
+                ground_rotation=random_rotations(rng, g.size))
+    assert g.global_frame.any() and not g.global_frame.all()
+    x, rot = random_configuration(rng)
+    lam = rng.normal(size=(g.size, 6)) * g.active
+    hess = jk.joint_hessian(g, x, rot, lam)
+    cs = jk.joint_hessian_complex_step(g, x, rot, lam)
+    assert np.abs(cs).max() > 1.0
+    assert np.abs(hess - cs).max() <= 1e-13 * np.abs(cs).max()
+    fd = central(g, jk._ends(g, x, rot), _bt_lam(g, lam))
+    fd[g.nodes[:, 0] == jk.GROUND, 0:6, :] = 0.0
+    fd[g.nodes[:, 1] == jk.GROUND, 6:12, :] = 0.0
+    assert np.abs(hess - fd).max() <= 1e-7 * np.abs(fd).max()
+
+
+@pytest.mark.parametrize("ground_end", [0, 1])
+def test_hessians_and_rows_with_the_ground_at_every_joint(ground_end):
+    """Every joint with the ground at the same end (the heavy top, a driven hub): the kernels
+    skip that end's columns; rows, B, both Hessians and the angle row still match central
+    differences and the complex step."""
+    rng = np.random.default_rng(60 + ground_end)
+    k = 4
+    nodes = np.stack([np.arange(k) % 3, (np.arange(k) + 1) % 3], axis=1)
+    nodes[:, ground_end] = jk.GROUND
+    g = jk.JointGroup(nodes=nodes, frame_a=random_rotations(rng, k),
+                      frame_b=random_rotations(rng, k), offset_a=rng.normal(size=(k, 3)),
+                      offset_b=rng.normal(size=(k, 3)), lock_u=rng.random((k, 3)) < 0.7,
+                      rot_mode=np.array(MODES))
+    x, rot = random_configuration(rng, 3)
+    lam = 2.0 * rng.normal(size=(k, 6)) * g.active
+    mu = rng.normal(size=k)
+    ends = jk._ends(g, x, rot)
+    _, b = jk.joint_rows(g, x, rot, ends)
+    fd = central(g, ends, lambda *e: jk._rows(g, *e)[0])
+    assert np.abs(b - fd).max() <= 1e-7 * max(1.0, np.abs(fd).max())
+    hess = jk.joint_hessian(g, x, rot, lam, ends)
+    cs = jk.joint_hessian_complex_step(g, x, rot, lam, ends)
+    assert np.abs(cs).max() > 1.0
+    assert np.abs(hess - cs).max() <= 1e-13 * np.abs(cs).max()
+    fd = central(g, ends, _bt_lam(g, lam))
+    fd[:, 6 * ground_end:6 * ground_end + 6, :] = 0.0
+    assert np.abs(hess - fd).max() <= 1e-7 * np.abs(fd).max()
+    row = jk.hinge_angle_row(g, x, rot, ends)
+    theta = jk.hinge_angle(g, x, rot, ends)
+    ok = np.abs(np.abs(theta) - np.pi) > 1e-3     # away from the atan2 branch cut
+    fd = central(g, ends, lambda xa, ra, xb, rb: jk._angle(g, ra, rb))
+    assert np.abs(row[ok] - fd[ok]).max() <= 1e-7 * max(1.0, np.abs(fd).max())
+    ha = jk.angle_hessian(g, x, rot, mu, ends)
+    cs = jk.angle_hessian_complex_step(g, x, rot, mu, ends)
+    assert np.abs(cs).max() > 0.1
+    assert np.abs(ha - cs).max() <= 1e-13 * np.abs(cs).max()
+    # the terms shared between the angle, its row and its Hessian give the same numbers
+    terms = jk.angle_terms(g, ends)
+    assert np.array_equal(jk.hinge_angle(g, x, rot, ends, terms), theta)
+    assert np.array_equal(jk.hinge_angle_row(g, x, rot, ends, terms), row)
+    assert np.array_equal(jk.angle_hessian(g, x, rot, mu, ends, terms), ha)
+
+
+def test_pair_tables_are_the_pairs_of_each_mode():
+    """The (mode, row) tables of the vectorised rotation rows and of the Hessian say what
+    _PAIRS says: which rows exist and which axes they dot."""
+    for mode, pairs in jk._PAIRS.items():
+        for row, pair in enumerate(pairs):
+            assert jk._PAIR_ON[mode, row] == (pair is not None)
+            if pair is not None:
+                assert (jk._PAIR_I[mode, row], jk._PAIR_J[mode, row]) == pair
+    assert not jk._PAIR_ON[jk.FREE].any()
+
+
+def test_rotation_rows_of_b_are_those_made_row_by_row(case):
+    """The rotation rows of B, made for all joints and rows at once, are bit for bit those
+    made mode by mode and row by row (the same products and sums; as the kernel was)."""
+    g, x, rot, _, _ = case
+    (xa, ra), (xb, rb) = jk._ends(g, x, rot)
+    fa, fb = jk._frames(g, ra, rb)
+    _, b = jk._rows_and_jacobian(g, xa, ra, xb, rb)
+    ref = np.zeros((g.size, 3, 12))
+    for mode, pairs in jk._PAIRS.items():
+        sel = np.flatnonzero(g.rot_mode == mode)
+        for row, pair in enumerate(pairs):
+            if pair is None or sel.size == 0:
+                continue
+            i, j = pair
+            ref[sel, row, 3:6] = so3.cross(g.frame_a[sel, :, i],
+                                           jk._einsum("kji,kj->ki", ra[sel], fb[sel, :, j]))
+            ref[sel, row, 9:12] = so3.cross(g.frame_b[sel, :, j],
+                                            jk._einsum("kji,kj->ki", rb[sel], fa[sel, :, i]))
+    ref[g.nodes[:, 0] == jk.GROUND, :, 0:6] = 0.0
+    ref[g.nodes[:, 1] == jk.GROUND, :, 6:12] = 0.0
+    assert np.array_equal(b[:, 3:6], ref)

@@ -11,13 +11,16 @@ Global error = the norm the controller uses: max over nodes of |dx| / L and |dth
 (rad), at the end.
 
 Acceptance (issue 5): global error within a factor 10 of rtol, with fewer steps than the
-fixed step of the same error. Reached (default estimate "position", kappa 0.9): heavy top
-3.8-5.8 rtol and joint top 0.26-0.40 rtol over rtol 1e-3 ... 1e-6, with the step count of
-the uniform step of equal error (their difficulty is uniform in time: nothing to gain);
-spin-up 0.39, 0.16, 0.04, 0.14 rtol, i.e. NOT within 10 at rtol 1e-5 (too accurate: the
-oscillating error nearly cancels at t = 3; to t = 2.5 and 3.5: 0.15-0.53 rtol), with
-fewer steps than the fixed step of equal error from rtol 1e-4 on (40 + 2 rejected against
-~50 at 1e-4, 114 + 1 against ~310 at 1e-5) but more at 1e-3 (16 + 2 against ~10).
+fixed step of the same error. Measured (benchmarks/adaptive_steps.py, benchmarks/README.md;
+attempts = accepted + rejected steps): heavy top 4.3-5.8 rtol, joint top 0.29-0.40 rtol over
+rtol 1e-3 ... 1e-6 (global error ~ rtol^0.96), no rejection, attempts = the fixed step of
+equal error (pivot) or 1-2 more (joint): their difficulty is uniform in time, so the
+uniform step is what a controller can at best find; checked below to 5 %. Spin-up (its
+horizon 1 / omega_1 = 0.26 s, a held structure: error_horizon): error / rtol at the end
+0.50, 5.2, 1.6, 0.22, max over the accepted steps 0.88, 5.2, 5.3, 3.9; attempts 8, 16, 40,
+118 against 9, 9, 49, 438 fixed steps of equal end error, 6, 9, 29, 107 of equal maximum
+error (the early large steps' errors persist as a bending vibration: no local controller
+beats uniform steps on this motion).
 """
 
 from __future__ import annotations
@@ -166,31 +169,100 @@ def _top_joint():
     return deck, api.build_model(deck), rot[-1:], rot[-1] @ C
 
 
-@pytest.mark.parametrize("rtol", [1e-3, 1e-4, 1e-5])
-@pytest.mark.parametrize("joint", [False, True], ids=["pivot", "spherical-joint"])
-def test_heavy_top_error_follows_tolerance(rtol, joint):
-    """Global error within a factor 10 of rtol (measured, kappa 0.9: pivot 3.8, 4.5, 5.2 rtol;
-    joint 0.26, 0.31, 0.36 rtol; no rejection: the position estimate does not see the
-    period-2 oscillation of the index-3 accelerations that made the acceleration estimate
-    reject 20-30 % of the attempts). Step count: this top's difficulty is uniform in time,
-    so the best a controller can do is the uniform step of the same error (measured: within
-    1-2 steps of it). Checked: a fixed run with 0.85 times as many steps as the adaptive
-    run's attempts is less accurate, i.e. the adaptive run costs at most 1/0.85 = 1.18 times
-    the fixed step of equal error."""
+def _top_case(joint):
     if joint:
         deck, model, q_ref, x_ref = _top_joint()
     else:
         deck, model, q_ref = _top()
         x_ref = model.x0
+    return deck, model, q_ref, x_ref
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-4, 1e-5,
+                                  pytest.param(1e-6, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("joint", [False, True], ids=["pivot", "spherical-joint"])
+def test_heavy_top_error_follows_tolerance(rtol, joint):
+    """Global error within a factor 10 of rtol (measured: pivot 4.3, 4.7, 5.2, 5.8 rtol;
+    joint 0.29, 0.32, 0.36, 0.40 rtol), with no rejection (the position estimate does not
+    see the period-2 oscillation of the index-3 accelerations; the second step, sized from
+    the acceleration estimate, is not allowed to grow). Steps: this top's difficulty is
+    uniform in time (the estimate is constant to 2 digits once the controller has settled),
+    so the best a controller can do is the uniform step of the same error; measured equal
+    (pivot) or 1-2 more (joint, out of 33 ... 849). Checked: a fixed run with 95 % of the
+    adaptive run's attempts is less accurate, i.e. the adaptive run costs at most 1 / 0.95
+    times the fixed step of equal error."""
+    deck, model, q_ref, x_ref = _top_case(joint)
     final, records, rejected = _adaptive(model, deck, rtol, T_TOP)
     assert final.time == pytest.approx(T_TOP, abs=1e-14)
     err = _error(final, x_ref, q_ref, model.length_scale)
     assert rtol / 10 <= err <= 10 * rtol, err
-    assert all(r.error <= 1.0 for r in records)
-    assert len(rejected) <= 1
+    assert all(r.error <= 1.2 for r in records)
+    assert not rejected
     n = len(records) + len(rejected)
-    fixed = _fixed(model, deck, T_TOP / round(0.85 * n), T_TOP)
+    fixed = _fixed(model, deck, T_TOP / int(0.95 * n), T_TOP)
     assert _error(fixed, x_ref, q_ref, model.length_scale) > err
+
+
+@pytest.mark.parametrize("joint", [False, True], ids=["pivot", "spherical-joint"])
+def test_heavy_top_tolerance_proportionality(joint):
+    """err ~ rtol^p over two decades with p = 0.96 measured (both tops; 1 would be exact
+    proportionality, 2 / (3 - kappa) = 0.95 is what a sum of local errors gives with
+    kappa = 0.9): 0.9 <= p <= 1.05."""
+    deck, model, q_ref, x_ref = _top_case(joint)
+    errs = [_error(_adaptive(model, deck, rtol, T_TOP)[0], x_ref, q_ref, model.length_scale)
+            for rtol in (1e-3, 1e-5)]
+    p = np.log10(errs[0] / errs[1]) / 2
+    assert 0.9 <= p <= 1.05, (errs, p)
+
+
+def test_start_and_end_cost_at_most_two_steps():
+    """The first step (a guess, 1e-2 sqrt(rtol) T: 5e-6 s here, 1 % of the step needed) is
+    accepted and only measures the scale: the second is sized from its estimate (growth up
+    to 100), and the second is not grown before the position estimate has measured one, so
+    the controller reaches its settled step within 2-3 steps; the last steps are evened out
+    (each at most 10 % longer than proposed), so none is short. Measured on the pivot top at
+    rtol 1e-4: 95 accepted steps, T / (median step) = 94.4. Before: 98 (a ramp of factors
+    2 from the second step, two half steps at the end of 0.6 of the settled one)."""
+    deck, model, _ = _top()
+    _, records, rejected = _adaptive(model, deck, 1e-4, T_TOP)
+    h = np.array([r.step_size for r in records])
+    settled = np.median(h)
+    assert not rejected
+    assert len(records) <= np.ceil(T_TOP / settled) + 2, (len(records), T_TOP / settled)
+    assert h[-4:].min() >= 0.9 * settled and h[-4:].max() <= 1.1 * settled * 1.02, h[-4:]
+    assert h[2:].min() >= 0.8 * settled, h[:6]
+
+
+class _GridReference:
+    """A reference known at fixed steps (t, x, R, v): cubic Hermite in between (positions
+    with velocities; rotations in the Lie algebra, psi(0) = 0, psi(1) = log(R_k^T R_k+1),
+    psi' = h Omega at both ends). On the spin-up's 0.01 grid it agrees with the same
+    construction on a 5e-4 grid (Richardson of 5e-4 / 2.5e-4) to 4e-9 (of L, rad)."""
+
+    def __init__(self, samples):
+        self.ts = np.array([s[0] for s in samples])
+        self.samples = samples
+
+    def at(self, t):
+        k = min(max(int(np.searchsorted(self.ts, t) - 1), 0), len(self.ts) - 2)
+        (t0, x0, r0, v0), (t1, x1, r1, v1) = self.samples[k], self.samples[k + 1]
+        h = t1 - t0
+        s = (t - t0) / h
+        h10, h01, h11 = s ** 3 - 2 * s ** 2 + s, -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
+        x = (1 - h01) * x0 + h10 * h * v0[:, :3] + h01 * x1 + h11 * h * v1[:, :3]
+        psi = h10 * h * v0[:, 3:] + h11 * h * v1[:, 3:] + h01 * so3.log(
+            np.einsum("nji,njk->nik", r0, r1))
+        return x, np.einsum("nij,njk->nik", r0, so3.exp(psi))
+
+
+def _sampled(model, deck, h, end):
+    """Fixed steps h: samples (t, x, R, v) at every step, the initial state included."""
+    system, st = _start(model)
+    s = dataclasses.replace(api.dynamic_settings(deck), step=h, end=end)
+    out = [(st.time, st.x.copy(), st.rotation_matrices(), st.velocity.copy())]
+    solve_dynamic(system, st, s, lambda a, _b, _r: out.append(
+        (a.time, a.x.copy(), a.rotation_matrices(), a.velocity.copy())))
+    return out
 
 
 @functools.cache
@@ -198,38 +270,87 @@ def _spin_up():
     text = re.sub(r"end: 30\n", "end: 3\n", (INPUTS / "spin_up.yaml").read_text())
     deck = api.loads_deck(text)
     model = api.build_model(deck)
-    a, b = _fixed(model, deck, 0.01, 3.0), _fixed(model, deck, 0.005, 3.0)
-    # Richardson (order 2): x = (4 x_b - x_a) / 3, R = R_b exp(log(R_a^T R_b) / 3)
-    rel = so3.log(np.einsum("nji,njk->nik", a.rotation_matrices(), b.rotation_matrices()))
-    r_ref = np.einsum("nij,njk->nik", b.rotation_matrices(), so3.exp(rel / 3))
-    return deck, model, (4 * b.x - a.x) / 3, r_ref
+    a, b = _sampled(model, deck, 0.01, 3.0), _sampled(model, deck, 0.005, 3.0)[::2]
+    # Richardson (order 2) at every 0.01: x = (4 x_b - x_a) / 3, R = R_b exp(log(R_a^T R_b)
+    # / 3); velocities of the finer run (they only shape the interpolation)
+    ref = []
+    for (t, xa, ra, _), (_, xb, rb, vb) in zip(a, b, strict=True):
+        rel = so3.log(np.einsum("nji,njk->nik", ra, rb))
+        ref.append((t, (4 * xb - xa) / 3, np.einsum("nij,njk->nik", rb, so3.exp(rel / 3)), vb))
+    return deck, model, _GridReference(ref)
+
+
+def _spin_errors(samples, ref, length):
+    """(error at the end, max over the samples) of samples (t, x, R, ...)."""
+    e = []
+    for t, x, r, *_ in samples:
+        xr, rr = ref.at(t)
+        dx = np.linalg.norm(x - xr, axis=1).max() / length
+        e.append(max(dx, np.linalg.norm(so3.log(np.einsum("nji,njk->nik", rr, r)),
+                                        axis=1).max()))
+    return e[-1], max(e)
+
+
+def test_error_horizon_is_the_first_period_of_a_held_structure():
+    """error_horizon: 1 / omega_min on the joints' tangent space. The spin-up's beam is
+    clamped to a hub whose angle is imposed, so at rest it is a cantilever: omega_1 =
+    1.8751^2 sqrt(EI / (rho A L^4)) = 3.798 rad/s (Euler-Bernoulli; 10 elements give 3.788,
+    shear and rotary inertia change it by < 1e-3): horizon 0.263 s within 1 %. The tops
+    turn freely (gravity makes K indefinite, with a zero about the vertical): the whole run."""
+    from mecano_py.solvers.adaptive import error_horizon
+
+    deck, model, _ = _spin_up()
+    system, st = _start(model)
+    omega1 = 1.8751 ** 2 * np.sqrt(1.4e4 / (1.2 * 10.0 ** 4))
+    assert error_horizon(system, st, 3.0) == pytest.approx(1 / omega1, rel=0.01)
+    assert error_horizon(system, st, 0.1) == 0.1
+    for joint in (False, True):
+        _, top, *_ = _top_case(joint)
+        system, st = _start(top)
+        assert error_horizon(system, st, T_TOP) == T_TOP
 
 
 @pytest.mark.slow
 def test_spin_up_error_follows_tolerance():
-    """The flexible spin-up (inputs/spin_up.yaml, 10 elements, to t = 3; ~10 s). rtol 1e-3,
-    1e-4: global error within a factor 10 of rtol (measured 0.39, 0.16 rtol). rtol 1e-4 and
-    1e-5: fewer steps than the fixed step of the same error -- a fixed run with as many
-    steps as the adaptive run's attempts is less accurate (measured 0.21 against 0.16 rtol
-    at 1e-4; 0.30 against 0.04 rtol at 1e-5, where the fixed step of equal error needs
-    ~310 steps against 115 attempts). Not reached: the factor 10 at 1e-5 (0.04 rtol, only
-    the upper bound is checked) and fewer steps at 1e-3 (18 attempts against ~10)."""
-    deck, model, x_ref, r_ref = _spin_up()
+    """The flexible spin-up (inputs/spin_up.yaml, 10 elements, to t = 3; ~20 s), rtol 1e-3 ...
+    1e-5, with the default horizon (1 / omega_1 = 0.264 s: a held structure). The global
+    error at the end and its maximum over the accepted steps are within a factor 10 of rtol
+    (measured end 0.50, 5.2, 1.6 rtol; max 0.88, 5.2, 5.3 rtol). Steps: fewer than the fixed
+    step of equal error at the end at 1e-3 and 1e-5 (8 and 40 attempts; the fixed runs with
+    as many steps are less accurate: they need 9 and 49), not at 1e-4 (16 against 9: at
+    h ~ 0.3 the fixed step's error hardly grows with h); against the fixed step of equal
+    *maximum* error the adaptive run costs 1.3-1.8 times more (its early steps are large and
+    their errors persist as a vibration of the first bending mode): checked at 1e-5 that a
+    fixed run with 1 / 1.5 of the attempts has a larger maximum (measured 1.38)."""
+    deck, model, ref = _spin_up()
     length = model.length_scale
-    errors = []
+    maxima = []
     for rtol in (1e-3, 1e-4, 1e-5):
-        final, records, rejected = _adaptive(model, deck, rtol, 3.0)
-        assert all(r.error <= 1.0 for r in records)
-        err = _error(final, x_ref, r_ref, length)
-        assert err <= 10 * rtol, (rtol, err)
-        if rtol >= 1e-4:
-            assert rtol / 10 <= err, (rtol, err)
-        if rtol <= 1e-4:
-            n = len(records) + len(rejected)
-            fixed = _fixed(model, deck, 3.0 / n, 3.0)
-            assert _error(fixed, x_ref, r_ref, length) > err, (rtol, n)
-        errors.append(err)
-    assert errors[2] < errors[1] < errors[0]   # the error follows the tolerance down
+        system, st = _start(model)
+        ds = api.dynamic_settings(deck)
+        s = AdaptiveSettings(end=3.0, integrator=ds.integrator, rtol=rtol, newton=ds.newton)
+        samples = [(st.time, st.x.copy(), st.rotation_matrices())]
+        records = []
+
+        def keep(a, _b, r, samples=samples, records=records):
+            samples.append((a.time, a.x.copy(), a.rotation_matrices()))
+            records.append(r)
+
+        solve_dynamic_adaptive(system, st, s, keep)
+        assert all(r.error <= 1.2 for r in records)
+        end, top = _spin_errors(samples, ref, length)
+        assert rtol / 10 <= end <= 10 * rtol, (rtol, end)
+        assert rtol / 10 <= top <= 10 * rtol, (rtol, top)
+        maxima.append(top)
+        n = len(records) + len(s.rejected)
+        if rtol in (1e-3, 1e-5):
+            fixed_end, _ = _spin_errors(_sampled(model, deck, 3.0 / n, 3.0), ref, length)
+            assert fixed_end > end, (rtol, n, fixed_end, end)
+        if rtol == 1e-5:
+            _, fixed_max = _spin_errors(_sampled(model, deck, 3.0 / round(n / 1.5), 3.0),
+                                        ref, length)
+            assert fixed_max > top, (n, fixed_max, top)
+    assert maxima[2] < maxima[1] < maxima[0]   # the error follows the tolerance down
 
 
 def test_min_step_stops_with_a_clear_message():
@@ -262,7 +383,7 @@ def test_deck_run_stores_steps_and_estimates(tmp_path):
         assert f["steps/time"][-1] == pytest.approx(T_TOP)
         assert h[0] == pytest.approx(1e-5)             # `step` is the first step (accepted)
         assert h.max() <= 0.002 * (1 + 1e-12)
-        assert np.all(f["steps/error_estimate"][1:] <= 1.0)
+        assert np.all(f["steps/error_estimate"][1:] <= 1.2)   # `accept`
         assert f["steps/factorizations"][1:].min() >= 1
         assert "steps/rejected" in f
 
@@ -278,6 +399,8 @@ def test_deck_run_stores_steps_and_estimates(tmp_path):
     ("  integrator: " + GA + "\n  newton: {jacobian: sometimes}\n", "jacobian"),
     ("  integrator: " + GA + "\n  accuracy: {rtol: 1e-4, accumulation: 2}\n", "accumulation"),
     ("  integrator: " + GA + "\n  accuracy: {rtol: 1e-4, estimate: jerk}\n", "estimate"),
+    ("  integrator: " + GA + "\n  accuracy: {rtol: 1e-4, horizon: always}\n", "horizon"),
+    ("  integrator: " + GA + "\n  accuracy: {rtol: 1e-4, horizon: -1}\n", "horizon"),
 ])
 def test_deck_errors(analysis, message):
     with pytest.raises(DeckError, match=message):
@@ -291,7 +414,17 @@ def test_deck_accuracy_estimate_keys_reach_the_solver():
     assert (s.estimate, s.accumulation) == ("acceleration", 1.0)
     s = api.dynamic_settings(api.loads_deck(_accuracy_deck(
         f"  integrator: {GA}\n  accuracy: {{rtol: 1e-4}}\n")))
-    assert (s.estimate, s.accumulation) == ("position", 0.9)
+    assert (s.estimate, s.accumulation, s.horizon) == ("position", 0.9, "auto")
+    for value, expected in (("run", "run"), ("0.5", 0.5)):
+        s = api.dynamic_settings(api.loads_deck(_accuracy_deck(
+            f"  integrator: {GA}\n  accuracy: {{rtol: 1e-4, horizon: {value}}}\n")))
+        assert s.horizon == expected
+    with pytest.raises(OptionError, match="horizon"):
+        deck, model, _ = _top()
+        system, st = _start(model)
+        solve_dynamic_adaptive(system, st, AdaptiveSettings(
+            end=T_TOP, integrator=api.dynamic_settings(deck).integrator, rtol=1e-3,
+            horizon="often"))
 
 
 def test_static_deck_rejects_accuracy():

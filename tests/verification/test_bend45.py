@@ -10,10 +10,11 @@ formulations; path independence of the objective formulation; the mean number of
 iterations per increment against the paper's 7.8; quadratic convergence at the end of the
 last increment.
 
-Measured (tolerance 1e-8): objective, 6 increments: 42 iterations (7.0 per increment);
-tip at 600 (15.619, 47.009, 53.502), 0.12 % of the displacement from Table I. Paper
-formulation: tip at 600 (15.551, 47.043, 53.500), 0.005 % from Table I, but the increment
-to 400 fails in 25 iterations and is halved: 69 iterations (11.5 per increment).
+Measured (tolerance 1e-8, `chord_fit` on, the default): objective, 6 increments: 23
+iterations (3.8 per increment; 39 without the chord fit); tip at 600 (15.619, 47.009,
+53.501), 0.125 % of the displacement from Table I. Paper formulation: 23 iterations (39
+without the fit); tip at 600 (15.551, 47.043, 53.499), 0.006 % from Table I. Issue 5's
+target: at most 30 Newton iterations in the 6 increments.
 """
 
 from __future__ import annotations
@@ -121,6 +122,23 @@ def test_mean_iterations_objective(runs):
           f"increments = {mean:.2f} per increment (paper: {PAPER_MEAN_ITERATIONS})")
     assert run.increments == 6
     assert mean <= PAPER_MEAN_ITERATIONS
+
+
+def test_issue_target_iterations_and_what_the_chord_fit_gives(runs, tmp_path):
+    """At most 30 Newton iterations in 6 increments (issue 5), both formulations; without
+    the chord fit of the beam nodes (mecano_py/solvers/predictor.py) the same deck needs
+    more (measured 39 and 39) and reaches the same tip (tolerance 1e-8)."""
+    for form in FORMULATIONS:
+        fitted = runs[form, "coarse"]
+        assert fitted.increments == 6
+        assert fitted.result.iterations <= 30                # measured 23 and 23
+        text = deck_text(form).replace("  steps: 6\n", "  steps: 6\n  chord_fit: false\n")
+        plain = Run(text, tmp_path / f"{form}-nofit.h5")
+        print(f"{form}: {fitted.result.iterations} iterations with the chord fit, "
+              f"{plain.result.iterations} without")
+        assert plain.result.iterations > fitted.result.iterations + 10
+        diff = np.linalg.norm(plain.tip_at(600.0) - fitted.tip_at(600.0))
+        assert diff < 1e-6 * np.linalg.norm(fitted.tip_at(600.0) - TIP0)
 
 
 def test_mean_iterations_paper(runs):
