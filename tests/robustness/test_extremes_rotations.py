@@ -24,7 +24,8 @@ from mecano_py.output import open_result
 W = 2 * np.pi                    # one turn per unit of time
 
 
-def _free_body(turns: float, steps: int, perturb: float, every: int) -> str:
+def _free_body(turns: float, steps: int, perturb: float, every: int,
+               rotations: str = "material") -> str:
     """A free symmetric body, inertia (1, 1, 2) about its centre (the node), spinning at
     W about its symmetry axis 3, plus ``perturb`` about axis 1 (then it nutates)."""
     return textwrap.dedent(f"""\
@@ -39,7 +40,7 @@ def _free_body(turns: float, steps: int, perturb: float, every: int) -> str:
           type: dynamic
           end: {turns!r}
           step: {turns / steps!r}
-          integrator: newmark
+          integrator: {{scheme: newmark, rotations: {rotations}}}
           output_every: {every}
         """)
 
@@ -51,14 +52,16 @@ def _run(text: str, out: Path):
     return res
 
 
-def test_thousand_turns_of_pure_spin_are_exact(tmp_path):
+@pytest.mark.parametrize("rotations", ["material", "spatial"])
+def test_thousand_turns_of_pure_spin_are_exact(rotations, tmp_path):
     """1000.25 turns in 2001 steps: 3.1408 rad (just under pi) per step. The increment
     h Omega is the exact solution of the step, so the steps take 0 iterations (one on 32
     of the 2001 steps, where the round-off residual of the gyroscopic forces exceeds the
     floor) and the rotation is exact to round-off after 6284 rad: q = (cos(W t / 2), 0,
-    0, sin(W t / 2)), its sign carried continuously."""
+    0, sin(W t / 2)), its sign carried continuously. The same with the spatial rate
+    relations (solvers/spatial.py: omega constant, its commutator term zero)."""
     out = tmp_path / "spin.h5"
-    res = _run(_free_body(1000.25, 2001, 0.0, 1), out)
+    res = _run(_free_body(1000.25, 2001, 0.0, 1, rotations), out)
     assert res.iterations <= 100
     with open_result(out) as f:
         t = np.asarray(f.times)
@@ -123,13 +126,15 @@ def _hinged_body(analysis: str, turns: float) -> str:
         """) + analysis
 
 
-@pytest.mark.parametrize("kind", ["static", "dynamic"])
+@pytest.mark.parametrize("kind", ["static", "dynamic", "dynamic-spatial"])
 def test_hinge_driven_through_ten_turns(kind, tmp_path):
     """10 turns in 40 increments or steps (pi/2 per step, through +-pi twenty times): the
     hinge angle is continuous, equals the drive to 1e-10, and the arm's node rotation is
-    the exact turn about z."""
+    the exact turn about z (also with the spatial rate relations)."""
     analysis = ("analysis:\n  type: static\n  steps: 40\n" if kind == "static" else
                 "analysis:\n  type: dynamic\n  end: 1\n  step: 0.025\n")
+    if kind == "dynamic-spatial":
+        analysis += "  integrator: {scheme: generalized-alpha, rotations: spatial}\n"
     out = tmp_path / "hinge.h5"
     res = _run(_hinged_body(analysis, 10.0), out)
     with open_result(out) as f:
