@@ -227,10 +227,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         if writer is not None:
             row = recorder.row(st, ev, record)
             writer.append(row | state_row(st, fields))
-        else:
-            row = recorder.row(st, ev, record)
-        if monitor is not None:
-            monitor.observe(row)
+            if monitor is not None:
+                monitor.observe(row)
+        elif monitor is not None:   # no file: the energy monitor alone reads the row
+            monitor.observe(recorder.energies(st, ev, record))
         if branches is not None:
             branches.observe(ev, record)
         if progress is not None:

@@ -467,12 +467,17 @@ class System:
         The last value is kept: every Newton iteration of a step asks for the same ``t``."""
         t = float(t)
         last = getattr(self, "_gravity_at", None)
-        if last is not None and last[0] == t:
+        if last is not None and (last[0] == t or last[2]):
             return last[1].copy()
+        from mecano_py.functions import ConstantFunction
+
         g = np.zeros(3)
+        steady = True      # constant functions only: the same bits at every t, kept for all
         for vector, f in self.model.gravity:
-            g += vector * float(self.model.functions[f].value(t))
-        self._gravity_at = (t, g.copy())
+            func = self.model.functions[f]
+            steady = steady and type(func) is ConstantFunction
+            g += vector * float(func.value(t))
+        self._gravity_at = (t, g.copy(), steady)
         return g
 
     def evaluate(self, state, t: float, *, with_tangent: bool = True,

@@ -96,31 +96,8 @@ class StepRecorder:
         self._fixed = model.fixed[self._supported]
 
     def row(self, state, evaluation, record) -> dict[str, np.ndarray | float | int | bool]:
-        model = self.model
-        # work of the applied loads only: gravity has its potential energy instead
-        rot = self._rotations(state, evaluation)
-        ext = evaluation.external.reshape(-1, 6) - self._gravity_forces(state, evaluation, rot)
-        joint = self.joint_node_forces(evaluation)
-        if self._previous is not None:
-            prev_state, prev_ext, prev_joint = self._previous
-            dx = state.x - prev_state.x
-            dtheta = so3.rotvec_from_quat(
-                so3.quat_multiply(so3.quat_conjugate(prev_state.q), state.q))
-            du = np.concatenate([dx, dtheta], axis=1)
-            # trapezoidal rule over the increment (exact for loads linear in the motion)
-            self.external_work += float(0.5 * np.sum((ext + prev_ext) * du))
-            if joint is not None and prev_joint is not None:
-                # ideal joints do no work on an admissible motion (O(h^3) per increment
-                # here): what is left is the work of the imposed motions
-                self.drive_work += float(0.5 * np.sum((joint + prev_joint) * du))
-        # only x and q of the previous state are read
-        self._previous = (type(state)(state.time, state.x.copy(), state.q.copy()), ext, joint)
+        rot, strain, potential = self._work(state, evaluation)
         sup = self._supported
-        strain = float(evaluation.energy.sum())
-        potential = 0.0
-        if model.gravity and model.weight.size:
-            w = model.weight
-            potential = gravity_potential(w, state.x[w.node], rot[w.node], evaluation.gravity)
         row = {}
         if self.dynamic:
             v = state.velocity
@@ -154,7 +131,51 @@ class StepRecorder:
             "energy/strain": strain,
             "energy/potential": potential,
             "energy/external_work": self.external_work,
-        } | ({} if model.joints is None else {"energy/drive_work": self.drive_work})
+        } | ({} if self.model.joints is None else {"energy/drive_work": self.drive_work})
+
+    def energies(self, state, evaluation, record) -> dict[str, float]:
+        """The ``energy/*`` fields and ``steps/time`` of :meth:`row` alone (J, s), with the
+        work sums updated by the same arithmetic: what the energy monitor reads when no file
+        is written. ``row`` and ``energies`` may not be mixed within one run."""
+        rot, strain, potential = self._work(state, evaluation)
+        out = {"steps/time": record.time, "energy/strain": strain,
+               "energy/potential": potential, "energy/external_work": self.external_work}
+        if self.dynamic:
+            kinetic = self._kinetic(state, rot)
+            out["energy/kinetic"] = kinetic
+            out["energy/total"] = kinetic + strain + potential - self.external_work
+        if self.model.joints is not None:
+            out["energy/drive_work"] = self.drive_work
+        return out
+
+    def _work(self, state, evaluation) -> tuple[np.ndarray, float, float]:
+        """Add the increment's work of the loads and drives to the sums; the rotation
+        matrices (n, 3, 3), strain energy and gravity potential (J) at ``state``."""
+        model = self.model
+        # work of the applied loads only: gravity has its potential energy instead
+        rot = self._rotations(state, evaluation)
+        ext = evaluation.external.reshape(-1, 6) - self._gravity_forces(state, evaluation, rot)
+        joint = self.joint_node_forces(evaluation)
+        if self._previous is not None:
+            prev_state, prev_ext, prev_joint = self._previous
+            dx = state.x - prev_state.x
+            dtheta = so3.rotvec_from_quat(
+                so3.quat_multiply(so3.quat_conjugate(prev_state.q), state.q))
+            du = np.concatenate([dx, dtheta], axis=1)
+            # trapezoidal rule over the increment (exact for loads linear in the motion)
+            self.external_work += float(0.5 * np.sum((ext + prev_ext) * du))
+            if joint is not None and prev_joint is not None:
+                # ideal joints do no work on an admissible motion (O(h^3) per increment
+                # here): what is left is the work of the imposed motions
+                self.drive_work += float(0.5 * np.sum((joint + prev_joint) * du))
+        # only x and q of the previous state are read
+        self._previous = (type(state)(state.time, state.x.copy(), state.q.copy()), ext, joint)
+        strain = float(evaluation.energy.sum())
+        potential = 0.0
+        if model.gravity and model.weight.size:
+            w = model.weight
+            potential = gravity_potential(w, state.x[w.node], rot[w.node], evaluation.gravity)
+        return rot, strain, potential
 
     def joint_node_forces(self, evaluation) -> np.ndarray | None:
         """(n, 6) forces and material moments the joints exert on the nodes (-B^T lambda at
@@ -221,6 +242,20 @@ class StepRecorder:
                 f, _ = gravity_forces(w, rot[w.node], evaluation.gravity)
             out[w.node] += f         # unique nodes (NodalInertia rows)
         return out
+
+    def _kinetic(self, state, rot) -> float:
+        """Kinetic energy (J): that of :meth:`_kinetic_and_momentum`, the same bits."""
+        model = self.model
+        ni = model.inertia
+        v = state.velocity
+        kinetic = 0.0
+        if ni.size:
+            k = ni.node
+            kinetic = kinetic_and_momentum(ni, state.x[k], rot[k], v[k, :3], v[k, 3:])[0]
+        if model.element_mass is not None:
+            ve = v[model.element_nodes].reshape(-1, 12)
+            kinetic += 0.5 * float(np.einsum("mi,mij,mj->", ve, model.element_mass, ve))
+        return kinetic
 
     def _kinetic_and_momentum(self, state, rot):
         """Kinetic energy, linear and angular momentum (about the origin, global frame)."""

@@ -89,6 +89,14 @@ def inertia_forces(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray,
     ``rotation`` (k, 3, 3), ``omega`` and ``ang_accel`` (k, 3) material, ``accel`` (k, 3)
     global: the rows of ``ni``. ``with_tangent=False`` gives the forces only.
     """
+    if ni.size == 1 and all(a.dtype == _F8 for a in (rotation, omega, accel, ang_accel)):
+        return _one_node(ni, rotation, omega, accel, ang_accel, with_tangent)
+    return _all_nodes(ni, rotation, omega, accel, ang_accel, with_tangent)
+
+
+def _all_nodes(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray, accel: np.ndarray,
+               ang_accel: np.ndarray, with_tangent: bool) -> InertiaResult:
+    """:func:`inertia_forces` on arrays, any number of nodes."""
     k = ni.size
     m, s, j = ni.mass, ni.first_moment, ni.inertia
     r = rotation
@@ -119,10 +127,76 @@ def inertia_forces(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray,
     return InertiaResult(force, mass, gyro, stiff)
 
 
+_F8 = np.dtype(np.float64)
+
+
+def _cross3(a: list, b: list) -> list:
+    """a x b of two 3-lists of floats: the arithmetic of :func:`rotations.cross`."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _hat3(v: list) -> np.ndarray:
+    """hat(v) (3, 3) of a 3-list of floats, as :func:`rotations.hat` makes it."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _one_node(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray, accel: np.ndarray,
+              ang_accel: np.ndarray, with_tangent: bool) -> InertiaResult:
+    """:func:`inertia_forces` of one node (a rigid body): the vector algebra on Python
+    floats, the matrix-vector and matrix products by the same numpy kernels on the same
+    operands, so the same bits in a fraction of the calls."""
+    m = float(ni.mass[0])
+    s = ni.first_moment[0].tolist()
+    o = omega.reshape(3).tolist()
+    aa = ang_accel.reshape(3).tolist()
+    a = accel.reshape(3).tolist()
+    j = ni.inertia
+    j_om = _einsum("kij,kj->ki", j, omega.reshape(1, 3)).reshape(3).tolist()
+    oxs = _cross3(o, s)
+    w = [p + q for p, q in zip(_cross3(aa, s), _cross3(o, oxs), strict=True)]
+    r = rotation.reshape(1, 3, 3)
+    ra = _einsum("kji,kj->ki", r, accel.reshape(1, 3)).reshape(3).tolist()
+    rw = _einsum("kij,kj->ki", r, np.array([w])).reshape(3).tolist()
+    ja = _einsum("kij,kj->ki", j, ang_accel.reshape(1, 3)).reshape(3).tolist()
+    ojo = _cross3(o, j_om)
+    sra = _cross3(s, ra)
+    force = np.array([[m * a[0] + rw[0], m * a[1] + rw[1], m * a[2] + rw[2],
+                       ja[0] + ojo[0] + sra[0], ja[1] + ojo[1] + sra[1],
+                       ja[2] + ojo[2] + sra[2]]])
+    if not with_tangent:
+        return InertiaResult(force, None, None, None)
+    r2, j2 = r[0], j[0]
+    hs, ho = _hat3(s), _hat3(o)
+    mass = np.zeros((1, 6, 6))
+    mm = mass[0]
+    mm[0, 0] = mm[1, 1] = mm[2, 2] = m
+    mm[:3, 3:] = -r2 @ hs
+    mm[3:, :3] = hs @ r2.T
+    mm[3:, 3:] = j2
+    gyro = np.zeros((1, 6, 6))
+    gyro[0, :3, 3:] = r2 @ (-_hat3(oxs) - ho @ hs)
+    gyro[0, 3:, 3:] = ho @ j2 - _hat3(j_om)
+    stiff = np.zeros((1, 6, 6))
+    stiff[0, :3, 3:] = -r2 @ _hat3(w)
+    stiff[0, 3:, 3:] = hs @ _hat3(ra)
+    return InertiaResult(force, mass, gyro, stiff)
+
+
 def gravity_forces(ni: NodalInertia, rotation: np.ndarray, g: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Gravity on the centres of mass: forces (k, 6) and d forces / d (x, theta) (k, 6, 6)."""
     k = ni.size
+    if k == 1 and rotation.dtype == _F8 and np.asarray(g).dtype == _F8:
+        # one node: the same operations on Python floats and 3 x 3 matrices, the same bits
+        rg = _einsum("kji,j->ki", rotation, g).reshape(3).tolist()
+        m = float(ni.mass[0])
+        s = ni.first_moment.reshape(3).tolist()
+        g0, g1, g2 = np.asarray(g).reshape(3).tolist()
+        force = np.array([[m * g0, m * g1, m * g2, *_cross3(s, rg)]])
+        stiff = np.zeros((1, 6, 6))
+        stiff[0, 3:, 3:] = _hat3(s) @ _hat3(rg)
+        return force, stiff
     rg = _einsum("kji,j->ki", rotation, g)                   # R^T g
     force = np.empty((k, 6))
     force[:, :3] = ni.mass[:, None] * g

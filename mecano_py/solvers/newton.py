@@ -313,7 +313,8 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
                 # M / (beta h^2))
                 # |diag K| of this iterate's tangent, as the round-off floor used it
                 diag = diag_k if diag_of is ev else np.abs(ev.tangent.diagonal())
-                mean = float(diag.mean()) if diag.size else 0.0
+                # sum / size: what ndarray.mean computes (the same bits), minus its wrapper
+                mean = float(diag.sum()) / diag.size if diag.size else 0.0
                 scale = mean if mean > 0 else 1.0
                 matrix = _saddle_point(ev.tangent, ev.constraint_jacobian, scale)
                 rhs = np.concatenate([rhs, -scale * ev.constraint])

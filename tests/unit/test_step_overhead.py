@@ -1,0 +1,104 @@
+"""The cheaper per-step paths of small dynamic models give the bits of the general ones.
+
+- inertia_forces of one node (a rigid body) takes Python floats for the vector algebra and
+  the numpy kernels of the array path for the matrix products: checked bit for bit against
+  the array path on the same one-node input (forces and the three tangent blocks).
+- gravity_forces of one node likewise, against two copies of the node (the array path).
+- StepRecorder.energies (api.solve without a results file: only the energy monitor reads
+  the step) updates the work sums by the arithmetic of StepRecorder.row: over a whole run
+  its fields and sums equal the row's exactly.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mecano_py import api
+from mecano_py.elements import inertia
+from mecano_py.elements.inertia import NodalInertia, rigid_body_inertia
+from mecano_py.recording import StepRecorder
+from mecano_py.rotations import exp as so3_exp
+
+ROOT = Path(__file__).resolve().parents[2]
+RNG = np.random.default_rng(20261213)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-6, 1e3])
+def test_one_node_inertia_is_bitwise_the_array_path(scale):
+    for _ in range(200):
+        a = RNG.normal(size=(3, 3))
+        s, j = rigid_body_inertia(RNG.uniform(0.1, 20), a @ a.T + np.eye(3),
+                                  RNG.normal(size=3) * scale)
+        ni = NodalInertia(np.array([0]), np.array([RNG.uniform(0.1, 20)]), s[None], j[None])
+        args = (ni, so3_exp(RNG.normal(size=(1, 3)) * 2),
+                *(RNG.normal(size=(1, 3)) * 100 * scale for _ in range(3)))
+        for with_tangent in (True, False):
+            fast = inertia.inertia_forces(*args, with_tangent=with_tangent)
+            ref = inertia._all_nodes(*args, with_tangent)
+            for name in ("force", "mass", "gyro", "stiff"):
+                x, y = getattr(fast, name), getattr(ref, name)
+                assert (x is None and y is None) or (
+                    x.shape == y.shape and np.array_equal(x, y)), name
+
+
+def test_one_node_gravity_is_bitwise_the_array_path():
+    # the array path: two copies of the node, first row
+    for _ in range(300):
+        m, s = RNG.uniform(0.1, 20), RNG.normal(size=3)
+        ni = NodalInertia(np.array([0]), np.array([m]), s[None], np.eye(3)[None])
+        two = NodalInertia(np.array([0, 1]), np.array([m, m]), np.stack([s, s]),
+                           np.stack([np.eye(3)] * 2))
+        r, g = so3_exp(RNG.normal(size=(1, 3)) * 2), RNG.normal(size=3) * 10
+        force, stiff = inertia.gravity_forces(ni, r, g)
+        force2, stiff2 = inertia.gravity_forces(two, np.concatenate([r, r]), g)
+        assert force.shape == (1, 6) and stiff.shape == (1, 6, 6)
+        assert np.array_equal(force[0], force2[0]) and np.array_equal(stiff[0], stiff2[0])
+
+
+class _Both:
+    """Feeds every stored step to row and to energies of two recorders."""
+
+    def __init__(self, model, dynamic):
+        self.full = StepRecorder(model, dynamic=dynamic)
+        self.light = StepRecorder(model, dynamic=dynamic)
+        self.steps = 0
+
+    def check(self, st, ev, record):
+        row = self.full.row(st, ev, record)
+        light = self.light.energies(st, ev, record)
+        assert set(light) == {k for k in row if k.startswith("energy/")} | {"steps/time"}
+        for key, value in light.items():
+            assert value == row[key], key
+        assert self.light.external_work == self.full.external_work
+        assert self.light.drive_work == self.full.drive_work
+        self.steps += 1
+
+
+@pytest.mark.parametrize("deck_name, overrides", [
+    ("spin_up.yaml", {"analysis.end": "0.1"}),                  # a drive: drive_work grows
+    ("heavy_top_joint.yaml", {"analysis.end": "0.05"}),          # a joint, gravity
+    ("cantilever_tip_load.yaml", {}),                            # statics: external work
+])
+def test_energy_only_rows_equal_the_full_rows(deck_name, overrides, monkeypatch):
+    deck = api.load_deck(ROOT / "inputs" / deck_name, overrides=overrides)
+    model = api.build_model(deck)
+    both = _Both(model, deck.analysis.type == "dynamic")
+    import mecano_py.solvers.adaptive as adaptive
+    import mecano_py.solvers.static as static
+
+    def wrap(solver):
+        def run(system, state, settings, store, **kw):
+            def both_store(st, ev, record):
+                both.check(st, ev, record)
+                store(st, ev, record)
+            return solver(system, state, settings, both_store, **kw)
+        return run
+    monkeypatch.setattr(adaptive, "integrate", wrap(adaptive.integrate))
+    monkeypatch.setattr(static, "solve_static", wrap(static.solve_static))
+    result = api.solve(model, deck)
+    assert result.status == "completed"
+    assert both.steps == result.steps - 1 > 3     # every step after the initial one
+    assert both.full.external_work != 0.0 or both.full.drive_work != 0.0
