@@ -140,9 +140,11 @@ def _quiet(exu):
     return ss
 
 
-def exudyn_top(h: float, jac_per_step: bool) -> dict:
-    """The seed top (RESULTS.md section 4): NodeRigidBodyRotVecLG at the centre of mass,
-    spherical joint at body (0, -1, 0), generalized-alpha rho_inf = 0.5, fixed steps."""
+def exudyn_top(h: float, jac_per_step: bool = False, end: float = TOP_END) -> dict:
+    """The seed top (RESULTS.md section 4) to ``end``: NodeRigidBodyRotVecLG at the centre
+    of mass, spherical joint at body (0, -1, 0), generalized-alpha rho_inf = 0.5, fixed
+    steps, modified Newton (one Jacobian per run unless ``jac_per_step``). Also used by
+    work_precision.py (keys ``pos``, ``steps``, ``iterations``, ``status``, ``flag``)."""
     import exudyn as exu
     from exudyn.itemInterface import (
         LoadMassProportional,
@@ -177,23 +179,29 @@ def exudyn_top(h: float, jac_per_step: bool) -> dict:
                                      loadVector=[0.0, 0.0, -9.81]))
     mbs.Assemble()
     ss = _quiet(exu)
-    ss.timeIntegration.numberOfSteps = int(round(TOP_END / h))
-    ss.timeIntegration.endTime = TOP_END
+    steps = int(round(end / h))
+    ss.timeIntegration.numberOfSteps = steps
+    ss.timeIntegration.endTime = end
     ss.timeIntegration.adaptiveStep = False
     ss.timeIntegration.generalizedAlpha.spectralRadius = 0.5
     if jac_per_step:
         ss.timeIntegration.newton.modifiedNewtonJacUpdatePerStep = True
+    console = exu.config.printToConsole     # off: its "SOLVER FAILED" banner; the table says it
+    exu.config.printToConsole = False
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         ok = exu.SolveDynamic(mbs, ss)
     except Exception:  # noqa: BLE001 - a failed run is a row of the table
         ok = False
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    exu.config.printToConsole = console
     s = mbs.sys["dynamicSolver"]
     com = [float(v) for v in mbs.GetNodeOutput(n, exu.OutputVariableType.Position)]
-    return {"ok": bool(ok) and abs(float(s.it.currentTime) - TOP_END) < 1e-9, "wall": wall,
-            "cpu": cpu, "com": com, "its_per_step": int(s.it.newtonStepsCount) /
-            max(1, int(s.it.currentStepIndex) - 1)}
+    its = int(s.it.newtonStepsCount)
+    return {"ok": bool(ok) and abs(float(s.it.currentTime) - end) < 1e-9, "wall": wall,
+            "cpu": cpu, "com": com, "pos": com, "steps": steps, "iterations": its,
+            "its_per_step": its / max(1, int(s.it.currentStepIndex) - 1),
+            "status": "completed" if ok else "failed", "flag": ""}
 
 
 # --- 1. bend --------------------------------------------------------------------------------
@@ -306,13 +314,15 @@ def mecano_top(h: float, rotations: str = "material") -> dict:
             "its_per_step": res.iterations / steps}
 
 
-def top_reference():
+def top_reference(end: float = TOP_END) -> list[float]:
+    """Centre of mass at ``end`` [m], global frame: DOP853 on Euler's equations about the
+    pivot (tests/verification/test_heavy_top.py), R(end) c."""
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "tests" / "verification"))
     from test_heavy_top import J_P, MASS, OMEGA0, C, G, euler_reference
 
-    rot, _ = euler_reference(J_P, MASS * C, G, OMEGA0, [0.0, TOP_END])
-    return rot[-1] @ C
+    rot, _ = euler_reference(J_P, MASS * C, G, OMEGA0, [0.0, end])
+    return [float(v) for v in rot[-1] @ C]
 
 
 def top(steps: list[float], xsteps: list[float], repeats: int, exu: bool,

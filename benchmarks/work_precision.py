@@ -49,17 +49,9 @@ FLEX_DECK = ROOT / "inputs" / "spin_up.yaml"
 LONG_RUN = 2.0          # s of CPU: runs at least this long are timed once
 FLEX_REF_STEP = 0.00125
 
-
-def med(v: list[float]) -> float:
-    return statistics.median(v) if v else math.nan
-
-
-def have_exudyn() -> bool:
-    try:
-        import exudyn  # noqa: F401
-    except ImportError:
-        return False
-    return True
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+# the same Exudyn model, reference and helpers as the paper-examples benchmark
+from paper_examples import exudyn_top, have_exudyn, med, top_reference  # noqa: E402
 
 
 def _repeat(run, repeats: int) -> tuple[dict, float, float]:
@@ -98,93 +90,7 @@ def gen_alpha(rho: float, rotations: str) -> str:
     return f"{{scheme: generalized-alpha, rho_inf: {rho}, rotations: {rotations}}}"
 
 
-# --- Exudyn ------------------------------------------------------------------------------
-
-def _quiet(exu):
-    ss = exu.SimulationSettings()
-    ss.solution.file.write = False
-    ss.solution.restart.write = False
-    ss.staticSolver.verboseMode = 0
-    ss.timeIntegration.verboseMode = 0
-    for old, new in (("displayComputationTime", "computationTime"),
-                     ("displayStatistics", "statistics")):
-        if hasattr(ss, "show"):
-            setattr(ss.show, new, False)
-        else:
-            setattr(ss, old, False)
-    return ss
-
-
-def exudyn_top(h: float, end: float) -> dict:
-    """Exudyn's best model of the top (paper_examples.py ``exudyn_top``, to ``end``):
-    NodeRigidBodyRotVecLG at the centre of mass, spherical joint at body point (0, -1, 0),
-    generalized-alpha rho_inf = 0.5, fixed steps, modified Newton (one Jacobian per run)."""
-    import exudyn as exu
-    from exudyn.itemInterface import (
-        LoadMassProportional,
-        MarkerBodyMass,
-        MarkerBodyRigid,
-        NodeRigidBodyRotVecLG,
-        ObjectGround,
-        ObjectJointSpherical,
-        ObjectRigidBody,
-        VNodeRigidBodyRotVecLG,
-        VObjectGround,
-        VObjectJointSpherical,
-        VObjectRigidBody,
-    )
-
-    rate = -60.0 / 13.0
-    sc = exu.SystemContainer()
-    mbs = sc.AddSystem()
-    n = mbs.AddNode(NodeRigidBodyRotVecLG(
-        referenceCoordinates=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
-        initialVelocities=[-rate, 0.0, 0.0, 0.0, 150.0, rate],
-        visualization=VNodeRigidBodyRotVecLG(show=False)))
-    b = mbs.AddObject(ObjectRigidBody(nodeNumber=n, mass=15.0,
-                                      inertia=[0.234375, 0.46875, 0.234375, 0.0, 0.0, 0.0],
-                                      visualization=VObjectRigidBody(show=False)))
-    og = mbs.AddObject(ObjectGround(visualization=VObjectGround(show=False)))
-    mg = mbs.AddMarker(MarkerBodyRigid(bodyNumber=og, localPosition=[0.0, 0.0, 0.0]))
-    mb = mbs.AddMarker(MarkerBodyRigid(bodyNumber=b, localPosition=[0.0, -1.0, 0.0]))
-    mbs.AddObject(ObjectJointSpherical(markerNumbers=[mg, mb],
-                                       visualization=VObjectJointSpherical(show=False)))
-    mbs.AddLoad(LoadMassProportional(markerNumber=mbs.AddMarker(MarkerBodyMass(bodyNumber=b)),
-                                     loadVector=[0.0, 0.0, -9.81]))
-    mbs.Assemble()
-    ss = _quiet(exu)
-    ss.timeIntegration.numberOfSteps = int(round(end / h))
-    ss.timeIntegration.endTime = end
-    ss.timeIntegration.adaptiveStep = False
-    ss.timeIntegration.generalizedAlpha.spectralRadius = 0.5
-    console = exu.config.printToConsole     # off: its "SOLVER FAILED" banner; the table says it
-    exu.config.printToConsole = False
-    t0, c0 = time.perf_counter(), time.process_time()
-    try:
-        ok = exu.SolveDynamic(mbs, ss)
-    except Exception:  # noqa: BLE001 - a failed run is a row of the table
-        ok = False
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    exu.config.printToConsole = console
-    s = mbs.sys["dynamicSolver"]
-    com = [float(v) for v in mbs.GetNodeOutput(n, exu.OutputVariableType.Position)]
-    return {"ok": bool(ok) and abs(float(s.it.currentTime) - end) < 1e-9, "status":
-            "completed" if ok else "failed", "wall": wall, "cpu": cpu, "pos": com,
-            "steps": int(round(end / h)), "iterations": int(s.it.newtonStepsCount),
-            "flag": ""}
-
-
 # --- the ladders -------------------------------------------------------------------------
-
-def top_reference(end: float) -> list[float]:
-    """Centre of mass at ``end`` [m], global frame: DOP853 on Euler's equations about the
-    pivot, R(end) c with c = (0, 1, 0) the body-frame centre of mass."""
-    sys.path.insert(0, str(ROOT / "tests" / "verification"))
-    from test_heavy_top import J_P, MASS, OMEGA0, C, G, euler_reference
-
-    rot, _ = euler_reference(J_P, MASS * C, G, OMEGA0, [0.0, end])
-    return [float(v) for v in rot[-1] @ C]
-
 
 def ladder(curve: str, run, steps: list[float], ref: list[float], repeats: int) -> list[dict]:
     """Rows of one curve: ``run(h)`` for every h, error = |pos - ref|."""
@@ -246,7 +152,7 @@ def top(end: float, steps: list[float], xsteps: list[float], repeats: int,
                                                      "com"), steps, ref, repeats)
     note = ""
     if exu:
-        rows += ladder("Exudyn LG-COM rho0.5", lambda h: exudyn_top(h, end), xsteps, ref,
+        rows += ladder("Exudyn LG-COM rho0.5", lambda h: exudyn_top(h, end=end), xsteps, ref,
                        repeats)
     else:
         note = ("Exudyn skipped (--no-exudyn)" if have_exudyn()

@@ -281,9 +281,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         warnings += branches.warnings()
     for text in warnings:
         log.warning("%s", text)
-    if message and status == "diverged" and monitor is not None and monitor.warnings():
-        # the likely cause of a dynamic divergence: say it where the failure is read
-        message = f"{message}; before that, {monitor.warnings()[0]}"
+    if status == "diverged" and monitor is not None and warnings:
+        # the likely cause of a dynamic divergence (only the monitor warns in dynamics): say
+        # it where the failure is read
+        message = f"{message}; before that, {warnings[0]}"
     # a completed run has no message of its own: its warnings go there, for readers of the file
     close(status, message or "; ".join(f"warning: {w}" for w in warnings))
     if in_place is not None:

@@ -24,6 +24,7 @@ try:   # numpy's C einsum: what np.einsum(..., optimize=False) calls, minus the 
     from numpy._core.multiarray import c_einsum as _einsum
 except ImportError:  # pragma: no cover - other numpy layouts
     _einsum = np.einsum
+c_einsum = _einsum      # for the kernels elsewhere (inertia, joints, spatial relations)
 
 # Taylor coefficients in x = theta^2 of the coefficient functions (generated with sympy):
 #   a = sin t / t, b = (1 - cos t)/t^2, c = (t - sin t)/t^3, d = (1 - (t/2) cot(t/2))/t^2,

@@ -25,12 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-try:   # numpy's C einsum: what np.einsum(..., optimize=False) calls, minus the Python wrapper
-    from numpy._core.multiarray import c_einsum as _einsum
-except ImportError:  # pragma: no cover - other numpy layouts
-    _einsum = np.einsum
-
 from mecano_py import rotations as so3
+from mecano_py.rotations import c_einsum as _einsum
 
 FREE, AXIS, ALL, CROSS = 0, 1, 2, 3
 GROUND = -1

@@ -23,11 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-try:   # numpy's C einsum: what np.einsum(..., optimize=False) calls, minus the Python wrapper
-    from numpy._core.multiarray import c_einsum as _einsum
-except ImportError:  # pragma: no cover - other numpy layouts
-    _einsum = np.einsum
-
+from mecano_py.rotations import c_einsum as _einsum
 from mecano_py.rotations import cross, hat
 
 

@@ -415,7 +415,7 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
     c_mass = (1 - p.alpha_m) / ((1 - p.alpha_f) * p.beta * h * h)
     c_gyro = p.gamma / (p.beta * h)
 
-    def motion(d):
+    def material_motion(d):
         a1 = (d / (h * h) - v_n / h - (0.5 - p.beta) * a_n) / p.beta
         v1 = v_n + h * ((1 - p.gamma) * a_n + p.gamma * a1)
         vd1 = ((1 - p.alpha_m) * a1 + p.alpha_m * a_n - p.alpha_f * vd_n) / (1 - p.alpha_f)
@@ -426,7 +426,7 @@ def time_step(system, base, h: float, p: IntegratorParams, newton: NewtonSetting
         from mecano_py.solvers.spatial import SpatialStep
 
         spatial = SpatialStep(base, h, p)
-        motion = spatial.motion  # noqa: F811 - the same contract, spatial relations
+    motion = material_motion if spatial is None else spatial.motion   # the same contract
 
     def evaluate(it, with_tangent=True):
         if it.motion is None:

@@ -28,11 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from mecano_py import rotations as so3
-
-try:   # numpy's C einsum: what np.einsum(..., optimize=False) calls, minus the Python wrapper
-    from numpy._core.multiarray import c_einsum as _einsum
-except ImportError:  # pragma: no cover - other numpy layouts
-    _einsum = np.einsum
+from mecano_py.rotations import c_einsum as _einsum
 
 
 def _rot(r: np.ndarray, v: np.ndarray) -> np.ndarray:

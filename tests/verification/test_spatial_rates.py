@@ -51,10 +51,9 @@ def slope(hs, values) -> float:
 @functools.cache
 def top_error(deck_name: str, rotations: str, h: float, rho: float = 0.9) -> float:
     """|COM(T) - COM_ref(T)| of inputs/<deck_name> run to T with step h."""
-    text = (INPUTS / deck_name).read_text()
     analysis = (f"{{type: dynamic, end: {T}, step: {h}, integrator: {{scheme: "
                 f"generalized-alpha, rho_inf: {rho}, rotations: {rotations}}}}}")
-    deck = api.loads_deck(_with_analysis(text, analysis))
+    deck = api.loads_deck((INPUTS / deck_name).read_text(), overrides={"analysis": analysis})
     model = api.build_model(deck)
     system = System(model)
     state, _ = initial_dynamic_state(system, initial_state(model))
@@ -66,16 +65,6 @@ def top_error(deck_name: str, rotations: str, h: float, rho: float = 0.9) -> flo
         com = end.x[0]
     ref = euler_reference(J_P, MASS * C, G, OMEGA0, [0.0, T])[0][-1] @ C
     return float(np.linalg.norm(com - ref))
-
-
-def _with_analysis(text: str, analysis: str) -> str:
-    """The deck with its `analysis:` block replaced by the flow mapping ``analysis``."""
-    head, _, tail = text.partition("\nanalysis:\n")
-    assert tail, "deck without an analysis block"
-    lines = tail.splitlines()
-    rest = [i for i, line in enumerate(lines) if line and not line.startswith(" ")]
-    after = "\n".join(lines[rest[0]:]) if rest else ""
-    return f"{head}\nanalysis: {analysis}\n{after}\n"
 
 
 def test_pivot_top_is_second_order_and_far_more_accurate_than_material():
@@ -103,11 +92,10 @@ def test_newton_needs_no_more_iterations_than_the_material_form():
     matrix is checked against differences in tests/unit/test_inertia.py)."""
     its = {}
     for rotations in ("material", "spatial"):
-        text = (INPUTS / "heavy_top_joint.yaml").read_text().replace(
-            "rho_inf: 0.9}", f"rho_inf: 0.9, rotations: {rotations}}}").replace(
-            "end: 1.0", "end: 0.1")
-        assert f"rotations: {rotations}" in text
-        res = api.solve(api.build_model(d := api.loads_deck(text)), d)
+        d = api.loads_deck((INPUTS / "heavy_top_joint.yaml").read_text(), overrides={
+            "analysis.integrator.rotations": rotations, "analysis.end": "0.1"})
+        assert d.analysis.integrator.rotations == rotations
+        res = api.solve(api.build_model(d), d)
         assert res.ok
         its[rotations] = res.iterations
     assert its["spatial"] <= its["material"]
