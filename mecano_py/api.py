@@ -26,6 +26,9 @@ from mecano_py.monitor import EnergyMonitor
 log = logging.getLogger(__name__)
 
 WRITE_INTERVAL = 0.5   # s of wall time between writes of a dynamic run's buffered steps
+# without a results file, the energy monitor reads the steps in blocks of this many: for a
+# small model the step-by-step energies cost more than a step (recording.energies_block)
+ENERGY_BLOCK = 64
 
 __all__ = ["Deck", "Model", "RunResult", "build_model", "load_deck", "loads_deck",
            "output_path", "run", "solve", "static_settings", "dynamic_settings"]
@@ -216,6 +219,13 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
 
         branches = BranchMonitor(system)
 
+    pending: list = []   # no file: the energy monitor's inputs not yet read (ENERGY_BLOCK)
+
+    def read_energies() -> None:
+        if pending:
+            monitor.observe_block(recorder.energies_block(pending))
+            pending.clear()
+
     def store(st, ev, record) -> None:
         nonlocal iterations, final
         count = factorization_count(system)   # this step's, failed attempts included
@@ -229,8 +239,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
             writer.append(row | state_row(st, fields))
             if monitor is not None:
                 monitor.observe(row)
-        elif monitor is not None:   # no file: the energy monitor alone reads the row
-            monitor.observe(recorder.energies(st, ev, record))
+        elif monitor is not None:   # no file: the energy monitor alone reads the energies
+            pending.append(recorder.energy_inputs(st, ev, record))
+            if len(pending) >= ENERGY_BLOCK:
+                read_energies()
         if branches is not None:
             branches.observe(ev, record)
         if progress is not None:
@@ -276,6 +288,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     except BaseException as exc:
         close("failed", f"{type(exc).__name__}: {exc}")
         raise
+    if monitor is not None:
+        read_energies()
     warnings = monitor.warnings() if monitor is not None else []
     if branches is not None:
         warnings += branches.warnings()

@@ -48,6 +48,28 @@ class EnergyMonitor:
             self.growth = balance - self.balance0
             self.time_of_growth = float(row.get("steps/time", np.nan))
 
+    def observe_block(self, rows: dict[str, np.ndarray]) -> None:
+        """:meth:`observe` of consecutive rows given as arrays (k,) per field (J, s): the same
+        balance, scale and first time of the largest growth."""
+        if "energy/total" not in rows or len(rows["energy/total"]) == 0:
+            return
+        zero = np.zeros(len(rows["energy/total"]))
+        drive = np.asarray(rows.get("energy/drive_work", zero), dtype=float)
+        balance = np.asarray(rows["energy/total"], dtype=float) - drive
+        potential = np.asarray(rows.get("energy/potential", zero), dtype=float)
+        if self.balance0 is None:
+            self.balance0, self.potential0 = float(balance[0]), float(potential[0])
+        in_play = (np.abs(rows.get("energy/kinetic", zero))
+                   + np.abs(rows.get("energy/strain", zero))
+                   + np.abs(potential - self.potential0)
+                   + np.abs(rows.get("energy/external_work", zero)) + np.abs(drive))
+        self.scale = max(self.scale, float(np.max(in_play)))
+        gain = balance - self.balance0
+        i = int(np.argmax(gain))          # the first of the largest
+        if gain[i] > self.growth:
+            self.growth = float(gain[i])
+            self.time_of_growth = float(rows.get("steps/time", zero + np.nan)[i])
+
     def warnings(self) -> list[str]:
         """One message if the balance grew by more than ENERGY_GROWTH_LIMIT of the scale."""
         if not (self.scale > 0 and self.growth > ENERGY_GROWTH_LIMIT * self.scale):

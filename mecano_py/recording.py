@@ -148,6 +148,107 @@ class StepRecorder:
             out["energy/drive_work"] = self.drive_work
         return out
 
+    def energy_inputs(self, state, evaluation, record) -> tuple:
+        """What :meth:`energies_block` reads of one step, without keeping the evaluation
+        (whose tangent may be large) alive: references to its arrays, no copies."""
+        own = getattr(evaluation, "rotation_of", None) is state.q
+        strain = float(evaluation.energy.sum())
+        return (state, evaluation.external, evaluation.gravity,
+                getattr(evaluation, "gravity_force", None) if own else None,
+                getattr(evaluation, "joint_force", None), strain, record.time)
+
+    def energies_block(self, inputs: list[tuple]) -> dict[str, np.ndarray]:
+        """:meth:`energies` of a run of consecutive steps at once (``energy_inputs`` of each,
+        in order), vectorised over the steps: arrays (k,) of the same fields, J and s, with
+        the work sums carried on. Equal to the step-by-step values to round-off (the sums
+        over nodes may add in another order); what the energy monitor reads when no file is
+        written, where one step of a small model costs less than its bookkeeping."""
+        model = self.model
+        k = len(inputs)
+        states = [item[0] for item in inputs]
+        x = np.stack([s.x for s in states])                    # (k, n, 3)
+        q = np.stack([s.q for s in states])                    # (k, n, 4)
+        rot = so3.quat_to_matrix(q)                            # (k, n, 3, 3)
+        ext = np.stack([item[1] for item in inputs]).reshape(k, -1, 6).copy()
+        g = np.stack([np.asarray(item[2], dtype=float) for item in inputs])   # (k, 3)
+        w = model.weight
+        potential = np.zeros(k)
+        if model.gravity and w.size:
+            if all(item[3] is not None for item in inputs):
+                f_g = np.stack([item[3] for item in inputs])   # (k, w, 6)
+            else:   # gravity_forces' arithmetic, every step at once
+                rg = np.einsum("kwji,kj->kwi", rot[:, w.node], g)
+                f_g = np.empty((k, w.size, 6))
+                f_g[:, :, :3] = w.mass[None, :, None] * g[:, None, :]
+                f_g[:, :, 3:] = so3.cross(w.first_moment[None], rg)
+            ext[:, w.node] -= f_g              # work of the applied loads only
+            rs = np.einsum("kwij,wj->kwi", rot[:, w.node], w.first_moment)
+            potential = -np.einsum("kwi,ki->k", w.mass[None, :, None] * x[:, w.node] + rs, g)
+        joint = None
+        forces = [item[4] for item in inputs]
+        if model.joints is not None and all(f is not None for f in forces):
+            f_j = np.stack(forces)                              # (k, joints, 12)
+            joint = np.zeros((k, model.n_nodes, 6))
+            for end in (0, 1):
+                nodes = model.joints.nodes[:, end]
+                held = nodes >= 0
+                np.add.at(joint, (slice(None), nodes[held]), -f_j[:, held, 6 * end:6 * end + 6])
+        external_work = np.full(k, self.external_work)
+        drive_work = np.full(k, self.drive_work)
+        previous = self._previous
+        if previous is not None or k > 1:
+            # the increments' work by the trapezoidal rule, as in _work
+            if previous is not None:
+                prev_state, prev_ext, prev_joint = previous
+                x0, q0 = prev_state.x[None], prev_state.q[None]
+                e0 = prev_ext[None]
+                j0 = None if prev_joint is None else prev_joint[None]
+            else:
+                x0, q0, e0, j0 = x[:1], q[:1], ext[:1], None if joint is None else joint[:1]
+            x_prev = np.concatenate([x0, x[:-1]])
+            q_prev = np.concatenate([q0, q[:-1]])
+            du = np.concatenate(
+                [x - x_prev,
+                 so3.rotvec_from_quat(so3.quat_multiply(so3.quat_conjugate(q_prev), q))],
+                axis=2)
+            first = 0 if previous is not None else 1     # no increment before the first step
+            e_prev = np.concatenate([e0, ext[:-1]])
+            incr = 0.5 * np.sum((ext + e_prev) * du, axis=(1, 2))
+            incr[:first] = 0.0
+            external_work = np.cumsum(np.concatenate([[self.external_work], incr]))[1:]
+            if joint is not None:
+                j_prev = np.concatenate([joint[:1] if j0 is None else j0, joint[:-1]])
+                d_incr = 0.5 * np.sum((joint + j_prev) * du, axis=(1, 2))
+                d_incr[:1 if j0 is None else first] = 0.0   # no forces before: no work
+                drive_work = np.cumsum(np.concatenate([[self.drive_work], d_incr]))[1:]
+        self.external_work = float(external_work[-1])
+        self.drive_work = float(drive_work[-1])
+        last = states[-1]
+        self._previous = (type(last)(last.time, last.x.copy(), last.q.copy()), ext[-1],
+                          None if joint is None else joint[-1])
+        strain = np.array([item[5] for item in inputs])
+        out = {"steps/time": np.array([item[6] for item in inputs]), "energy/strain": strain,
+               "energy/potential": potential, "energy/external_work": external_work}
+        if self.dynamic:
+            v = np.stack([s.velocity for s in states])            # (k, n, 6)
+            kinetic = np.zeros(k)
+            ni = model.inertia
+            if ni.size:
+                kk = ni.node
+                vel, om = v[:, kk, :3], v[:, kk, 3:]
+                ros = np.einsum("kwij,kwj->kwi", rot[:, kk], so3.cross(om, ni.first_moment[None]))
+                kinetic = np.sum(0.5 * ni.mass[None] * np.einsum("kwi,kwi->kw", vel, vel)
+                                 + np.einsum("kwi,kwi->kw", vel, ros)
+                                 + 0.5 * np.einsum("kwi,wij,kwj->kw", om, ni.inertia, om), axis=1)
+            if model.element_mass is not None:
+                ve = v[:, model.element_nodes].reshape(k, -1, 12)
+                kinetic = kinetic + 0.5 * np.einsum("kmi,mij,kmj->k", ve, model.element_mass, ve)
+            out["energy/kinetic"] = kinetic
+            out["energy/total"] = kinetic + strain + potential - external_work
+        if model.joints is not None:
+            out["energy/drive_work"] = drive_work
+        return out
+
     def _work(self, state, evaluation) -> tuple[np.ndarray, float, float]:
         """Add the increment's work of the loads and drives to the sums; the rotation
         matrices (n, 3, 3), strain energy and gravity potential (J) at ``state``."""

@@ -102,3 +102,90 @@ def test_energy_only_rows_equal_the_full_rows(deck_name, overrides, monkeypatch)
     assert result.status == "completed"
     assert both.steps == result.steps - 1 > 3     # every step after the initial one
     assert both.full.external_work != 0.0 or both.full.drive_work != 0.0
+
+
+class _Blocks:
+    """Feeds every stored step to energies (one by one) and to energies_block (in blocks of
+    uneven sizes) of two recorders, and both results to two energy monitors."""
+
+    def __init__(self, model, sizes):
+        from mecano_py.monitor import EnergyMonitor
+
+        self.single = StepRecorder(model, dynamic=True)
+        self.block = StepRecorder(model, dynamic=True)
+        self.monitors = EnergyMonitor(model), EnergyMonitor(model)
+        self.sizes, self.pending, self.rows, self.blocks = list(sizes), [], [], []
+
+    def feed(self, st, ev, record):
+        row = self.single.energies(st, ev, record)
+        self.monitors[0].observe(row)
+        self.rows.append(row)
+        self.pending.append(self.block.energy_inputs(st, ev, record))
+        if len(self.pending) >= self.sizes[len(self.blocks) % len(self.sizes)]:
+            self.flush()
+
+    def flush(self):
+        if self.pending:
+            out = self.block.energies_block(self.pending)
+            self.monitors[1].observe_block(out)
+            self.blocks.append(out)
+            self.pending = []
+
+
+@pytest.mark.parametrize("deck_name, overrides", [
+    ("spin_up.yaml", {"analysis.end": "0.3"}),                  # a drive: drive_work grows
+    ("heavy_top_joint.yaml", {"analysis.end": "0.05"}),          # a joint, gravity
+    ("heavy_top.yaml", {"analysis.end": "0.2", "analysis.step": "0.005"}),  # supports
+    ("free_flying_beam.yaml", {"analysis.end": "1.5",            # beams, applied loads,
+                               "analysis.beam_mass": "consistent"}),   # element mass
+])
+def test_energies_in_blocks_equal_the_step_by_step_energies(deck_name, overrides, monkeypatch):
+    deck = api.load_deck(ROOT / "inputs" / deck_name, overrides=overrides)
+    model = api.build_model(deck)
+    feeder = _Blocks(model, sizes=(1, 5, 2, 17))
+    import mecano_py.solvers.adaptive as adaptive
+
+    solver = adaptive.integrate
+
+    def run(system, state, settings, store, **kw):
+        def both_store(st, ev, record):
+            feeder.feed(st, ev, record)
+            store(st, ev, record)
+        return solver(system, state, settings, both_store, **kw)
+    monkeypatch.setattr(adaptive, "integrate", run)
+    result = api.solve(model, deck)
+    feeder.flush()
+    assert result.status == "completed" and len(feeder.rows) > 20
+    assert len(feeder.blocks) > 4
+    # the sums over nodes and dofs may add in another order: round-off of the largest
+    # energy in play, times the number of steps the work sums ran over
+    scale = max(abs(v) for row in feeder.rows for k, v in row.items() if k.startswith("energy"))
+    for key in feeder.rows[0]:
+        single = np.array([row[key] for row in feeder.rows])
+        block = np.concatenate([b[key] for b in feeder.blocks])
+        assert np.allclose(block, single, rtol=0, atol=1e-13 * scale * len(single)), key
+    assert feeder.block.external_work == pytest.approx(feeder.single.external_work,
+                                                       rel=1e-12, abs=1e-12)
+    assert feeder.block.drive_work == pytest.approx(feeder.single.drive_work, rel=1e-12,
+                                                    abs=1e-12)
+    one, many = feeder.monitors
+    for name in ("balance0", "potential0", "scale", "growth", "time_of_growth"):
+        assert getattr(many, name) == pytest.approx(getattr(one, name), rel=1e-9,
+                                                    abs=1e-12 * one.scale), name
+
+
+def test_energy_monitor_warns_from_blocks_as_from_steps():
+    """A run whose balance grows by half its energy: the same warning either way."""
+    from mecano_py.monitor import EnergyMonitor
+
+    model = api.build_model(api.load_deck(ROOT / "inputs" / "heavy_top.yaml"))
+    t = np.linspace(0, 1, 50)
+    kinetic = 10 + 5 * t ** 2
+    rows = {"steps/time": t, "energy/kinetic": kinetic, "energy/strain": 0 * t,
+            "energy/potential": 0 * t, "energy/external_work": 0 * t, "energy/total": kinetic}
+    one, many = EnergyMonitor(model), EnergyMonitor(model)
+    for i in range(t.size):
+        one.observe({key: float(value[i]) for key, value in rows.items()})
+    many.observe_block({key: value[:7] for key, value in rows.items()})
+    many.observe_block({key: value[7:] for key, value in rows.items()})
+    assert one.warnings() and many.warnings() == one.warnings()
