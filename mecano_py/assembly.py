@@ -21,6 +21,10 @@ DENSE_MAX = 120          # free dofs up to which an unconstrained system is solv
 # bit); 0 keeps every constrained system sparse
 DENSE_SADDLE_MAX = 120
 LARGE = 1000             # matrix size from which the column ordering is chosen per pattern
+# half-bandwidth (after reverse Cuthill-McKee) up to which a large sparse matrix is factorised
+# by LAPACK's band LU instead of SuperLU: 4 nodes of 6 dofs (a chain of beams has 11). Its
+# work per column, kl (kl + ku), is then at most SuperLU's fixed cost per column.
+BAND_MAX = 24
 
 
 class DenseMatrix(np.ndarray):
@@ -67,28 +71,110 @@ class _DenseLU:
             raise RuntimeError(f"Factor is exactly singular ({exc})") from None
 
 
-_ORDERING: dict = {}   # sparsity structure -> SuperLU column ordering found best for it
+_ORDERING: dict = {}   # sparsity structure -> SuperLU column ordering (or _BandPlan) for it
+_BAND_PLANS_KEPT = 4   # band plans (an index per non-zero) kept in _ORDERING at most
+
+
+class _BandPlan:
+    """Where each stored entry of one sparsity structure goes in LAPACK's band storage
+    (Fortran order, (2 kl + ku + 1, n), rows kl + ku + i - j), after the symmetric
+    permutation ``perm`` (reverse Cuthill-McKee: new dof k is old dof perm[k])."""
+
+    __slots__ = ("perm", "kl", "ku", "slot", "rows")
+
+    def __init__(self, perm, kl, ku, slot, rows) -> None:
+        self.perm, self.kl, self.ku, self.slot, self.rows = perm, kl, ku, slot, rows
+
+
+def _band_plan(a):
+    """The _BandPlan of the CSR/CSC matrix ``a``, or None when its reverse Cuthill-McKee
+    half-bandwidth exceeds BAND_MAX or its structure is not canonical (repeated entries)."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    if not a.has_canonical_format:
+        return None
+    n = a.shape[0]
+    perm = reverse_cuthill_mckee(a, symmetric_mode=True)   # the patterns are symmetric
+    where = np.empty(n, dtype=np.int64)
+    where[perm] = np.arange(n)
+    major = np.repeat(where, np.diff(a.indptr))      # rows of CSR, columns of CSC
+    minor = where[a.indices]
+    row, col = (major, minor) if a.format == "csr" else (minor, major)
+    del major, minor
+    kl = int((row - col).max(initial=0))
+    ku = int((col - row).max(initial=0))
+    if max(kl, ku) > BAND_MAX:
+        return None
+    rows = 2 * kl + ku + 1          # kl rows more for the fill of row interchanges
+    slot = col * rows + (kl + ku + row - col)        # flat index, column-major storage
+    if rows * n < 2**31:
+        slot = slot.astype(np.int32)
+    return _BandPlan(perm, kl, ku, slot, rows)
+
+
+class _BandLU:
+    """``solve(b)`` by LAPACK's band LU (gbtrf, partial pivoting) of P A P^T."""
+
+    __slots__ = ("lu", "piv", "plan", "shape", "nnz")
+
+    def __init__(self, a, plan: _BandPlan) -> None:
+        from scipy.linalg.lapack import dgbtrf
+
+        n = a.shape[0]
+        band = np.zeros(plan.rows * n)
+        band[plan.slot] = a.data
+        # (n, rows) C-ordered is (rows, n) Fortran-ordered: gbtrf works in place, no copy
+        self.lu, self.piv, info = dgbtrf(band.reshape(n, plan.rows).T, plan.kl, plan.ku,
+                                         overwrite_ab=1)
+        if info > 0:
+            raise RuntimeError(f"Factor is exactly singular (U[{info - 1}, {info - 1}] = 0)")
+        self.plan, self.shape, self.nnz = plan, a.shape, int(self.lu.size)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        from scipy.linalg.lapack import dgbtrs
+
+        plan = self.plan
+        y, info = dgbtrs(self.lu, plan.kl, plan.ku, np.asarray(b, dtype=float)[plan.perm],
+                         self.piv, overwrite_b=1)
+        out = np.empty_like(y)
+        out[plan.perm] = y
+        return out
 
 
 def factorize(matrix):
     """LU factors of a square iteration matrix, an object with ``solve(b)``.
 
-    A DenseMatrix is factorised by numpy; a sparse one by SuperLU. For large sparse
-    matrices the column ordering is chosen once per sparsity structure: SuperLU's COLAMD or
-    the natural dof order, whichever gives fewer non-zeros in L + U (beams numbered along
-    their length are banded in dof order, and computing COLAMD there costs more than the
+    A DenseMatrix is factorised by numpy; a sparse one by SuperLU, or, when large and
+    banded, by LAPACK's band LU. For large sparse matrices the method is chosen once per
+    sparsity structure: band LU in the reverse Cuthill-McKee order when its half-bandwidth
+    is at most BAND_MAX (a beam chain: 11; the band LU costs a third to a half of SuperLU's,
+    which spends most of its time per column, not in arithmetic); else SuperLU's COLAMD or the
+    natural dof order, whichever gives fewer non-zeros in L + U (beams numbered along their
+    length are banded in dof order, and computing COLAMD there costs more than the
     factorisation itself). Raises RuntimeError for an exactly singular matrix, like splu.
     """
     if isinstance(matrix, DenseMatrix):
         return _DenseLU(matrix)
     import scipy.sparse.linalg as spla
 
-    a = matrix.tocsc()
-    n = a.shape[0]
+    n = matrix.shape[0]
     if n < LARGE:
-        return spla.splu(a)
-    key = (n, a.nnz, hash(a.indptr.tobytes()), hash(a.indices.tobytes()))
+        return spla.splu(matrix.tocsc())
+    a = matrix if matrix.format in ("csr", "csc") else matrix.tocsc()
+    key = (n, a.nnz, a.format, hash(a.indptr.tobytes()), hash(a.indices.tobytes()))
     spec = _ORDERING.get(key)
+    if spec is None:
+        plan = _band_plan(a) if BAND_MAX > 0 else None
+        if plan is not None:
+            if len(_ORDERING) > 64:
+                _ORDERING.clear()
+            old = [k for k, v in _ORDERING.items() if isinstance(v, _BandPlan)]
+            for k in old[:max(0, len(old) - _BAND_PLANS_KEPT + 1)]:
+                del _ORDERING[k]       # an int per non-zero each: only the last few kept
+            spec = _ORDERING[key] = plan
+    if isinstance(spec, _BandPlan):
+        return _BandLU(a, spec)
+    a = a.tocsc()
     if spec is not None:
         return spla.splu(a, permc_spec=spec)
     # one factorisation alive at a time (peak memory): COLAMD's is made again if it wins
@@ -201,6 +287,10 @@ class Pattern:
         self._n_slot = slots(*parts(target, target), (slice(None), slice(None), None),
                              (slice(None), None, None), (slice(None), None, slice(None)))
         self._dense_slots = None
+        # nodal blocks reach distinct entries (no node carries another's blocks): they are
+        # then added in place, without a second nnz-long bincount (peak memory)
+        kept = np.sort(self._n_slot[self._n_slot < self._nnz]) if node_map is not None else None
+        self._n_unique = kept is None or not bool(np.any(kept[1:] == kept[:-1]))
         self.element_dofs = (6 * original_nodes[:, :, None] + np.arange(6)).reshape(-1, 12)
 
     def matrix(self, element_blocks: np.ndarray, node_blocks: np.ndarray, *,
@@ -221,7 +311,13 @@ class Pattern:
         else:
             data = np.bincount(e_slot, weights=element_blocks.reshape(-1),
                                minlength=size + 1).astype(float, copy=False)   # int if empty
-        data += np.bincount(n_slot, weights=node_blocks.reshape(-1), minlength=size + 1)
+        nodal = node_blocks.reshape(-1)
+        if not self._n_unique:
+            data += np.bincount(n_slot, weights=nodal, minlength=size + 1)
+        elif nodal.any():
+            # one term per entry (the spare bin's are dropped): data + v, the bits of the
+            # bincount's data + (0 + v), as data is never -0 (a sum that starts at +0)
+            data[n_slot] += nodal
         if dense:
             return data[:size].reshape(n, n).view(DenseMatrix)
         import scipy.sparse as sp

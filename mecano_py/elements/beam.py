@@ -28,14 +28,15 @@ Blocks are ordered ``(x_1, theta_1, x_2, theta_2)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from mecano_py import rotations as so3
+from mecano_py._fastclass import dataclass
 from mecano_py.rotations import _einsum  # np.einsum's C function, minus the Python wrapper
 
 E1 = np.array([1.0, 0.0, 0.0])
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
 FORMULATIONS = ("objective", "paper")
 
 
@@ -156,9 +157,18 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     q = _t(r1) @ r2                                                 # R1^T R2
     phi = so3.log(q)
     half = 0.5 * phi
-    ti = so3.tangent_inv(phi)
-    h = so3.exp(half)
-    t_half = so3.tangent(half)
+    # exp and T of phi / 2 and T^-1 of phi from one hat(phi / 2), its square and one set of
+    # coefficients: the expressions of rotations.exp / tangent / tangent_inv (hat(phi) =
+    # 2 hat(phi / 2) and phi . phi = 4 t2 exactly, so the same bits), minus repeated work
+    t2 = _einsum("mi,mi->m", half, half)
+    hh = so3.hat(half)
+    hh2 = hh @ hh
+    c_a, c_b, c_c, c_d = (so3.coefficient(k, arg)[:, None, None]
+                          for k, arg in (("a", t2), ("b", t2), ("c", t2), ("d", 4.0 * t2)))
+    ti = _EYE3 + hh + c_d * (4.0 * hh2)                             # T(phi)^-1
+    h = _EYE3 + c_a * hh + c_b * hh2                                # exp(phi / 2)
+    t_half = _EYE3 + (-c_b) * hh + c_c * hh2                        # T(phi / 2)
+    del hh, hh2
     r_gp = r1 @ h
     js = np.empty((m, 3, 6))                                        # right spin of Q
     js[:, :, :3] = -_t(q) @ lam_t[:, 0]
@@ -203,18 +213,38 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     mu = m_res / L[:, None] + 0.5 * _mv(_t(t_half), p)
     w = _mv(_t(ti), mu)
     dmu = 0.5 * (_t(t_half) @ dp)
-    dmu_t = 0.25 * (so3.derivative_applied("tangent", half, p, transpose=True) @ jphi)
+    # d(T(phi/2)^T p)/d(phi/2) / 4 and d(exp(phi/2) p)/d(phi/2) / 2, applied to dphi in one
+    # product: rotations.derivative_applied's sums, its parts and coefficients made once
+    _, hat_p, sym_p, o1_p, o2_p = so3._derivative_parts(half, p)
+    c_ap, c_bp, c_cp = (so3.coefficient(k, t2)[:, None, None] for k in ("ap", "bp", "cp"))
+    g = np.empty((m, 6, 3))
+    g[:, :3] = (-c_b) * hat_p + c_c * sym_p + c_bp * o1_p + c_cp * o2_p     # T^T, transposed
+    g[:, 3:] = 0.5 * ((-c_a) * hat_p + c_b * sym_p + c_ap * o1_p + c_bp * o2_p)   # exp
+    del hat_p, sym_p, o1_p, o2_p
+    gj = g @ jphi                                                   # (m, 6, 6)
+    del g
+    dmu_t = 0.25 * gj[:, :3]
     dmu[:, :, 3:6] += dmu_t[:, :, :3]
     dmu[:, :, 9:12] += dmu_t[:, :, 3:]
     del dmu_t
     dw = _t(ti) @ dmu                                               # (m, 3, 12)
     del dmu
-    extra = so3.derivative_applied("tangent_inv", phi, mu, transpose=True) @ jphi
+    # d(T(phi)^-T mu)/dphi = hat(mu) / 2 + d sym + (d'/t) (phi x (phi x mu)) phi^T, as
+    # rotations.derivative_applied (whose (phi x mu) phi^T term has a zero coefficient here)
+    pm = _einsum("mi,mi->m", phi, mu)[:, None, None]
+    sym = _einsum("mi,mj->mij", phi, mu) + pm * _EYE3 - 2.0 * _einsum("mi,mj->mij", mu, phi)
+    o2 = _einsum("mi,mj->mij", so3.cross(phi, so3.cross(phi, mu)), phi)
+    c_dp = so3.coefficient("dp", 4.0 * t2)[:, None, None]
+    extra = (0.5 * so3.hat(mu) + c_d * sym + c_dp * o2) @ jphi
+    del sym, o2
     dw[:, :, 3:6] += extra[:, :, :3]
     dw[:, :, 9:12] += extra[:, :, 3:]
-    row1 = h @ dp - q @ dw
-    del dp, extra
-    extra = (0.5 * so3.derivative_applied("exp", half, p) @ jphi + q @ (so3.hat(w) @ js))
+    del extra
+    row1 = h @ dp
+    del dp
+    row1 -= q @ dw
+    extra = gj[:, 3:] + q @ (so3.hat(w) @ js)
+    del gj
     row1[:, :, 3:6] += extra[:, :, :3]
     row1[:, :, 9:12] += extra[:, :, 3:]
     tangent[:, 3:6] += group.offset[:, 0] @ row1

@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 
+from mecano_py._fastclass import dataclass
 from mecano_py.assembly import DenseMatrix, factorize  # scipy: imported there when needed
 
 LINE_SEARCH_ETA = 0.5   # accepted |g(alpha)| / |g(0)| in the energy line search
@@ -207,6 +208,12 @@ def _release_matrices(ev) -> None:
     iteration matrix and the element blocks of its group results), so that its memory is
     free for the next evaluation. Vectors (residual, forces) are kept."""
     ev.tangent = None
+    _release_blocks(ev)
+
+
+def _release_blocks(ev) -> None:
+    """Drop the element blocks (m, 12, 12) of the group results of ``ev`` (assembled into
+    its tangent already)."""
     for res in ev.group_results or ():
         if getattr(res, "tangent", None) is not None:
             res.tangent = None
@@ -318,6 +325,7 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
                 scale = mean if mean > 0 else 1.0
                 matrix = _saddle_point(ev.tangent, ev.constraint_jacobian, scale)
                 rhs = np.concatenate([rhs, -scale * ev.constraint])
+            _release_blocks(ev)    # assembled: the element blocks are free for the factors
             try:
                 lu = factorize(matrix)
             except RuntimeError as exc:
