@@ -7,6 +7,8 @@ complete (divergence: every converged step is in the file, status ``diverged``);
 
 from __future__ import annotations
 
+import gc
+import os
 import signal
 import sys
 import time
@@ -29,10 +31,60 @@ def _fail(exc: MecanoError) -> None:
     sys.exit(exc.exit_code)
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_threaded_blas() -> bool:
+    """Give the command one BLAS thread unless the environment chose (then: False).
+
+    mecano's BLAS calls are small (dense solves up to assembly.DENSE_MAX dofs, 3x3 to 12x12
+    blocks; large systems go to SuperLU), so more threads never pay, while OpenBLAS's idle
+    workers spin for ~0.1 s of CPU after numpy loads: a third of a small run's CPU time.
+    Results are the same bits (README "Commands"). Only before numpy is imported (it reads
+    the variable then); the command's child processes (batch workers) inherit it.
+    """
+    if "numpy" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    return True
+
+
+_START_FROZEN = [False]   # gc.freeze() done (once per process)
+
+
+def _pause_collector() -> None:
+    """Pause Python's cyclic garbage collector while a run starts (imports: numpy, yaml, h5py;
+    the deck and the model): it allocates ~30 000 objects that live to the end, so the ~60
+    collections they would trigger find nothing (~10-15 ms, 5 % of a small run).
+    :func:`_resume_collector` restarts it before the solve (long runs need it); the end of
+    the command does in any case (an error before the solve, an in-process caller)."""
+    ctx = click.get_current_context()
+    if gc.isenabled():
+        gc.disable()
+        ctx.meta["mecano.gc_paused"] = True
+        ctx.call_on_close(_resume_collector)
+
+
+def _resume_collector() -> None:
+    """Restart the collector paused by :func:`_pause_collector`. The first time in a process
+    the start-up objects are moved to the permanent generation first (``gc.freeze()``, as
+    Python's docs advise for long-lived start-up state): later collections, the one at exit
+    included, skip them (~20 ms of a small run). Cyclic garbage among them is then never
+    collected: once per process, so an in-process caller that runs many commands keeps only
+    what the first one froze."""
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None and ctx.meta.pop("mecano.gc_paused", False):
+        if not _START_FROZEN[0]:
+            _START_FROZEN[0] = True
+            gc.freeze()
+        gc.enable()
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="mecano")
 def main() -> None:
     """mecano: flexible-multibody analysis with geometrically exact beams."""
+    single_threaded_blas()
 
 
 @main.command()
@@ -53,6 +105,7 @@ def run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...] 
         restart: Path | None = None, from_step: int | None = None,
         in_place: bool = False) -> None:
     """Solve DECK and write the results to an HDF5 file."""
+    _pause_collector()   # until the solve starts
     from mecano_py import api
 
     def static_progress(record) -> None:
@@ -83,6 +136,8 @@ def run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...] 
             s = model.summary()
             click.echo(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
                        f"{s['free dofs']} free dofs -> {target}")
+        from mecano_py import output as _writer  # noqa: F401 - h5py: imported still paused
+        _resume_collector()
         result = api.solve(model, d, output=target, progress=None if quiet else progress,
                            **({} if restart is None else {"restart": (restart, from_step)}))
         for name in result.redundant:

@@ -7,11 +7,12 @@ which is the global frame at t = 0), in that order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mecano_py._fastclass import dataclass
 from mecano_py.deck.types import DOF_NAMES, Deck, DistributedLoad, GravityLoad, NodalLoad
 from mecano_py.elements.beam import FORMULATIONS, BeamGroup
 from mecano_py.elements.inertia import NodalInertia, combine, rigid_body_inertia

@@ -79,6 +79,34 @@ _STR_TAG = "tag:yaml.org,2002:str"
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 _FLOAT_RE = re.compile(r"[-+]?(?:\d[\d_]*\.?[\d_]*|\.\d[\d_]*)(?:[eE][-+]?\d+)?\Z")
 
+# libyaml (yaml.CSafeLoader) composes a deck ~10x faster than the pure-Python loader, with the
+# same node tree, tags and line numbers (plain scalars have style '' instead of None, block
+# collections flow_style False instead of None, empty values other columns); its composer
+# recurses in C without Python's recursion check, so only texts that cannot nest deeper than
+# ~1000 levels go to it (flow brackets counted; block nesting needs ~depth^2 / 2 characters).
+# Any YAML error is re-raised by the pure-Python loader, which words the messages and marks
+# the lines the tests expect.
+_FAST_MAX_CHARS = 500_000
+_FAST_MAX_BRACKETS = 500
+_NOT_COMPOSED = object()
+
+
+def _compose_fast(text: str):
+    """The node tree of ``text`` from libyaml, or _NOT_COMPOSED (no libyaml, an error, or a
+    text that could nest too deeply for it)."""
+    loader = getattr(yaml, "CSafeLoader", None)
+    if (loader is None or len(text) > _FAST_MAX_CHARS
+            or text.count("[") + text.count("{") > _FAST_MAX_BRACKETS):
+        return _NOT_COMPOSED
+    try:
+        root = yaml.compose(text, Loader=loader)
+    except Exception:   # noqa: BLE001 - the pure-Python loader reports it (or parses it)
+        return _NOT_COMPOSED
+    # a deck is a mapping; anything else (empty, a scalar, a list) takes the pure-Python path,
+    # whose marks the error messages were written against (libyaml puts an empty document's
+    # null one line lower)
+    return root if isinstance(root, MappingNode) else _NOT_COMPOSED
+
 
 def load_deck(path: str | Path, *, overrides: Mapping[str, str] | None = None) -> Deck:
     """Read and validate the deck file at ``path``, with ``overrides`` applied (see
@@ -99,8 +127,10 @@ def loads_deck(text: str, *, source: str = "<string>",
                overrides: Mapping[str, str] | None = None) -> Deck:
     """Validate the deck given as YAML ``text``; ``source`` names it in error messages;
     ``overrides`` (dotted key -> YAML flow text) are applied to the tree before validation."""
+    root = _compose_fast(text)
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        if root is _NOT_COMPOSED:
+            root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         line = mark.line + 1 if mark is not None else None
@@ -255,7 +285,8 @@ class _Reader:
         if not isinstance(node, ScalarNode):
             kind = "a list" if isinstance(node, SequenceNode) else "a mapping"
             raise self.error(f"expected a single value, got {kind}", node, path)
-        if node.tag == _STR_TAG and node.style is None and _FLOAT_RE.match(node.value):
+        # a plain scalar: style None from the pure-Python loader, '' from libyaml
+        if node.tag == _STR_TAG and not node.style and _FLOAT_RE.match(node.value):
             return float(node.value.replace("_", ""))
         try:
             return self.ctor.construct_object(node)
@@ -1508,19 +1539,22 @@ class _Reader:
             m = _Map(node, path, {})
         else:
             m = self.mapping(node, path, what="a scheme name or a mapping {scheme: ...}")
-            self.check_keys(m, ("scheme", "rotations",
+            self.check_keys(m, ("scheme", "rotations", "kernel",
                                 *dict.fromkeys(k for v in INTEGRATOR_KEYS.values() for k in v)))
             scheme = IntegratorDef.scheme
             if (snode := m.get("scheme")) is not None:
                 scheme = self.choice(snode, _join(path, "scheme"), schemes)
             valid = INTEGRATOR_KEYS[scheme]
             for key, knode, _ in m.items():
-                if key not in ("scheme", "rotations") and key not in valid:
+                if key not in ("scheme", "rotations", "kernel") and key not in valid:
                     raise self.error(f"`{key}` does not apply to the `{scheme}` scheme; valid: "
                                      f"scheme, rotations, {', '.join(valid)}", knode, path)
         kw: dict[str, Any] = {"scheme": scheme}
         if (n := m.get("rotations")) is not None:
             kw["rotations"] = self.choice(n, _join(path, "rotations"), ("material", "spatial"))
+        if (n := m.get("kernel")) is not None:     # solvers/compiled.py
+            kw["kernel"] = self.choice(n, _join(path, "kernel"),
+                                       ("auto", "interpreted", "compiled"))
         if scheme == "newmark":
             kw["beta"], kw["gamma"] = 0.25, 0.5
             if (n := m.get("beta")) is not None:

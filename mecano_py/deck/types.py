@@ -7,8 +7,10 @@ otherwise.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import TYPE_CHECKING, Literal
+
+from mecano_py._fastclass import dataclass
 
 if TYPE_CHECKING:
     from mecano_py.functions import TimeFunction
@@ -255,6 +257,9 @@ class IntegratorDef:
     beta: float | None = None
     gamma: float | None = None
     rotations: Literal["material", "spatial"] = "material"
+    # how the fixed steps are computed: "compiled" (numba, small rigid-body models:
+    # solvers/compiled.py), "interpreted", or "auto" (the compiled step where it applies)
+    kernel: Literal["auto", "interpreted", "compiled"] = "auto"
 
 
 @dataclass(frozen=True)

@@ -19,10 +19,9 @@ f_x = m g, f_t = s x (R^T g), with its own stiffness.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from mecano_py._fastclass import dataclass
 from mecano_py.rotations import c_einsum as _einsum
 from mecano_py.rotations import cross, hat
 

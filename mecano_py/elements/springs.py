@@ -38,11 +38,11 @@ rotations on top of arbitrary rigid motion: it is objective).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from mecano_py import rotations as so3
+from mecano_py._fastclass import dataclass
 
 AXIAL, BUSHING = 0, 1
 KINDS = {"axial": AXIAL, "bushing": BUSHING}

@@ -98,6 +98,46 @@ def _is_in_use_error(exc: OSError) -> bool:
     return "unable to lock" in text or "already open" in text or "locking flag" in text
 
 
+def _new_step_dataset(group: h5py.Group, name: str, shape: tuple[int, ...],
+                      maxshape: tuple[int | None, ...], dtype: np.dtype,
+                      chunks: tuple[int, ...], compressed: bool) -> h5py.Dataset:
+    """An empty extendable dataset, made as ``group.create_dataset(name, shape=shape,
+    maxshape=maxshape, dtype=dtype, chunks=chunks, **(_COMPRESSION if compressed else {}))``
+    makes it (the same creation properties: chunks, shuffle then deflate 4, no times, no
+    attribute order), through the low-level calls (~40 us less per dataset: 19 of them per
+    file). tests/unit/test_hdf5.py compares the two."""
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_chunk(chunks)
+    if compressed:
+        dcpl.set_shuffle()
+        dcpl.set_deflate(_COMPRESSION["compression_opts"])
+    dcpl.set_obj_track_times(False)
+    dcpl.set_attr_creation_order(   # h5py's global default, as create_dataset reads it
+        h5py.h5p.CRT_ORDER_TRACKED | h5py.h5p.CRT_ORDER_INDEXED
+        if h5py.get_config().track_order else 0)
+    space = h5py.h5s.create_simple(shape, tuple(h5py.h5s.UNLIMITED if m is None else m
+                                                for m in maxshape))
+    tid = h5py.h5t.py_create(dtype, logical=1)
+    return h5py.Dataset(h5py.h5d.create(group.id, name.encode("utf-8"), tid, space,
+                                        dcpl=dcpl))
+
+
+def _append_block(dataset: h5py.Dataset, start: int, block: np.ndarray) -> None:
+    """Grow ``dataset`` (steps, *shape) to ``start + len(block)`` steps and write ``block``
+    into the new rows: what ``dataset[start:start + len(block)] = block`` does, through the
+    low-level calls (h5py's selection machinery costs ~0.12 ms per call, more than writing a
+    small model's step). The memory type is the block's own, converted to the file's type by
+    HDF5, as ``Dataset.__setitem__`` does for an array."""
+    dataset.resize(start + block.shape[0], axis=0)
+    if block.size == 0:
+        return   # a field with a zero-length axis: nothing to write
+    block = np.ascontiguousarray(block)
+    dsid = dataset.id
+    space = dsid.get_space()
+    space.select_hyperslab((start,) + (0,) * (block.ndim - 1), block.shape)
+    dsid.write(h5py.h5s.create_simple(block.shape), space, block)
+
+
 def _chunk_shape(step_shape: tuple[int, ...], itemsize: int) -> tuple[int, ...]:
     """Chunk of a (steps, *step_shape) dataset: whole steps of ~64 kB, split if a step > 1 MB."""
     dims = [max(1, d) for d in step_shape]
@@ -175,6 +215,10 @@ class ResultWriter:
         except BaseException:
             self._file.close()
             raise
+        # the header (written and flushed) is the last write: the first block of steps goes
+        # out `write_interval` later or at close, not at the first append (a small static
+        # run is then written in one block: one write of every dataset less, ~2 ms)
+        self._last_write = time.monotonic()
         logger.info("writing results to %s (%d fields)", self.path, len(self._fields))
 
     # -- construction -------------------------------------------------------------------------
@@ -220,7 +264,9 @@ class ResultWriter:
         in_use = OptionError(f"output file {self.path} is in use by another run")
         # HDF5 truncates *before* it tries the lock, so probe an existing file first without
         # truncating it: an exclusive open fails if another process has it open with locking.
-        if os.path.exists(self.path) and h5py.is_hdf5(self.path):
+        # (no h5py.is_hdf5 first: it opens the file too, and opening a file that is not HDF5
+        # fails with another error than the lock's, ignored here as is_hdf5 would have it)
+        if os.path.exists(self.path):
             try:
                 _open_h5(self.path, "r+", _WRITE_LOCKING).close()
             except OSError as exc:
@@ -262,8 +308,12 @@ class ResultWriter:
             options = _COMPRESSION if step_bytes >= _COMPRESS_MIN_BYTES else {}
             # A zero-length axis cannot hold a chunk, so it is made extendable instead.
             maxshape = (None, *(None if d == 0 else d for d in shape))
-            self._datasets[path] = create(path, shape=(0, *shape), maxshape=maxshape, dtype=dtype,
-                                          chunks=_chunk_shape(shape, dtype.itemsize), **options)
+            head, _, leaf = path.rpartition("/")
+            if head not in groups:
+                groups[head] = self._file.require_group(head) if head else self._file
+            self._datasets[path] = _new_step_dataset(
+                groups[head], leaf, (0, *shape), maxshape, dtype,
+                _chunk_shape(shape, dtype.itemsize), compressed=bool(options))
         self._file.flush()
 
     # -- writing ------------------------------------------------------------------------------
@@ -336,8 +386,7 @@ class ResultWriter:
             try:
                 for path, dataset in self._datasets.items():
                     block = np.stack([row[path] for row in self._buffer])
-                    dataset.resize(start + count, axis=0)
-                    dataset[start:start + count] = block
+                    _append_block(dataset, start, block)
             except BaseException:
                 for dataset in self._datasets.values():  # keep every field at the same length
                     dataset.resize(start, axis=0)
