@@ -15,9 +15,10 @@ import json
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, field
 from pathlib import Path
 
+from mecano_py._fastclass import dataclass
 from mecano_py.deck import Deck, load_deck, loads_deck
 from mecano_py.errors import ConvergenceError, OptionError
 from mecano_py.model import Model, build_model
@@ -26,9 +27,12 @@ from mecano_py.monitor import EnergyMonitor
 log = logging.getLogger(__name__)
 
 WRITE_INTERVAL = 0.5   # s of wall time between writes of a dynamic run's buffered steps
-# without a results file, the energy monitor reads the steps in blocks of this many: for a
-# small model the step-by-step energies cost more than a step (recording.energies_block)
-ENERGY_BLOCK = 64
+# without a results file, the energy monitor reads the steps of a model of at most
+# ENERGY_BLOCK_NODES nodes in blocks of ENERGY_BLOCK: for a small model the step-by-step
+# energies cost more than a step (recording.energies_block); a larger one reads each step
+# at once (the block would keep its states alive: memory, no gain)
+ENERGY_BLOCK = 256
+ENERGY_BLOCK_NODES = 64
 
 __all__ = ["Deck", "Model", "RunResult", "build_model", "load_deck", "loads_deck",
            "output_path", "run", "solve", "static_settings", "dynamic_settings"]
@@ -220,6 +224,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         branches = BranchMonitor(system)
 
     pending: list = []   # no file: the energy monitor's inputs not yet read (ENERGY_BLOCK)
+    blocked = model.n_nodes <= ENERGY_BLOCK_NODES
 
     def read_energies() -> None:
         if pending:
@@ -229,7 +234,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     def store(st, ev, record) -> None:
         nonlocal iterations, final
         count = factorization_count(system)   # this step's, failed attempts included
-        record = replace(record, factorizations=count - factorized[0])
+        record = record.counted(count - factorized[0])
         factorized[0] = count
         iterations += record.attempt_iterations
         final = st
@@ -240,9 +245,12 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
             if monitor is not None:
                 monitor.observe(row)
         elif monitor is not None:   # no file: the energy monitor alone reads the energies
-            pending.append(recorder.energy_inputs(st, ev, record))
-            if len(pending) >= ENERGY_BLOCK:
-                read_energies()
+            if blocked:
+                pending.append(recorder.energy_inputs(st, ev, record))
+                if len(pending) >= ENERGY_BLOCK:
+                    read_energies()
+            else:
+                monitor.observe(recorder.energies(st, ev, record))
         if branches is not None:
             branches.observe(ev, record)
         if progress is not None:

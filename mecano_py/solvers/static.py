@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
+from mecano_py._fastclass import dataclass
 from mecano_py.elements.beam import advance_history
 from mecano_py.errors import ConvergenceError
 from mecano_py.solvers.newton import NewtonSettings, newton_solve
@@ -45,6 +45,14 @@ class StepRecord:
     error: float = 0.0                  # error-controlled steps: estimate E (1 = tolerance)
     rejected: int = 0                   # error-controlled steps: attempts rejected before
     factorizations: int = 0             # iteration-matrix factorisations, attempts included
+
+    def counted(self, factorizations: int) -> StepRecord:
+        """This record with ``factorizations`` set: ``dataclasses.replace`` without its
+        generic field walk (~8 us, more than a compiled step's share of the bookkeeping)."""
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)    # frozen forbids setattr, not a new __dict__
+        out.__dict__["factorizations"] = int(factorizations)
+        return out
 
 
 StepSink = Callable[[object, object, StepRecord], None]

@@ -189,3 +189,16 @@ def test_energy_monitor_warns_from_blocks_as_from_steps():
     many.observe_block({key: value[:7] for key, value in rows.items()})
     many.observe_block({key: value[7:] for key, value in rows.items()})
     assert one.warnings() and many.warnings() == one.warnings()
+
+
+def test_counted_record_is_replace_with_the_count():
+    from dataclasses import FrozenInstanceError, replace
+
+    from mecano_py.solvers.static import StepRecord
+
+    record = StepRecord(3, 0.25, 0.01, 4, 1e-9, 1e-6, True, 1, (0.1, 0.01), 7, 0.5, 2)
+    counted = record.counted(5)
+    assert counted == replace(record, factorizations=5) and counted is not record
+    assert record.factorizations == 0 and type(counted) is StepRecord
+    with pytest.raises(FrozenInstanceError):
+        counted.factorizations = 6
