@@ -293,14 +293,15 @@ def bend(repeats: int, exu: bool) -> None:
 
 # --- 2. heavy top -----------------------------------------------------------------------------
 
-def mecano_top(h: float, rotations: str = "material") -> dict:
+def mecano_top(h: float, rotations: str = "material", kernel: str = "interpreted") -> dict:
     sys.path.insert(0, str(ROOT))
     from mecano_py import api
 
     text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text()
     for old, new in (("  end: 1.0\n", f"  end: {TOP_END}\n"),
                      ("  step: 0.001\n", f"  step: {h}\n"),
-                     ("rho_inf: 0.9}", f"rho_inf: 0.9, rotations: {rotations}}}")):
+                     ("rho_inf: 0.9}", f"rho_inf: 0.9, rotations: {rotations}, "
+                                       f"kernel: {kernel}}}")):
         if text.count(old) != 1:
             raise SystemExit(f"heavy_top_joint.yaml: expected one `{old.strip()}` line")
         text = text.replace(old, new)
@@ -332,12 +333,23 @@ def top(steps: list[float], xsteps: list[float], repeats: int, exu: bool,
     rows = []
     # the material relations (the default) on the finest steps only: they are 20-50 times
     # less accurate on this top; `rotations: spatial` is the setting a user would choose
-    for rotations, hs in (("material", steps[-2:]), ("spatial", spatial_steps)):
+    # and the compiled time step (solvers/compiled.py, numba) where numba imports
+    try:
+        import numba  # noqa: F401
+        kernels = ("interpreted", "compiled")
+    except ImportError:
+        kernels = ("interpreted",)
+    if "compiled" in kernels:   # numba's import and kernel load, untimed (work_precision.py
+        mecano_top(spatial_steps[0], "spatial", "compiled")   # prints that start-up cost)
+    for rotations, hs, kernel in (("material", steps[-2:], "interpreted"),
+                                  *(("spatial", spatial_steps, k) for k in kernels)):
         for h in hs:
-            runs = [mecano_top(h, rotations)
-                    for _ in range(repeats if TOP_END / h <= 2500 else 1)]
+            runs = [mecano_top(h, rotations, kernel)
+                    for _ in range(repeats if TOP_END / h <= 2500 or kernel == "compiled"
+                                   else 1)]
             err = math.dist(runs[-1]["com"], ref)
-            rows.append((f"mecano_py gen-alpha 0.9 {rotations}", h, err,
+            suffix = " compiled" if kernel == "compiled" else ""
+            rows.append((f"mecano_py gen-alpha 0.9 {rotations}{suffix}", h, err,
                          med([r["wall"] for r in runs]), med([r["cpu"] for r in runs]),
                          runs[-1]["its_per_step"], runs[-1]["ok"]))
     xrows = []
@@ -356,19 +368,25 @@ def top(steps: list[float], xsteps: list[float], repeats: int, exu: bool,
         e = f"{err:.3e}" if ok else "failed"
         print(f"| {name} | {h:g} | {e} | {wall:.3f} | {cpu:.3f} | {its:.2f} | "
               f"{1e6 * wall * h / TOP_END:.0f} |")
-    good = sorted([(r[2], r[3]) for r in rows
-                   if r[6] and r[2] > 0 and r[0].endswith("spatial")])
-    if exu and len(good) >= 2:
-        print("\nat equal error (our wall time interpolated in log-log; outside our runs "
-              "err ~ h^2, time ~ 1/h):\n")
-        print("| Exudyn run | its error | Exudyn wall [s] | mecano wall at that error [s] "
-              "| ratio mecano/Exudyn |")
-        print("|---|---|---|---|---|")
-        for name, h, err, wall, _, _, ok in xrows:
-            if not ok:
-                continue
-            t = _time_at_error(good, err)
-            print(f"| {name}, h = {h:g} | {err:.2e} | {wall:.3f} | {t:.3g} | {t / wall:.1f} |")
+    for curve in ("spatial", "spatial compiled"):
+        good = sorted([(r[2], r[3]) for r in rows
+                       if r[6] and r[2] > 0 and r[0].endswith(curve)])
+        if exu and len(good) >= 2:
+            _equal_error(curve, good, xrows)
+
+
+def _equal_error(curve: str, good: list, xrows: list) -> None:
+    """Our wall time at each Exudyn run's error, from the rows ``good`` of ``curve``."""
+    print(f"\nat equal error (our {curve} wall time interpolated in log-log; outside our "
+          "runs err ~ h^2, time ~ 1/h):\n")
+    print("| Exudyn run | its error | Exudyn wall [s] | mecano wall at that error [s] "
+          "| ratio mecano/Exudyn |")
+    print("|---|---|---|---|---|")
+    for name, h, err, wall, _, _, ok in xrows:
+        if not ok:
+            continue
+        t = _time_at_error(good, err)
+        print(f"| {name}, h = {h:g} | {err:.2e} | {wall:.3f} | {t:.3g} | {t / wall:.2f} |")
 
 
 def _time_at_error(pts: list[tuple[float, float]], err: float) -> float:

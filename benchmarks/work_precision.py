@@ -86,8 +86,50 @@ def mecano_run(deck_path: Path, end: float, h: float, integrator: str, node: str
             "steps": len(res.records) - 1, "iterations": res.iterations, "flag": flag}
 
 
-def gen_alpha(rho: float, rotations: str) -> str:
-    return f"{{scheme: generalized-alpha, rho_inf: {rho}, rotations: {rotations}}}"
+def gen_alpha(rho: float, rotations: str, kernel: str = "interpreted") -> str:
+    return (f"{{scheme: generalized-alpha, rho_inf: {rho}, rotations: {rotations}, "
+            f"kernel: {kernel}}}")
+
+
+def have_numba() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+_STARTUP = """
+import sys, time
+sys.path.insert(0, {root!r})
+from mecano_py import api
+deck = api.load_deck({deck!r}, overrides={{"analysis.end": "0.002",
+    "analysis.integrator": "{{scheme: generalized-alpha, rotations: spatial, kernel: KERNEL}}"}})
+model = api.build_model(deck)
+c0, t0 = time.process_time(), time.perf_counter()
+import numba
+c1, t1 = time.process_time(), time.perf_counter()
+api.solve(model, deck)
+c2, t2 = time.process_time(), time.perf_counter()
+print(c1 - c0, t1 - t0, c2 - c1, t2 - t1)
+"""
+
+
+def kernel_startup(repeats: int) -> dict:
+    """Fresh processes: CPU/wall of ``import numba``, and of a 2-step run with the compiled
+    and the interpreted kernel after it (compiled: loading the cached kernels, or compiling
+    them on the first run of a checkout). Medians of ``repeats``."""
+    import subprocess
+
+    out = {}
+    for kernel in ("compiled", "interpreted"):
+        code = _STARTUP.format(root=str(ROOT), deck=str(TOP_DECK)).replace("KERNEL", kernel)
+        runs = [[float(v) for v in subprocess.run([sys.executable, "-c", code], check=True,
+                                                    capture_output=True, text=True
+                                                    ).stdout.split()]
+                for _ in range(repeats)]
+        out[kernel] = [med([r[i] for r in runs]) for i in range(4)]
+    return out
 
 
 # --- the ladders -------------------------------------------------------------------------
@@ -150,6 +192,14 @@ def top(end: float, steps: list[float], xsteps: list[float], repeats: int,
         rows += ladder(f"mecano_py gen-alpha 0.9 {rot}",
                        lambda h, rot=rot: mecano_run(TOP_DECK, end, h, gen_alpha(0.9, rot),
                                                      "com"), steps, ref, repeats)
+    numba_ok = have_numba()
+    startup = None
+    if numba_ok:   # the compiled time step (solvers/compiled.py), after its cache is warm
+        startup = kernel_startup(repeats)
+        rows += ladder("mecano_py gen-alpha 0.9 spatial compiled",
+                       lambda h: mecano_run(TOP_DECK, end, h,
+                                            gen_alpha(0.9, "spatial", "compiled"), "com"),
+                       steps, ref, repeats)
     note = ""
     if exu:
         rows += ladder("Exudyn LG-COM rho0.5", lambda h: exudyn_top(h, end=end), xsteps, ref,
@@ -164,17 +214,33 @@ def top(end: float, steps: list[float], xsteps: list[float], repeats: int,
     if note:
         print(f"\n{note}")
     spatial = [r for r in rows if r["curve"].endswith("spatial")]
+    fast = [r for r in rows if r["curve"].endswith("compiled")]
     xrows = [r for r in rows if r["curve"].startswith("Exudyn") and r["error"] > 0]
-    if xrows and spatial:
-        print("\nCPU time at equal error (mecano_py spatial interpolated in log-log; outside "
-              "its rows error ~ CPU^-2):\n")
-        print("| Exudyn h | its error [m] | Exudyn CPU [s] | mecano_py spatial CPU [s] | "
+    if startup is not None:
+        (ic, iw, cc, cw), (_, _, pc, pw) = startup["compiled"], startup["interpreted"]
+        print(f"\ncompiled kernel: `import numba` {ic:.3f} s CPU ({iw:.3f} s wall); a 2-step "
+              f"run after it {cc:.3f} s CPU ({cw:.3f} s wall) compiled (kernels loaded from "
+              f"numba's cache) against {pc:.3f} s ({pw:.3f} s) interpreted (fresh processes)")
+        print("\nper-step CPU of api.solve (recording included) [us]:\n")
+        print("| h | interpreted spatial | compiled spatial | speed-up | errors equal to |")
+        print("|---|---|---|---|---|")
+        for a, b in zip(spatial, fast, strict=False):
+            if a["h"] == b["h"]:
+                ua, ub = 1e6 * a["cpu"] / max(1, a["steps"]), 1e6 * b["cpu"] / max(1, b["steps"])
+                print(f"| {a['h']:g} | {ua:.1f} | {ub:.1f} | {ua / ub:.1f} | "
+                      f"{abs(a['error'] - b['error']):.1e} m |")
+    for curve, mine in (("spatial", spatial), ("spatial compiled", fast)):
+        if not (xrows and mine):
+            continue
+        print(f"\nCPU time at equal error (mecano_py {curve} interpolated in log-log; "
+              "outside its rows error ~ CPU^-2):\n")
+        print(f"| Exudyn h | its error [m] | Exudyn CPU [s] | mecano_py {curve} CPU [s] | "
               "ratio mecano/Exudyn |")
         print("|---|---|---|---|---|")
         for r in xrows:
-            t = cpu_at_error(spatial, r["error"])
+            t = cpu_at_error(mine, r["error"])
             print(f"| {r['h']:g} | {r['error']:.2e} | {r['cpu']:.3f} | {t:.3g} | "
-                  f"{t / r['cpu']:.1f} |")
+                  f"{t / r['cpu']:.2f} |")
     return rows, note
 
 

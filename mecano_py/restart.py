@@ -29,6 +29,7 @@ from mecano_py.errors import OptionError
 
 #: analysis settings a restart may change (they only say how far the run goes / what is kept)
 RESTART_MAY_CHANGE = ("end", "steps", "times", "output_every")
+#: and `integrator.kernel` (solvers/compiled.py), whose results agree to round-off
 #: deck entries that do not describe the model or the analysis
 _NOT_COMPARED = ("title", "output", "text", "path", "line", "overrides")
 
@@ -146,6 +147,9 @@ def check_same_model(stored_text: str, deck, source: str | os.PathLike,
     for settings in (a["analysis"], b["analysis"]):
         for key in RESTART_MAY_CHANGE:
             settings.pop(key, None)
+        if isinstance(settings.get("integrator"), dict):
+            # how the steps are computed, not what: the kernels agree to round-off
+            settings["integrator"].pop("kernel", None)
     where = _difference(a, b, "")
     if where:
         raise OptionError(

@@ -44,6 +44,7 @@ class IntegratorParams:
     gamma: float
     name: str = ""
     spatial: bool = False      # relations on spatial angular rates (solvers/spatial.py)
+    kernel: str = "auto"       # auto | interpreted | compiled (solvers/compiled.py)
 
     @staticmethod
     def from_deck(d) -> IntegratorParams:
@@ -51,6 +52,8 @@ class IntegratorParams:
         p = IntegratorParams._scheme(d)
         if getattr(d, "rotations", "material") == "spatial":
             p = replace(p, spatial=True)
+        if getattr(d, "kernel", "auto") != "auto":
+            p = replace(p, kernel=d.kernel)
         return p
 
     @staticmethod
@@ -483,7 +486,18 @@ def solve_dynamic(system, state, settings: DynamicSettings,
     index = int(state.carry.get("index", 0))
     force_scale = float(state.carry.get("force_scale", 0.0))
     unreported = 0      # iterations of the steps since the last stored one (output_every > 1)
+    # small rigid-body models: the compiled step (solvers/compiled.py) takes the steps it can;
+    # a step it cannot converge is redone below, then it resumes
+    from mecano_py.solvers.compiled import compiled_runner
+
+    # (the run's whole length decides `auto`: a restart takes the kernel the run took)
+    compiled = compiled_runner(system, state, settings, n_steps) if done < n_steps else None
     while done < n_steps:
+        if compiled is not None:
+            state, done, index, force_scale, unreported = compiled.advance(
+                state, done, n_steps, index, force_scale, unreported, on_step)
+            if done >= n_steps:
+                break
         target = (done + 1) * settings.step
         h = settings.step
         cuts = 0

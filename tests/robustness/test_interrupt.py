@@ -29,11 +29,14 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _top(tmp: Path, end: float, name: str = "top") -> Path:
-    """inputs/heavy_top.yaml run to ``end`` (0.05 s steps, ~ms each: a long run is cheap)."""
+    """inputs/heavy_top.yaml run to ``end`` (0.05 s steps, ~ms each: a long run is cheap).
+    The interpreted step: the compiled one (solvers/compiled.py) would end the run before
+    the signal comes."""
     text = (REPO / "inputs" / "heavy_top.yaml").read_text(encoding="utf-8")
     deck = tmp / f"{name}.yaml"
     deck.write_text(text.replace("end: 5.0", f"end: {end}").replace(
-        "heavy_top.h5", f"{name}.h5"), encoding="utf-8")
+        "heavy_top.h5", f"{name}.h5").replace(
+        "alpha: 0.05}", "alpha: 0.05, kernel: interpreted}"), encoding="utf-8")
     return deck
 
 
@@ -86,7 +89,7 @@ def assert_prefix_of_uninterrupted(path: Path, tmp: Path) -> int:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_leaves_interrupted_file_with_the_uninterrupted_steps(tmp_path, sig):
-    deck = _top(tmp_path, 200.0)           # 4000 steps: minutes; stopped after ~1 s
+    deck = _top(tmp_path, 2000.0)          # 40000 steps: ~20 s or more; stopped after ~1 s
     out = tmp_path / "stopped.h5"
     proc = _start(deck, out)
     _wait_for_steps(proc, out, 30)
@@ -103,13 +106,13 @@ def test_signal_leaves_interrupted_file_with_the_uninterrupted_steps(tmp_path, s
             assert f"signal {int(signal.SIGTERM)}" in f.attrs["message"]
         assert f.attrs["steps"] == f["steps/time"].shape[0] >= 30
         assert f["steps/converged"][:].all()
-    assert deck.read_text(encoding="utf-8") == _top(tmp_path, 200.0, "again").read_text(
+    assert deck.read_text(encoding="utf-8") == _top(tmp_path, 2000.0, "again").read_text(
         encoding="utf-8").replace("again.h5", "top.h5")          # the deck is never modified
     assert_prefix_of_uninterrupted(out, tmp_path)
 
 
 def test_second_run_on_the_same_file_is_refused_and_corrupts_nothing(tmp_path):
-    deck = _top(tmp_path, 200.0)
+    deck = _top(tmp_path, 2000.0)
     out = tmp_path / "shared.h5"
     first = _start(deck, out)
     _wait_for_steps(first, out, 10)

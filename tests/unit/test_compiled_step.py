@@ -1,0 +1,397 @@
+"""The compiled (numba) time step of small rigid-body models (mecano_py/solvers/compiled.py)
+against the interpreted path, its own tangent, an independent reference, and its fallbacks.
+
+numba compiles the kernels once per checkout (~50 s on the shared machine; the machine code
+is cached next to the module, so later processes load it in ~0.3 s).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+numba = pytest.importorskip("numba")
+
+from mecano_py import api  # noqa: E402
+from mecano_py.assembly import System  # noqa: E402
+from mecano_py.errors import OptionError  # noqa: E402
+from mecano_py.recording import StepRecorder  # noqa: E402
+from mecano_py.rotations import quat_to_matrix  # noqa: E402
+from mecano_py.solvers import compiled  # noqa: E402
+from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic  # noqa: E402
+from mecano_py.solvers.static import StepRecord  # noqa: E402
+
+INPUTS = Path(__file__).resolve().parents[2] / "inputs"
+SCHEMES = {"ga0.9": "generalized-alpha, rho_inf: 0.9", "ga0.5": "generalized-alpha, rho_inf: 0.5",
+           "newmark": "newmark"}
+
+
+def _deck(name: str, scheme: str, rotations: str, h: float, steps: int, kernel: str,
+          **newton):
+    extra = "".join(f", {k}: {v}" for k, v in newton.items())
+    analysis = (f"{{type: dynamic, end: {steps * h!r}, step: {h!r}{extra}, integrator: "
+                f"{{scheme: {SCHEMES[scheme]}, rotations: {rotations}, kernel: {kernel}}}}}")
+    return api.loads_deck((INPUTS / name).read_text(), overrides={"analysis": analysis})
+
+
+def _run(deck):
+    """(final state, per-step recorder rows, records) of solve_dynamic on ``deck``."""
+    model = api.build_model(deck)
+    system = System(model)
+    state, ev0 = initial_dynamic_state(system, system.initial_state())
+    recorder = StepRecorder(model, dynamic=True)
+    rows, records = [], []
+
+    def on_step(st, ev, record):
+        rows.append(recorder.row(st, ev, record))
+        records.append(record)
+
+    recorder.row(state, ev0, StepRecord(0, state.time, 0.0, 0, 0.0, 0.0, True, 0))
+    end = solve_dynamic(system, state, api.dynamic_settings(deck), on_step)
+    return end, rows, records
+
+
+# Tolerances: the two paths do the same operations in another order (sums, and our LU
+# instead of LAPACK's), so each step differs by a few eps; the increment's round-off is
+# amplified by 1/(beta h^2) ~ 4e6 in the accelerations (and the multipliers, which balance
+# them), and the errors of successive steps add up over the run. Measured over 300 steps:
+# positions and rotations 1e-15 .. 1e-13, velocities <= 2e-12, accelerations and
+# multipliers <= 3e-10 relative; the bounds below are 10-100 times that. Undamped Newmark
+# on the joint top leaves the constraint modes undamped: there a 1e-15 relative change of
+# the initial velocity moves the interpreted path's own multipliers by 3e-8 relative after
+# 300 steps (accelerations 2e-9), so its bound on those is 1e-6.
+@pytest.mark.parametrize("name", ["heavy_top.yaml", "heavy_top_joint.yaml"])
+@pytest.mark.parametrize("rotations", ["material", "spatial"])
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_compiled_step_equals_the_interpreted_one(name, rotations, scheme):
+    steps = 300
+    out = {}
+    for kernel in ("interpreted", "compiled"):
+        out[kernel] = _run(_deck(name, scheme, rotations, 1e-3, steps, kernel))
+    (si, ri, ki), (sc, rc, kc) = out["interpreted"], out["compiled"]
+    assert len(ki) == len(kc) == steps
+    assert [r.iterations for r in ki] == [r.iterations for r in kc]
+    assert [r.attempt_iterations for r in ki] == [r.attempt_iterations for r in kc]
+    for a, b in zip(ki, kc, strict=True):
+        assert a.time == b.time and a.step_size == b.step_size and a.cuts == b.cuts == 0
+        # Newton's scaled residuals: equal down to their round-off floor (~1e-12 here)
+        np.testing.assert_allclose(b.residuals, a.residuals, rtol=1e-3, atol=1e-10)
+
+    def close(a, b, rel):
+        scale = max(1.0, float(np.abs(a).max()))
+        assert np.abs(np.asarray(a) - np.asarray(b)).max() <= rel * scale
+
+    close(si.x, sc.x, 1e-12)
+    close(si.q, sc.q, 1e-12)
+    close(si.velocity, sc.velocity, 1e-10)
+    loose = 1e-6 if scheme == "newmark" and si.multipliers is not None else 1e-8
+    close(si.acceleration, sc.acceleration, loose)
+    close(si.pseudo, sc.pseudo, loose)
+    if si.multipliers is not None:
+        close(si.multipliers, sc.multipliers, loose)
+        close(si.joint_angle, sc.joint_angle, 1e-12)
+    assert sc.step == si.step == steps and sc.carry["force_scale"] == pytest.approx(
+        si.carry["force_scale"], rel=1e-10)
+    # every recorded field of every step: energies, momenta, reactions, joint rows
+    for a, b in zip(ri, rc, strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            va, vb = np.asarray(a[key], dtype=float), np.asarray(b[key], dtype=float)
+            if key in ("steps/residual", "steps/increment"):
+                continue      # Newton's last residual/correction: round-off themselves
+            tol = loose if key.startswith(("supports", "joints", "state")) else 1e-10
+            if key == "steps/constraint_violation":
+                assert vb <= 1e-13 and va <= 1e-13
+                continue
+            scale = max(1.0, np.abs(va).max(initial=0.0))
+            if key.startswith("energy/"):   # works and energies: against the energy's size
+                scale = max(scale, abs(float(a["energy/kinetic"])))
+            assert np.abs(va - vb).max(initial=0.0) <= tol * scale, key
+
+
+@pytest.mark.parametrize("name", ["heavy_top.yaml", "heavy_top_joint.yaml"])
+@pytest.mark.parametrize("rotations", ["material", "spatial"])
+def test_kernel_tangent_against_central_differences(name, rotations):
+    """S = dr/dq of the kernel at a mid-step iterate (with multipliers), by central
+    differences along d <- d + (dx, T^-1 dtheta); B = dPhi/dq likewise. Step 1e-6: the
+    truncation error ~ 1e-12 |r'''|, round-off ~ eps |r| / 1e-6 ~ 1e-7 of |S| (S carries
+    M / (beta h^2) ~ 1e7): compared at 1e-6 of max |S|."""
+    kernel = compiled._kernel_module()
+    deck = _deck(name, "ga0.9", rotations, 1e-3, 10, "compiled")
+    model = api.build_model(deck)
+    system = System(model)
+    state, _ = initial_dynamic_state(system, system.initial_state())
+    end = solve_dynamic(system, state, api.dynamic_settings(deck))
+    runner = compiled.CompiledRunner(system, api.dynamic_settings(deck))
+    rng = np.random.default_rng(3)
+    d = rng.normal(scale=0.05, size=(model.n_nodes, 6))
+    d[model.fixed] = 0.0
+    lam = (np.zeros(0) if end.multipliers is None else end.multipliers + rng.normal(
+        size=end.multipliers.size))
+    jref = np.zeros(runner.nj)
+    args = (end.x, end.q, end.velocity, end.acceleration, end.pseudo, 1e-3, runner.params0,
+            runner.model_arrays, runner.joint_arrays)
+    r0, s0, phi0, b0, tinv = kernel.iterate_terms(d, lam, jref, *args)
+    free = system.pattern.free
+    eps = 1e-6
+    num = np.zeros((6 * model.n_nodes, free.size))
+    bnum = np.zeros((phi0.size, free.size))
+    for col, dof in enumerate(free):
+        e = np.zeros(6 * model.n_nodes)
+        e[dof] = eps
+        vals = []
+        for sign in (1.0, -1.0):
+            step = (sign * e).reshape(-1, 6)
+            dd = d.copy()
+            dd[:, :3] += step[:, :3]
+            dd[:, 3:] += np.einsum("nij,nj->ni", tinv, step[:, 3:])
+            r, _, phi, _, _ = kernel.iterate_terms(dd, lam, jref, *args)
+            vals.append((r, phi))
+        num[:, col] = (vals[0][0] - vals[1][0]) / (2 * eps)
+        bnum[:, col] = (vals[0][1] - vals[1][1]) / (2 * eps)
+    s_free = s0[np.ix_(free, free)]
+    assert np.abs(s_free - num[free]).max() <= 1e-6 * np.abs(s_free).max()
+    if phi0.size:
+        b_free = b0[:, free]
+        assert np.abs(b_free - bnum).max() <= 1e-7
+        # d r / d lambda = B^T (the joint forces are B^T lambda, linear in lambda: a large
+        # step, so that the round-off of |r| ~ 1e6 does not matter)
+        e = 100.0
+        r1, *_ = kernel.iterate_terms(d, lam + e * np.eye(lam.size)[0], jref, *args)
+        np.testing.assert_allclose((r1 - r0)[free] / e, b_free[0], atol=1e-9)
+
+
+def test_compiled_top_against_the_independent_reference():
+    """Both spatial-rate tops to T = 0.5 against DOP853 of Euler's equations
+    (tests/verification/test_heavy_top.py): the centre-of-mass error is second order
+    (h = 1e-3 and 5e-4, slope 2 within 0.15), below a bound at h = 1e-3 (measured 7.1e-5 on
+    the joint top, 3.39e-3 on the pivot top as in tests/verification/test_spatial_rates.py),
+    and equals the interpreted path's at h = 1e-3 to 1e-10."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "verification"))
+    from test_heavy_top import J_P, MASS, OMEGA0, C, G, euler_reference
+
+    ref = euler_reference(J_P, MASS * C, G, OMEGA0, [0.0, 0.5])[0][-1] @ C
+
+    def error(name, h, kernel):
+        end, _, _ = _run(_deck(name, "ga0.9", "spatial", h, round(0.5 / h), kernel))
+        com = end.x[0] if name == "heavy_top_joint.yaml" else quat_to_matrix(end.q[0]) @ C
+        return float(np.linalg.norm(com - ref))
+
+    for name, bound in (("heavy_top_joint.yaml", 1e-4), ("heavy_top.yaml", 5e-3)):
+        coarse, fine = error(name, 1e-3, "compiled"), error(name, 5e-4, "compiled")
+        assert coarse < bound
+        assert abs(np.log2(coarse / fine) - 2.0) < 0.15
+        assert abs(coarse - error(name, 1e-3, "interpreted")) < 1e-10
+
+
+def test_compiled_on_a_model_it_cannot_run_names_why():
+    deck = api.loads_deck((INPUTS / "heavy_top.yaml").read_text(), overrides={
+        "loads": "[{gravity: [0, 0, -9.81]}, {node: pivot, moment: [0, 0, 1]}]",
+        "analysis.integrator": "{scheme: newmark, kernel: compiled}", "analysis.end": "0.1"})
+    model = api.build_model(deck)
+    system = System(model)
+    state, _ = initial_dynamic_state(system, system.initial_state())
+    with pytest.raises(OptionError, match="compiled cannot be used: .*nodal loads"):
+        solve_dynamic(system, state, api.dynamic_settings(deck))
+    deck = _deck("heavy_top_joint.yaml", "ga0.9", "material", 1e-3, 5, "compiled",
+                 jacobian="reuse")
+    assert "jacobian: full" in compiled.ineligible(System(api.build_model(deck)),
+                                                   api.dynamic_settings(deck))
+
+
+def test_a_bad_kernel_value_is_a_deck_error():
+    from mecano_py.errors import DeckError
+
+    with pytest.raises(DeckError, match="kernel"):
+        api.loads_deck((INPUTS / "heavy_top.yaml").read_text(), overrides={
+            "analysis.integrator": "{scheme: newmark, kernel: fast}"})
+
+
+def test_auto_and_the_environment_choose(monkeypatch):
+    deck = _deck("heavy_top.yaml", "ga0.9", "material", 1e-3, 5, "auto")
+    system = System(api.build_model(deck))
+    state = system.initial_state()
+    settings = api.dynamic_settings(deck)
+    monkeypatch.setenv("MECANO_KERNEL", "interpreted")
+    assert compiled.compiled_runner(system, state, settings, 10**6) is None
+    monkeypatch.setenv("MECANO_KERNEL", "compiled")
+    assert compiled.compiled_runner(system, state, settings, 5) is not None
+    # ... where the model qualifies; elsewhere the variable is no error (the deck's
+    # `kernel: compiled` is)
+    beam = api.load_deck(INPUTS / "spin_up.yaml")
+    beam_system = System(api.build_model(beam))
+    assert compiled.compiled_runner(beam_system, beam_system.initial_state(),
+                                    api.dynamic_settings(beam), 10**6) is None
+    monkeypatch.delenv("MECANO_KERNEL")
+    # auto: a short run is not worth numba's import
+    assert compiled.compiled_runner(system, state, settings, 5) is None
+    compiled.warm_up()       # the kernels in numba's cache: auto takes them on long runs
+    assert compiled.cache_warm()
+    assert compiled.compiled_runner(system, state, settings, 10**6) is not None
+    # a cold cache (a compile costs ~50 s): auto runs interpreted
+    monkeypatch.setattr(compiled, "cache_warm", lambda: False)
+    assert compiled.compiled_runner(system, state, settings, 10**6) is None
+
+
+def test_a_step_the_kernel_cannot_converge_is_redone_by_the_interpreted_path(monkeypatch):
+    """The kernel is given no Newton iteration (max_iterations 0: it fails) on steps 5, 6
+    and 20: each is handed back and redone by the interpreted time_step, then the kernel
+    takes the next ones; the run equals the interpreted one (to round-off)."""
+    made = []
+    init = compiled.CompiledRunner.__init__
+    failing = {4, 5, 19}      # `done` before the step
+
+    class Kernel:
+        def __init__(self, real):
+            self.real = real
+
+        def run_steps(self, count, step, n_steps, done, *args):
+            args = list(args)
+            if done in failing:
+                nw = list(args[6])
+                nw[3] = 0.0              # max_iterations
+                args[6] = tuple(nw)
+                return self.real.run_steps(1, step, n_steps, done, *args)
+            ahead = [f - done for f in failing if f > done]
+            count = min([count, *ahead])
+            return self.real.run_steps(count, step, n_steps, done, *args)
+
+    def patched(self, system, settings):
+        init(self, system, settings)
+        self.kernel = Kernel(self.kernel)
+        made.append(self)
+
+    monkeypatch.setattr(compiled.CompiledRunner, "__init__", patched)
+    steps = 40
+    sc, rc, kc = _run(_deck("heavy_top_joint.yaml", "ga0.9", "spatial", 1e-3, steps,
+                            "compiled"))
+    si, ri, ki = _run(_deck("heavy_top_joint.yaml", "ga0.9", "spatial", 1e-3, steps,
+                            "interpreted"))
+    runner = made[0]
+    assert runner.handed_back == len(failing) and runner.steps == steps - len(failing)
+    assert [r.iterations for r in kc] == [r.iterations for r in ki]
+    assert [r.time for r in kc] == [r.time for r in ki]
+    np.testing.assert_allclose(sc.x, si.x, atol=1e-13)
+    np.testing.assert_allclose(sc.velocity, si.velocity, atol=1e-10)
+    # a model the kernel converges on every step: nothing handed back
+    made.clear()
+    monkeypatch.setattr(compiled.CompiledRunner, "__init__", init)
+    deck = _deck("heavy_top.yaml", "ga0.9", "material", 1e-3, 20, "compiled")
+    model = api.build_model(deck)
+    system = System(model)
+    state, _ = initial_dynamic_state(system, system.initial_state())
+    runner = compiled.compiled_runner(system, state, api.dynamic_settings(deck), 20)
+    out = runner.advance(state, 0, 20, 0, 0.0, 0, None)
+    assert out[1] == 20 and runner.handed_back == 0 and runner.steps == 20
+
+
+def test_restart_from_a_compiled_run_continues_it(tmp_path):
+    """200 compiled steps stored; a restart from step 100 gives the stored steps 101..200
+    again, bitwise (the kernel from the same state)."""
+    text = (INPUTS / "heavy_top_joint.yaml").read_text()
+    text = text.replace("  end: 1.0\n", "  end: 0.2\n").replace(
+        "integrator: {scheme: generalized-alpha, rho_inf: 0.9}",
+        "integrator: {scheme: generalized-alpha, rho_inf: 0.9, rotations: spatial, "
+        "kernel: compiled}")
+    deck = tmp_path / "top.yaml"
+    deck.write_text(text)
+    first = api.run(deck, output=tmp_path / "top.h5")
+    assert first.status == "completed" and first.steps == 201
+    again = api.run(deck, output=tmp_path / "again.h5", restart=tmp_path / "top.h5",
+                    from_step=100)
+    assert again.status == "completed"
+    for f in ("x", "q", "velocity", "acceleration", "pseudo", "multipliers", "joint_angle"):
+        np.testing.assert_array_equal(getattr(again.state, f), getattr(first.state, f))
+
+
+def test_a_restart_may_change_the_kernel(tmp_path):
+    """An interpreted run continued by the compiled kernel (how the steps are computed, not
+    what: restart.py lets `integrator.kernel` change) ends where the interpreted run does,
+    to the round-off bounds of test_compiled_step_equals_the_interpreted_one."""
+    text = (INPUTS / "heavy_top_joint.yaml").read_text().replace("  end: 1.0\n", "  end: 0.2\n")
+    decks = {}
+    for kernel in ("interpreted", "compiled"):
+        decks[kernel] = tmp_path / f"{kernel}.yaml"
+        decks[kernel].write_text(text.replace(
+            "integrator: {scheme: generalized-alpha, rho_inf: 0.9}",
+            f"integrator: {{scheme: generalized-alpha, rho_inf: 0.9, kernel: {kernel}}}"))
+    first = api.run(decks["interpreted"], output=tmp_path / "first.h5")
+    again = api.run(decks["compiled"], output=tmp_path / "again.h5",
+                    restart=tmp_path / "first.h5", from_step=100)
+    assert first.status == again.status == "completed"
+    np.testing.assert_allclose(again.state.x, first.state.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(again.state.velocity, first.state.velocity, rtol=0,
+                               atol=1e-10 * np.abs(first.state.velocity).max())
+    assert [r.iterations for r in again.records] == [r.iterations for r in first.records][101:]
+
+
+CHAIN = """mecano: 1
+title: two bodies on spherical joints (one to the ground, one between them)
+nodes:
+  a: [0.3, 0, -1]
+  b: [0.3, 0.5, -2]
+rigid_bodies:
+  one: {node: a, mass: 2, inertia: [0.2, 0.3, 0.1], center_of_mass: [0, 0.1, 0]}
+  two: {node: b, mass: 1, inertia: [0.1, 0.05, 0.12]}
+joints:
+  pivot: {type: spherical, nodes: [ground, a], point: [0, 0, 0]}
+  link: {type: spherical, nodes: [a, b], point: [0.3, 0.2, -1.5]}
+initial:
+  a: {angular_velocity: [0, 0, 3], frame: body}
+loads:
+  - {gravity: [0, 0, -9.81]}
+analysis:
+  type: dynamic
+  end: 0.2
+  step: 0.001
+  integrator: {scheme: generalized-alpha, rho_inf: 0.8, rotations: ROT, kernel: KERNEL}
+"""
+
+
+@pytest.mark.parametrize("rotations", ["material", "spatial"])
+def test_a_chain_of_bodies_with_a_joint_between_nodes(rotations):
+    """A joint between two nodes (both ends with dofs) and a centre-of-mass offset: the same
+    steps as the interpreted path (tolerances as above)."""
+    runs = {}
+    for kernel in ("interpreted", "compiled"):
+        deck = api.loads_deck(CHAIN.replace("ROT", rotations).replace("KERNEL", kernel))
+        runs[kernel] = _run(deck)
+    (si, ri, ki), (sc, rc, kc) = runs["interpreted"], runs["compiled"]
+    assert len(kc) == 200 and [r.iterations for r in ki] == [r.iterations for r in kc]
+    for f, tol in (("x", 1e-12), ("q", 1e-12), ("velocity", 1e-10), ("multipliers", 1e-8)):
+        a, b = getattr(si, f), getattr(sc, f)
+        assert np.abs(a - b).max() <= tol * max(1.0, np.abs(a).max()), f
+    # the reactions carry the multipliers' round-off (measured 1e-8 relative): 1e-7
+    for a, b in zip(ri, rc, strict=True):
+        for key, tol in (("energy/total", 1e-10), ("energy/kinetic", 1e-10),
+                         ("joints/link/reaction", 1e-7), ("joints/pivot/reaction", 1e-7),
+                         ("momentum/angular", 1e-10)):
+            assert np.abs(np.asarray(a[key]) - b[key]).max() <= tol * max(
+                1.0, np.abs(a[key]).max()), key
+
+
+def test_output_every_stores_the_same_steps_with_the_same_counts():
+    runs = {}
+    for kernel in ("interpreted", "compiled"):
+        deck = _deck("heavy_top_joint.yaml", "ga0.9", "spatial", 1e-3, 50, kernel,
+                     output_every=7)
+        runs[kernel] = _run(deck)
+    ki, kc = runs["interpreted"][2], runs["compiled"][2]
+    assert [(r.index, r.time, r.iterations, r.attempt_iterations) for r in ki] == [
+        (r.index, r.time, r.iterations, r.attempt_iterations) for r in kc]
+    assert len(kc) == 8 and kc[-1].time == pytest.approx(0.05)     # 7, 14, ..., 49 and 50
+
+
+def test_api_records_the_same_factorisations_and_iterations():
+    out = {}
+    for kernel in ("interpreted", "compiled"):
+        deck = _deck("heavy_top_joint.yaml", "ga0.9", "material", 1e-3, 30, kernel)
+        res = api.solve(api.build_model(deck), deck)
+        assert res.ok
+        out[kernel] = [(r.iterations, r.factorizations, r.attempt_iterations)
+                       for r in res.records]
+    assert out["interpreted"] == out["compiled"]
