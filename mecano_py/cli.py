@@ -314,6 +314,33 @@ def inspect(result: Path, nodes: tuple[str, ...], joints: tuple[str, ...],
         _fail(exc)
 
 
+@main.command()
+@click.option("--compile", "build", is_flag=True,
+              help="Compile the kernels into numba's cache now (about a minute, once per "
+                   "install); `kernel: auto` uses them from then on.")
+def kernels(build: bool) -> None:
+    """Whether the compiled time step of small rigid-body models can run (numba, the `fast`
+    extra) and whether its kernels are compiled; --compile compiles them."""
+    from mecano_py.solvers import compiled
+
+    missing = compiled.numba_missing()
+    if missing is not None:
+        click.echo(f"compiled step: unavailable: {missing}")
+        if build:
+            sys.exit(2)
+        return
+    if build:
+        click.echo("compiling the kernels (about a minute the first time) ...")
+        seconds = compiled.warm_up()
+        click.echo(f"done in {seconds:.1f} s")
+    warm = compiled.cache_warm()
+    click.echo("compiled step: available; kernels "
+               + ("compiled: `kernel: auto` takes them for eligible runs of at least "
+                  f"{compiled.AUTO_MIN_STEPS} steps" if warm else
+                  "not compiled yet: `mecano kernels --compile` (or a run with "
+                  "`kernel: compiled`) compiles them"))
+
+
 def _numbers(text: str | None, kind: type, option: str) -> list | None:
     """``0,2,4`` -> [0, 2, 4] for --times / --steps; OptionError naming the bad item."""
     from mecano_py.errors import OptionError

@@ -185,10 +185,13 @@ def cache_warm() -> bool:
     """True when the compiled kernels are in numba's cache (loading them costs ~0.4 s;
     compiling them ~50 s, which ``auto`` never pays: :func:`warm_up` or one run with
     ``kernel: compiled`` fills the cache)."""
+    # an index older than the kernel's source is stale: numba would compile again
+    source = os.path.join(os.path.dirname(os.path.abspath(__file__)), "compiled_kernel.py")
+    made = os.path.getmtime(source)
     for folder in _cache_folders():
-        for _, _, files in os.walk(folder):
+        for root, _, files in os.walk(folder):
             if any(f.startswith("compiled_kernel.run_steps-") and f.endswith(".nbi")
-                   for f in files):
+                   and os.path.getmtime(os.path.join(root, f)) >= made for f in files):
                 return True
     return False
 
