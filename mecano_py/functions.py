@@ -11,7 +11,6 @@ Kinds are registered in :data:`FUNCTION_KINDS`, keyed by the deck's name for the
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from abc import ABC, abstractmethod
@@ -193,6 +192,8 @@ def _parse(spec: Any, *, name: str, constants: Mapping[str, float],
 
 
 def _unknown(what: str, key: Any, valid: Sequence[str]) -> str:
+    import difflib  # only for a message: not at start-up
+
     close = difflib.get_close_matches(str(key), list(valid), n=1)
     hint = f" (did you mean `{close[0]}`?)" if close else ""
     return f"unknown {what} `{key}`{hint}; valid: {', '.join(valid)}"
@@ -836,6 +837,8 @@ class _Parser:
             raise FunctionError(f"function `{tok.text}` at column {tok.col} needs its "
                                 f"argument in parentheses: {tok.text}(...)")
         known = self.known()
+        import difflib  # only for a message: not at start-up
+
         close = difflib.get_close_matches(tok.text, known, n=1)
         hint = f" (did you mean `{close[0]}`?)" if close else ""
         raise FunctionError(f"unknown name `{tok.text}` at column {tok.col}{hint}; "
@@ -844,6 +847,8 @@ class _Parser:
     def call(self, tok: _Token) -> Node:
         func = tok.text
         if func not in FUNCTIONS:
+            import difflib  # only for a message: not at start-up
+
             close = difflib.get_close_matches(func, list(FUNCTIONS), n=1)
             hint = f" (did you mean `{close[0]}`?)" if close else ""
             what = "name" if func in self.known() else "function"

@@ -19,7 +19,6 @@ copied before they are changed, so an override changes only the place it names.
 from __future__ import annotations
 
 import copy
-import difflib
 import re
 from collections.abc import Iterable, Mapping, Sequence
 
@@ -199,6 +198,8 @@ class _Applier:
                 if len(path) == 1 and path[0] in NAMED:
                     what = NAMED[path[0]]
                     known = [k for k in (_key_text(kn) for kn, _ in node.value) if k]
+                    import difflib  # only for a message: not at start-up
+
                     close = difflib.get_close_matches(name, known, n=1)
                     hint = f" (did you mean `{close[0]}`?)" if close else ""
                     raise self.fail(key, value, f"unknown {what} `{name}`{hint}; overrides "

@@ -10,7 +10,6 @@ as numbers. The first error is raised as :class:`~mecano_py.errors.DeckError`.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import logging
 import math
 import re
@@ -211,6 +210,8 @@ def _listing(names: Sequence[str], limit: int = 12) -> str:
 
 
 def _suggest(key: str, valid: Sequence[str]) -> str:
+    import difflib  # only for a message: not at start-up
+
     close = difflib.get_close_matches(key, list(valid), n=1)
     return f" (did you mean `{close[0]}`?)" if close else ""
 

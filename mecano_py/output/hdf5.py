@@ -10,7 +10,6 @@ each time so that a crash keeps every appended step.  The root attribute ``statu
 from __future__ import annotations
 
 import contextlib
-import difflib
 import json
 import logging
 import math
@@ -457,6 +456,8 @@ def _dtype_name(dataset: h5py.Dataset) -> str:
 
 def _suggest(name: str, known: list[str], what: str) -> str:
     """``unknown node `x`; did you mean `y`? known: a, b, c, ...``."""
+    import difflib  # only for a message: not at start-up
+
     close = difflib.get_close_matches(name, known, n=1)
     hint = f"; did you mean `{close[0]}`?" if close else ""
     shown = ", ".join(known[:8]) + (f", ... ({len(known)} in all)" if len(known) > 8 else "")
