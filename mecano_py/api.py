@@ -231,9 +231,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
             monitor.observe_block(recorder.energies_block(pending))
             pending.clear()
 
-    def store(st, ev, record) -> None:
+    def store(st, ev, record, count: int | None = None) -> None:
         nonlocal iterations, final
-        count = factorization_count(system)   # this step's, failed attempts included
+        if count is None:   # the factorisations so far: this step's, failed attempts included
+            count = factorization_count(system)
         record = record.counted(count - factorized[0])
         factorized[0] = count
         iterations += record.attempt_iterations
@@ -257,6 +258,46 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
             progress(record)
         log.info("t = %.6g: %d iterations, residual %.2e", record.time, record.iterations,
                  record.residual)
+
+    def store_block(block) -> None:
+        """The stored steps of a chunk of compiled steps at once (solvers/compiled.py,
+        StepBlock): the records, sums and energies that store() makes step by step, without
+        a State and an Evaluation per step (they cost more than the compiled step). With a
+        results file, or a model the energies are not read in blocks for, step by step."""
+        nonlocal iterations, final
+        # the factorisation count at each stored step, as store() reads it step by step: the
+        # kernel's (one per iteration) were all added to the system's count before the block
+        before = factorization_count(system) - block.factorizations_before
+        if writer is not None or monitor is None or not blocked or branches is not None:
+            for i in range(len(block)):
+                store(*block.step(i), count=before + int(block.factorizations_at[i]))
+            return
+        import numpy as np
+
+        counts = np.diff(np.concatenate([[factorized[0]], before + block.factorizations_at]))
+        factorized[0] = before + int(block.factorizations_at[-1])
+        new = block.records(counts)
+        iterations += int(block.attempts.sum())
+        records.extend(new)
+        final = block.state(len(block) - 1)
+        read_energies()        # steps stored one by one before this block come first
+        runner = block.runner
+        k = len(block)
+        monitor.observe_block(recorder.energies_of_steps(
+            block.x, block.q, block.velocity, block.external,
+            np.broadcast_to(np.asarray(runner.gravity, dtype=float), (k, 3)),
+            block.gravity_force if runner.with_weight else None,
+            block.joint_force if runner.joints else None, np.zeros(k), block.time,
+            block.state_type))
+        if progress is not None:
+            for record in new:
+                progress(record)
+        if log.isEnabledFor(logging.INFO):
+            for record in new:
+                log.info("t = %.6g: %d iterations, residual %.2e", record.time,
+                         record.iterations, record.residual)
+
+    store.block = store_block     # taken by the compiled step (solvers/compiled.py)
 
     def close(status: str, message: str) -> None:
         if writer is not None:

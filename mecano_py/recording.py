@@ -152,7 +152,8 @@ class StepRecorder:
         """What :meth:`energies_block` reads of one step, without keeping the evaluation
         (whose tangent may be large) alive: references to its arrays, no copies."""
         own = getattr(evaluation, "rotation_of", None) is state.q
-        strain = float(evaluation.energy.sum())
+        energy = evaluation.energy
+        strain = float(energy.sum()) if energy.size else 0.0   # rigid bodies: none
         return (state, evaluation.external, evaluation.gravity,
                 getattr(evaluation, "gravity_force", None) if own else None,
                 getattr(evaluation, "joint_force", None), strain, record.time)
@@ -163,20 +164,36 @@ class StepRecorder:
         the work sums carried on. Equal to the step-by-step values to round-off (the sums
         over nodes may add in another order); what the energy monitor reads when no file is
         written, where one step of a small model costs less than its bookkeeping."""
-        model = self.model
-        k = len(inputs)
         states = [item[0] for item in inputs]
-        x = np.stack([s.x for s in states])                    # (k, n, 3)
-        q = np.stack([s.q for s in states])                    # (k, n, 4)
+        k = len(inputs)
+        f_g = [item[3] for item in inputs]
+        f_j = [item[4] for item in inputs]
+        return self.energies_of_steps(
+            np.array([s.x for s in states]), np.array([s.q for s in states]),
+            np.array([s.velocity for s in states]) if self.dynamic else None,
+            np.array([item[1] for item in inputs]).reshape(k, -1, 6),
+            np.array([item[2] for item in inputs], dtype=float),
+            np.array(f_g) if all(f is not None for f in f_g) else None,
+            np.array(f_j) if all(f is not None for f in f_j) else None,
+            np.array([item[5] for item in inputs]), np.array([item[6] for item in inputs]),
+            type(states[-1]))
+
+    def energies_of_steps(self, x, q, v, external, g, gravity_force, joint_force, strain,
+                          times, state_type) -> dict[str, np.ndarray]:
+        """:meth:`energies_block` from arrays over k consecutive steps: positions (k, n, 3),
+        quaternions (k, n, 4), velocities (k, n, 6; None in statics), external forces
+        (k, n, 6; not changed), gravity (k, 3), gravity forces of the weight rows (k, w, 6)
+        or None (then computed), joint forces (k, joints, 12) or None, strain energy (k,),
+        times (k,); ``state_type`` makes the kept previous state."""
+        model = self.model
+        k = int(x.shape[0])
         rot = so3.quat_to_matrix(q)                            # (k, n, 3, 3)
-        ext = np.stack([item[1] for item in inputs]).reshape(k, -1, 6).copy()
-        g = np.stack([np.asarray(item[2], dtype=float) for item in inputs])   # (k, 3)
+        ext = np.array(external, dtype=float).reshape(k, -1, 6)   # a copy: changed below
         w = model.weight
         potential = np.zeros(k)
         if model.gravity and w.size:
-            if all(item[3] is not None for item in inputs):
-                f_g = np.stack([item[3] for item in inputs])   # (k, w, 6)
-            else:   # gravity_forces' arithmetic, every step at once
+            f_g = gravity_force
+            if f_g is None:   # gravity_forces' arithmetic, every step at once
                 rg = np.einsum("kwji,kj->kwi", rot[:, w.node], g)
                 f_g = np.empty((k, w.size, 6))
                 f_g[:, :, :3] = w.mass[None, :, None] * g[:, None, :]
@@ -185,9 +202,8 @@ class StepRecorder:
             rs = np.einsum("kwij,wj->kwi", rot[:, w.node], w.first_moment)
             potential = -np.einsum("kwi,ki->k", w.mass[None, :, None] * x[:, w.node] + rs, g)
         joint = None
-        forces = [item[4] for item in inputs]
-        if model.joints is not None and all(f is not None for f in forces):
-            f_j = np.stack(forces)                              # (k, joints, 12)
+        if model.joints is not None and joint_force is not None:
+            f_j = joint_force                                   # (k, joints, 12)
             joint = np.zeros((k, model.n_nodes, 6))
             for end in (0, 1):
                 nodes = model.joints.nodes[:, end]
@@ -223,14 +239,12 @@ class StepRecorder:
                 drive_work = np.cumsum(np.concatenate([[self.drive_work], d_incr]))[1:]
         self.external_work = float(external_work[-1])
         self.drive_work = float(drive_work[-1])
-        last = states[-1]
-        self._previous = (type(last)(last.time, last.x.copy(), last.q.copy()), ext[-1],
-                          None if joint is None else joint[-1])
-        strain = np.array([item[5] for item in inputs])
-        out = {"steps/time": np.array([item[6] for item in inputs]), "energy/strain": strain,
+        self._previous = (state_type(float(times[-1]), np.array(x[-1]), np.array(q[-1])),
+                          ext[-1], None if joint is None else joint[-1])
+        strain = np.asarray(strain, dtype=float)
+        out = {"steps/time": np.asarray(times, dtype=float), "energy/strain": strain,
                "energy/potential": potential, "energy/external_work": external_work}
         if self.dynamic:
-            v = np.stack([s.velocity for s in states])            # (k, n, 6)
             kinetic = np.zeros(k)
             ni = model.inertia
             if ni.size:

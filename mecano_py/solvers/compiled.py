@@ -341,6 +341,32 @@ class CompiledRunner:
                 last = None
             (r_time, r_fs, r_it, r_res, r_inc, r_hist, r_nh, r_x, r_q, r_v, r_vd, r_a,
              r_lam, r_jang, r_int, r_ext, r_jf, r_phi, r_trav, r_gf, r_rot) = rec
+            sink = getattr(on_step, "block", None)
+            if took and sink is not None:   # the chunk's stored steps at once (StepBlock)
+                its = r_it[:took].astype(np.int64)
+                counter.factorizations += int(its.sum())
+                numbers = np.arange(done + 1, done + took + 1)
+                kept = np.flatnonzero((numbers % every == 0) | (numbers == n_steps))
+                # iterations since the previous stored step (this one's included)
+                total = np.cumsum(its) + unreported
+                attempts = np.diff(np.concatenate([[0], total[kept]]))
+                unreported = int(total[-1] - (total[kept[-1]] if kept.size else 0))
+                if kept.size:
+                    block = StepBlock(self, cls, rec, kept, np.arange(index + 1,
+                                      index + 1 + kept.size), numbers[kept], attempts)
+                    within = np.cumsum(its)    # factorisations: one per iteration
+                    block.factorizations_before = int(within[-1])   # taken with the chunk,
+                    block.factorizations_at = within[kept]          # up to each stored step
+                    index += int(kept.size)
+                    last = block.state(kept.size - 1) if kept[-1] == took - 1 else None
+                    sink(block)
+                done += took
+                force_scale = float(r_fs[took - 1])
+                t = float(r_time[took - 1])
+                if not ok:
+                    self.handed_back += 1
+                    break
+                continue
             for s in range(took):
                 done += 1
                 its = int(r_it[s])
@@ -391,5 +417,93 @@ class CompiledRunner:
         return state, done, index, force_scale, unreported
 
 
-__all__ = ["AUTO_MIN_STEPS", "KERNELS", "CompiledRunner", "cache_warm", "compiled_runner",
-           "ineligible", "requested_kernel", "warm_up"]
+class StepBlock:
+    """The stored steps of one chunk of compiled steps, as arrays (views of the chunk's own
+    arrays, never written again): what ``on_step.block`` receives instead of one call per
+    step. ``len`` stored steps; ``state(i)``, ``evaluation(i)``, ``record(i)`` and ``step(i)``
+    = (state, evaluation, record) make the objects ``on_step`` would have received."""
+
+    def __init__(self, runner: CompiledRunner, state_type, rec: tuple, kept: np.ndarray,
+                 indices: np.ndarray, numbers: np.ndarray, attempts: np.ndarray) -> None:
+        (r_time, _, r_it, r_res, r_inc, r_hist, r_nh, r_x, r_q, r_v, r_vd, r_a, r_lam,
+         r_jang, r_int, r_ext, r_jf, r_phi, r_trav, r_gf, r_rot) = rec
+        self.runner, self.state_type = runner, state_type
+        self.time, self.iterations = r_time[kept], r_it[kept]
+        self.residual, self.increment = r_res[kept], r_inc[kept]
+        self.history, self.history_length = r_hist[kept], r_nh[kept]
+        self.x, self.q, self.velocity = r_x[kept], r_q[kept], r_v[kept]
+        self.acceleration, self.pseudo = r_vd[kept], r_a[kept]
+        self.multipliers, self.joint_angle = r_lam[kept], r_jang[kept]
+        self.internal, self.external = r_int[kept], r_ext[kept]
+        self.joint_force, self.constraint, self.travel = r_jf[kept], r_phi[kept], r_trav[kept]
+        self.gravity_force, self.rotation = r_gf[kept], r_rot[kept]
+        self.force_scale = rec[1][kept]
+        self.index, self.number, self.attempts = indices, numbers, attempts
+
+    def __len__(self) -> int:
+        return int(self.time.shape[0])
+
+    def state(self, i: int):
+        """The State of stored step ``i`` (its step count and carry-over set)."""
+        joints = self.runner.joints
+        st = self.state_type(float(self.time[i]), self.x[i], self.q[i], [], self.velocity[i],
+                             self.acceleration[i], self.pseudo[i],
+                             multipliers=self.multipliers[i] if joints else None,
+                             joint_angle=self.joint_angle[i] if joints else None)
+        st.step, st.carry = int(self.number[i]), {"force_scale": float(self.force_scale[i])}
+        return st
+
+    def evaluation(self, i: int, state=None):
+        """The Evaluation of stored step ``i`` (what the recorder reads) at ``state``."""
+        from mecano_py.assembly import Evaluation
+
+        runner = self.runner
+        internal, external = self.internal[i], self.external[i]
+        strain, resultant, energy = runner._empty
+        ev = Evaluation(internal - external, internal, external, None, strain, resultant,
+                        energy, [], runner.gravity)
+        ev.rotation = self.rotation[i]
+        ev.rotation_of = None if state is None else state.q
+        ev.gravity_force = self.gravity_force[i] if runner.with_weight else None
+        if runner.joints:
+            ev.joint_force = self.joint_force[i]
+            ev.constraint = self.constraint[i]
+            ev.joint_angle = self.joint_angle[i].copy()
+            ev.joint_travel = self.travel[i]
+            ev.constraint_rows = runner.system.rows
+        return ev
+
+    def record(self, i: int, factorizations: int = 0):
+        """The StepRecord of stored step ``i``."""
+        from mecano_py.solvers.static import StepRecord
+
+        nh = int(self.history_length[i])
+        return StepRecord(int(self.index[i]), float(self.time[i]), self.runner.settings.step,
+                          int(self.iterations[i]), float(self.residual[i]),
+                          float(self.increment[i]), True, 0,
+                          tuple(self.history[i, :nh].tolist()), int(self.attempts[i]),
+                          factorizations=int(factorizations))
+
+    def records(self, factorizations) -> list:
+        """The StepRecords of all stored steps (``record(i, factorizations[i])`` each),
+        made from Python numbers taken out of the arrays at once."""
+        from mecano_py.solvers.static import StepRecord
+
+        h = self.runner.settings.step
+        histories = self.history.tolist()
+        return [StepRecord(index, time, h, its, res, inc, True, 0, tuple(hist[:nh]), tried,
+                           factorizations=count)
+                for index, time, its, res, inc, hist, nh, tried, count in zip(
+                    self.index.tolist(), self.time.tolist(), self.iterations.tolist(),
+                    self.residual.tolist(), self.increment.tolist(), histories,
+                    self.history_length.tolist(), self.attempts.tolist(),
+                    np.asarray(factorizations).tolist(), strict=True)]
+
+    def step(self, i: int) -> tuple:
+        """(state, evaluation, record) of stored step ``i``, as ``on_step`` receives them."""
+        st = self.state(i)
+        return st, self.evaluation(i, st), self.record(i)
+
+
+__all__ = ["AUTO_MIN_STEPS", "KERNELS", "CompiledRunner", "StepBlock", "cache_warm",
+           "compiled_runner", "ineligible", "requested_kernel", "warm_up"]

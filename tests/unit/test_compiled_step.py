@@ -395,3 +395,72 @@ def test_api_records_the_same_factorisations_and_iterations():
         out[kernel] = [(r.iterations, r.factorizations, r.attempt_iterations)
                        for r in res.records]
     assert out["interpreted"] == out["compiled"]
+
+
+@pytest.mark.parametrize("every, failing", [(1, set()), (7, set()), (3, {10, 11, 40})])
+def test_the_block_path_reports_what_the_step_by_step_path_does(monkeypatch, every, failing):
+    """api.solve without a file takes a chunk's stored steps at once (StepBlock, store.block);
+    with a file it takes them one by one. Both give the same records (every field), the
+    same final state, and energies equal to round-off (the blocks' against the file's rows,
+    which the step-by-step path wrote); also with output_every and with steps handed back
+    to the interpreted path."""
+    from mecano_py.monitor import EnergyMonitor
+
+    if failing:
+        init = compiled.CompiledRunner.__init__
+
+        class Kernel:
+            def __init__(self, real):
+                self.real = real
+
+            def run_steps(self, count, step, n_steps, done, *args):
+                args = list(args)
+                if done in failing:
+                    nw = list(args[6])
+                    nw[3] = 0.0              # max_iterations: the kernel fails the step
+                    args[6] = tuple(nw)
+                    return self.real.run_steps(1, step, n_steps, done, *args)
+                count = min([count, *(f - done for f in failing if f > done)])
+                return self.real.run_steps(count, step, n_steps, done, *args)
+
+        def patched(self, system, settings):
+            init(self, system, settings)
+            self.kernel = Kernel(self.kernel)
+
+        monkeypatch.setattr(compiled.CompiledRunner, "__init__", patched)
+    seen = []
+    observe = EnergyMonitor.observe_block
+
+    def watch(self, rows):
+        seen.append({k: np.array(v) for k, v in rows.items()})
+        observe(self, rows)
+
+    monkeypatch.setattr(EnergyMonitor, "observe_block", watch)
+    deck = _deck("heavy_top_joint.yaml", "ga0.9", "spatial", 1e-3, 600, "compiled",
+                 output_every=every)
+    model = api.build_model(deck)
+    blocks = api.solve(model, deck)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "steps.h5"
+        steps = api.solve(model, deck, output=out)
+        import h5py
+
+        with h5py.File(out, "r") as f:
+            rows = {k: f[k][()] for k in ("steps/time", "energy/kinetic", "energy/total",
+                                          "energy/potential", "energy/drive_work")}
+    assert blocks.ok and steps.ok and len(blocks.records) == len(steps.records) > 80 // every
+    assert blocks.records == steps.records
+    assert blocks.iterations == steps.iterations
+    for name in ("x", "q", "velocity", "acceleration", "pseudo", "multipliers", "joint_angle"):
+        np.testing.assert_array_equal(getattr(blocks.state, name), getattr(steps.state, name))
+    assert blocks.warnings == steps.warnings
+    # the energies the monitor read in blocks (the first row: the initial state's, alone)
+    read = {k: np.concatenate([b[k] for b in seen]) for k in seen[0]}
+    assert read["steps/time"].tolist() == rows["steps/time"].tolist()
+    scale = np.abs(rows["energy/kinetic"]).max()
+    for name in ("energy/kinetic", "energy/total", "energy/potential", "energy/drive_work"):
+        # sums over nodes in another order: round-off of the energies in play per step
+        np.testing.assert_allclose(read[name], rows[name], rtol=0, atol=1e-12 * scale,
+                                   err_msg=name)
