@@ -196,6 +196,9 @@ def top(end: float, steps: list[float], xsteps: list[float], repeats: int,
     startup = None
     if numba_ok:   # the compiled time step (solvers/compiled.py), after its cache is warm
         startup = kernel_startup(repeats)
+        # in this process: numba's import and the kernels' load, untimed (kernel_startup
+        # measures them in fresh processes)
+        mecano_run(TOP_DECK, 0.004, 0.002, gen_alpha(0.9, "spatial", "compiled"), "com")
         rows += ladder("mecano_py gen-alpha 0.9 spatial compiled",
                        lambda h: mecano_run(TOP_DECK, end, h,
                                             gen_alpha(0.9, "spatial", "compiled"), "com"),

@@ -67,485 +67,550 @@ def _coef_d(x):
 
 
 @njit(**_OPTS)
-def _hat(v, out):
-    out[0, 0] = 0.0
-    out[0, 1] = -v[2]
-    out[0, 2] = v[1]
-    out[1, 0] = v[2]
-    out[1, 1] = 0.0
-    out[1, 2] = -v[0]
-    out[2, 0] = -v[1]
-    out[2, 1] = v[0]
-    out[2, 2] = 0.0
+def _mv3(m, v):
+    """m v (9-tuple matrix, row-major; 3-tuple vector)."""
+    return (
+        m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+        m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+        m[6] * v[0] + m[7] * v[1] + m[8] * v[2])
 
 
 @njit(**_OPTS)
-def _cross(a, b, out):
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
+def _mtv3(m, v):
+    """m^T v."""
+    return (
+        m[0] * v[0] + m[3] * v[1] + m[6] * v[2],
+        m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+        m[2] * v[0] + m[5] * v[1] + m[8] * v[2])
 
 
 @njit(**_OPTS)
-def _family(psi, c1, c2, out):
-    """I + c1 hat(psi) + c2 hat(psi)^2 (3, 3)."""
+def _mm3(a, b):
+    """a b."""
+    return (
+        a[0] * b[0] + a[1] * b[3] + a[2] * b[6],
+        a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+        a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+        a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+        a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[3] + a[8] * b[6],
+        a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+        a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
+
+
+@njit(**_OPTS)
+def _mmt3(a, b):
+    """a b^T."""
+    return (
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2],
+        a[0] * b[3] + a[1] * b[4] + a[2] * b[5],
+        a[0] * b[6] + a[1] * b[7] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[1] + a[5] * b[2],
+        a[3] * b[3] + a[4] * b[4] + a[5] * b[5],
+        a[3] * b[6] + a[4] * b[7] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[1] + a[8] * b[2],
+        a[6] * b[3] + a[7] * b[4] + a[8] * b[5],
+        a[6] * b[6] + a[7] * b[7] + a[8] * b[8])
+
+
+@njit(**_OPTS)
+def _mtm3(a, b):
+    """a^T b."""
+    return (
+        a[0] * b[0] + a[3] * b[3] + a[6] * b[6],
+        a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
+        a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
+        a[1] * b[0] + a[4] * b[3] + a[7] * b[6],
+        a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
+        a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
+        a[2] * b[0] + a[5] * b[3] + a[8] * b[6],
+        a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
+        a[2] * b[2] + a[5] * b[5] + a[8] * b[8])
+
+
+@njit(**_OPTS)
+def _tr3(a):
+    """a^T."""
+    return (
+        a[0],
+        a[3],
+        a[6],
+        a[1],
+        a[4],
+        a[7],
+        a[2],
+        a[5],
+        a[8])
+
+
+@njit(**_OPTS)
+def _add3(a, b):
+    """a + b (9-tuples)."""
+    return (
+        a[0] + b[0],
+        a[1] + b[1],
+        a[2] + b[2],
+        a[3] + b[3],
+        a[4] + b[4],
+        a[5] + b[5],
+        a[6] + b[6],
+        a[7] + b[7],
+        a[8] + b[8])
+
+
+@njit(**_OPTS)
+def _sub3(a, b):
+    """a - b (9-tuples)."""
+    return (
+        a[0] - b[0],
+        a[1] - b[1],
+        a[2] - b[2],
+        a[3] - b[3],
+        a[4] - b[4],
+        a[5] - b[5],
+        a[6] - b[6],
+        a[7] - b[7],
+        a[8] - b[8])
+
+
+@njit(**_OPTS)
+def _neg3(a):
+    """-a (9-tuple)."""
+    return (
+        -a[0],
+        -a[1],
+        -a[2],
+        -a[3],
+        -a[4],
+        -a[5],
+        -a[6],
+        -a[7],
+        -a[8])
+
+
+@njit(**_OPTS)
+def _axpy3(c, a, b):
+    """c a + b (9-tuples)."""
+    return (
+        c * a[0] + b[0],
+        c * a[1] + b[1],
+        c * a[2] + b[2],
+        c * a[3] + b[3],
+        c * a[4] + b[4],
+        c * a[5] + b[5],
+        c * a[6] + b[6],
+        c * a[7] + b[7],
+        c * a[8] + b[8])
+
+
+@njit(**_OPTS)
+def _bpcm3(b, c, m):
+    """b + c m (9-tuples)."""
+    return (
+        b[0] + c * m[0],
+        b[1] + c * m[1],
+        b[2] + c * m[2],
+        b[3] + c * m[3],
+        b[4] + c * m[4],
+        b[5] + c * m[5],
+        b[6] + c * m[6],
+        b[7] + c * m[7],
+        b[8] + c * m[8])
+
+
+@njit(**_OPTS)
+def _hat3(v):
+    """hat(v) (9-tuple)."""
+    return (0.0, -v[2], v[1], v[2], 0.0, -v[0], -v[1], v[0], 0.0)
+
+
+@njit(**_OPTS)
+def _cross3(a, b):
+    """a x b."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0])
+
+
+@njit(**_OPTS)
+def _hathat3(a, b):
+    """hat(a) hat(b) = b a^T - (a . b) I."""
+    ab = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    return (
+        b[0] * a[0] - ab,
+        b[0] * a[1],
+        b[0] * a[2],
+        b[1] * a[0],
+        b[1] * a[1] - ab,
+        b[1] * a[2],
+        b[2] * a[0],
+        b[2] * a[1],
+        b[2] * a[2] - ab)
+
+
+@njit(**_OPTS)
+def _get3(arr, k):
+    """arr[k] of an (n, 3, 3) array as a 9-tuple."""
+    return (
+        arr[k, 0, 0],
+        arr[k, 0, 1],
+        arr[k, 0, 2],
+        arr[k, 1, 0],
+        arr[k, 1, 1],
+        arr[k, 1, 2],
+        arr[k, 2, 0],
+        arr[k, 2, 1],
+        arr[k, 2, 2])
+
+
+@njit(**_OPTS)
+def _put3(arr, k, m):
+    """arr[k] = m ((n, 3, 3) array, 9-tuple)."""
+    arr[k, 0, 0] = m[0]
+    arr[k, 0, 1] = m[1]
+    arr[k, 0, 2] = m[2]
+    arr[k, 1, 0] = m[3]
+    arr[k, 1, 1] = m[4]
+    arr[k, 1, 2] = m[5]
+    arr[k, 2, 0] = m[6]
+    arr[k, 2, 1] = m[7]
+    arr[k, 2, 2] = m[8]
+
+
+@njit(**_OPTS)
+def _vec(arr, k, o):
+    """arr[k, o:o + 3] as a 3-tuple."""
+    return (arr[k, o], arr[k, o + 1], arr[k, o + 2])
+
+
+@njit(**_OPTS)
+def _addblk(mat, r, c, m):
+    """mat[r:r + 3, c:c + 3] += m (9-tuple)."""
+    mat[r + 0, c + 0] += m[0]
+    mat[r + 0, c + 1] += m[1]
+    mat[r + 0, c + 2] += m[2]
+    mat[r + 1, c + 0] += m[3]
+    mat[r + 1, c + 1] += m[4]
+    mat[r + 1, c + 2] += m[5]
+    mat[r + 2, c + 0] += m[6]
+    mat[r + 2, c + 1] += m[7]
+    mat[r + 2, c + 2] += m[8]
+
+
+@njit(**_OPTS)
+def _family3(psi, c1, c2):
+    """I + c1 hat(psi) + c2 hat(psi)^2 (9-tuple)."""
     x, y, z = psi[0], psi[1], psi[2]
     xx, yy, zz = x * x, y * y, z * z
-    out[0, 0] = 1.0 + c2 * (-yy - zz)
-    out[1, 1] = 1.0 + c2 * (-xx - zz)
-    out[2, 2] = 1.0 + c2 * (-xx - yy)
-    out[0, 1] = -c1 * z + c2 * x * y
-    out[1, 0] = c1 * z + c2 * x * y
-    out[0, 2] = c1 * y + c2 * x * z
-    out[2, 0] = -c1 * y + c2 * x * z
-    out[1, 2] = -c1 * x + c2 * y * z
-    out[2, 1] = c1 * x + c2 * y * z
+    return (1.0 + c2 * (-yy - zz), -c1 * z + c2 * x * y, c1 * y + c2 * x * z,
+            c1 * z + c2 * x * y, 1.0 + c2 * (-xx - zz), -c1 * x + c2 * y * z,
+            -c1 * y + c2 * x * z, c1 * x + c2 * y * z, 1.0 + c2 * (-xx - yy))
 
 
 @njit(**_OPTS)
-def _exp(psi, out):
+def _exp3(psi):
     t2 = psi[0] * psi[0] + psi[1] * psi[1] + psi[2] * psi[2]
-    _family(psi, _coef_a(t2), _coef_b(t2), out)
+    return _family3(psi, _coef_a(t2), _coef_b(t2))
 
 
 @njit(**_OPTS)
-def _tinv(psi, out):
+def _tinv3(psi):
     t2 = psi[0] * psi[0] + psi[1] * psi[1] + psi[2] * psi[2]
-    _family(psi, 0.5, _coef_d(t2), out)
+    return _family3(psi, 0.5, _coef_d(t2))
 
 
 @njit(**_OPTS)
-def _quat_to_matrix(q, out):
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out[0, 0] = 1 - 2 * (y * y + z * z)
-    out[0, 1] = 2 * (x * y - w * z)
-    out[0, 2] = 2 * (x * z + w * y)
-    out[1, 0] = 2 * (x * y + w * z)
-    out[1, 1] = 1 - 2 * (x * x + z * z)
-    out[1, 2] = 2 * (y * z - w * x)
-    out[2, 0] = 2 * (x * z - w * y)
-    out[2, 1] = 2 * (y * z + w * x)
-    out[2, 2] = 1 - 2 * (x * x + y * y)
+def _quat_matrix3(w, x, y, z):
+    """The rotation matrix of the unit quaternion (w, x, y, z) (9-tuple)."""
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
 
 @njit(**_OPTS)
-def _advance_q(qn, psi, out):
-    """normalize(q_n * quat(exp(psi)))."""
+def _advance_q(qn, k, psi):
+    """normalize(q_n[k] * quat(exp(psi))) as (w, x, y, z)."""
     t2 = psi[0] * psi[0] + psi[1] * psi[1] + psi[2] * psi[2]
     hs = 0.5 * _coef_a(0.25 * t2)
     qw = math.cos(0.5 * math.sqrt(t2))
     q1, q2, q3 = hs * psi[0], hs * psi[1], hs * psi[2]
-    pw, p1, p2, p3 = qn[0], qn[1], qn[2], qn[3]
+    pw, p1, p2, p3 = qn[k, 0], qn[k, 1], qn[k, 2], qn[k, 3]
     w = pw * qw - (p1 * q1 + p2 * q2 + p3 * q3)
     a = pw * q1 + qw * p1 + (p2 * q3 - p3 * q2)
     b = pw * q2 + qw * p2 + (p3 * q1 - p1 * q3)
     c = pw * q3 + qw * p3 + (p1 * q2 - p2 * q1)
     nrm = math.sqrt(w * w + a * a + b * b + c * c)
-    out[0] = w / nrm
-    out[1] = a / nrm
-    out[2] = b / nrm
-    out[3] = c / nrm
+    return w / nrm, a / nrm, b / nrm, c / nrm
 
 
-@njit(**_OPTS)
-def _mv(m, v, out):
-    for i in range(3):
-        out[i] = m[i, 0] * v[0] + m[i, 1] * v[1] + m[i, 2] * v[2]
-
-
-@njit(**_OPTS)
-def _mtv(m, v, out):
-    for i in range(3):
-        out[i] = m[0, i] * v[0] + m[1, i] * v[1] + m[2, i] * v[2]
-
-
-@njit(**_OPTS)
-def _mm(a, b, out):
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
-
-
-@njit(**_OPTS)
-def _hathat(a, b, out):
-    """hat(a) hat(b) = b a^T - (a . b) I."""
-    ab = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = b[i] * a[j]
-        out[i, i] -= ab
+_EYE3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 # --------------------------------------------------------------------------- the step data
 # per step, node-wise (n, ...): base rotation r_n, spatial quantities; kept in `base` arrays:
 #   bx (n,3), bq (n,4), bv, bvd, ba (n,6), brn (n,3,3); spatial: w_n, pa_n, al_n, theta0,
-#   m_inv (n,3,3)
+#   m_inv (n,3,3). 3-vectors and 3x3 matrices of the evaluation are tuples of floats
+#   (3-tuples, row-major 9-tuples): no work arrays, no views, no reference counting.
 
 
-@njit(**_OPTS)
-def _motion(d, h, am, af, beta, gamma, spatial, bv, bvd, ba, brn, sw, spa, sal, sth0, sminv,
-            a1, v1, vd1, r1, scr):
-    """a1, v1, vd1 (n, 6) at the step's end for the increment d; r1 (n,3,3) = R_n exp(d_theta)
-    (spatial form only; the material form leaves it)."""
-    n = d.shape[0]
-    tmp, th, pa1, w1, al1, ex = scr[2]
-    for k in range(n):
-        for i in range(3 if spatial else 6):
-            a1[k, i] = (d[k, i] / (h * h) - bv[k, i] / h - (0.5 - beta) * ba[k, i]) / beta
-            v1[k, i] = bv[k, i] + h * ((1 - gamma) * ba[k, i] + gamma * a1[k, i])
-            vd1[k, i] = ((1 - am) * a1[k, i] + am * ba[k, i] - af * bvd[k, i]) / (1 - af)
-        if spatial:
-            _mv(brn[k], d[k, 3:], th)
-            for i in range(3):
-                tmp[i] = th[i] - sth0[k, i]
-            _mv(sminv[k], tmp, pa1)
-            for i in range(3):
-                w1[i] = sw[k, i] + h * ((1 - gamma) * spa[k, i] + gamma * pa1[i])
-                al1[i] = ((1 - am) * pa1[i] + am * spa[k, i] - af * sal[k, i]) / (1 - af)
-            _exp(d[k, 3:], ex)
-            _mm(brn[k], ex, r1[k])
-            _mtv(r1[k], pa1, a1[k, 3:])
-            _mtv(r1[k], w1, v1[k, 3:])
-            _mtv(r1[k], al1, vd1[k, 3:])
-
-
-@njit(**_OPTS)
-def _new_scratch(n, nj):
-    """The evaluation's 3-vectors and small matrices, made once per run (work arrays) for
-    ``n`` nodes and ``nj`` joints."""
-    ev = (
-        np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
-        np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)),
-        np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 6)),
-        np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((3, 3)), np.empty((3, 3)),
-        np.empty((3, 3)),
-    )
-    jt = (
-        np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3), np.empty((3, 3)),
-        np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)),
-        np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 12)),
-        np.empty((12, 12)), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(3),
-        np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)),
-        np.empty((3, 3)),
-    )
-    mo = (np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)))
-    return ev, jt, mo, np.empty((n, 3, 3)), np.empty((max(nj, 1), 3))
-
-
-@njit(**_OPTS)
-def _evaluate(d, lam, jref, h, params, model, jm, base, out, scr):
+@njit(inline='always', **_OPTS)
+def _evaluate(d, lam, jref, h, params, model, jm, base, out):
     """Residual, tangent (all 6n dofs), rows and B of the iterate with increment ``d``.
 
     params: (am, af, beta, gamma, spatial, c_mass, c_gyro); ``out`` the work arrays."""
     am, af, beta, gamma, spatial, c_mass, c_gyro = params
     mass, sm, jo, wm, ws, g = model
-    ja, jb, la, lb, ca, cb, phi0, rows = jm
     bx, bq, bv, bvd, ba, brn, sw, spa, sal, sth0, sminv = base
     (x1, q1, r1, a1, v1, vd1, tinv, internal, external, ktan, phi, bmat, jforce, gforce,
      travel, jangle) = out
     n = d.shape[0]
     spat = spatial > 0.5
-    rr = scr[3]
-    for k in range(n):
-        for i in range(3):
-            x1[k, i] = bx[k, i] + d[k, i]
-        _advance_q(bq[k], d[k, 3:], q1[k])
-        _quat_to_matrix(q1[k], rr[k])
-        _tinv(d[k, 3:], tinv[k])
-    _motion(d, h, am, af, beta, gamma, spat, bv, bvd, ba, brn, sw, spa, sal, sth0, sminv,
-            a1, v1, vd1, r1, scr)
     internal[:] = 0.0
     external[:] = 0.0
     ktan[:, :] = 0.0
-    (om, acc, aa, s, jom, oxs, w, t1, t2, ra, rw, rg, hs, ho, hm, m1, m2, mass6, gyro6, stiff6,
-     lie, core, dom, dac) = scr[0]
+    gv = (g[0], g[1], g[2])
+    cm = (1 - am) / (1 - af)
     for k in range(n):
-        r = rr[k]
+        dth = _vec(d, k, 3)
+        for i in range(3):
+            x1[k, i] = bx[k, i] + d[k, i]
+        qw, qx, qy, qz = _advance_q(bq, k, dth)
+        q1[k, 0] = qw
+        q1[k, 1] = qx
+        q1[k, 2] = qy
+        q1[k, 3] = qz
+        r = _quat_matrix3(qw, qx, qy, qz)
+        tk = _tinv3(dth)
+        _put3(tinv, k, tk)
+        # motion at the step's end (solvers/dynamic.py, spatial.py)
+        for i in range(3 if spat else 6):
+            a1[k, i] = (d[k, i] / (h * h) - bv[k, i] / h - (0.5 - beta) * ba[k, i]) / beta
+            v1[k, i] = bv[k, i] + h * ((1 - gamma) * ba[k, i] + gamma * a1[k, i])
+            vd1[k, i] = ((1 - am) * a1[k, i] + am * ba[k, i] - af * bvd[k, i]) / (1 - af)
+        rn = minv = rk1 = _EYE3
+        if spat:
+            rn = _get3(brn, k)
+            th = _mv3(rn, dth)
+            tmp = (th[0] - sth0[k, 0], th[1] - sth0[k, 1], th[2] - sth0[k, 2])
+            minv = _get3(sminv, k)
+            pa1 = _mv3(minv, tmp)
+            w1 = (sw[k, 0] + h * ((1 - gamma) * spa[k, 0] + gamma * pa1[0]),
+                  sw[k, 1] + h * ((1 - gamma) * spa[k, 1] + gamma * pa1[1]),
+                  sw[k, 2] + h * ((1 - gamma) * spa[k, 2] + gamma * pa1[2]))
+            al1 = (((1 - am) * pa1[0] + am * spa[k, 0] - af * sal[k, 0]) / (1 - af),
+                   ((1 - am) * pa1[1] + am * spa[k, 1] - af * sal[k, 1]) / (1 - af),
+                   ((1 - am) * pa1[2] + am * spa[k, 2] - af * sal[k, 2]) / (1 - af))
+            rk1 = _mm3(rn, _exp3(dth))
+            t = _mtv3(rk1, pa1)
+            a1[k, 3], a1[k, 4], a1[k, 5] = t[0], t[1], t[2]
+            t = _mtv3(rk1, w1)
+            v1[k, 3], v1[k, 4], v1[k, 5] = t[0], t[1], t[2]
+            t = _mtv3(rk1, al1)
+            vd1[k, 3], vd1[k, 4], vd1[k, 5] = t[0], t[1], t[2]
+        # inertia forces (elements/inertia.py)
         m = mass[k]
-        for i in range(3):
-            om[i] = v1[k, 3 + i]
-            acc[i] = vd1[k, i]
-            aa[i] = vd1[k, 3 + i]
-            s[i] = sm[k, i]
-        _mv(jo[k], om, jom)
-        _cross(om, s, oxs)
-        _cross(aa, s, t1)
-        _cross(om, oxs, t2)
-        for i in range(3):
-            w[i] = t1[i] + t2[i]
-        _mtv(r, acc, ra)
-        _mv(r, w, rw)
-        _mv(jo[k], aa, t1)
-        _cross(om, jom, t2)
-        _cross(s, ra, rg)
+        om = _vec(v1, k, 3)
+        acc = _vec(vd1, k, 0)
+        aa = _vec(vd1, k, 3)
+        s = _vec(sm, k, 0)
+        jok = _get3(jo, k)
+        jom = _mv3(jok, om)
+        oxs = _cross3(om, s)
+        t1 = _cross3(aa, s)
+        t2 = _cross3(om, oxs)
+        w = (t1[0] + t2[0], t1[1] + t2[1], t1[2] + t2[2])
+        ra = _mtv3(r, acc)
+        rw = _mv3(r, w)
+        t1 = _mv3(jok, aa)
+        t2 = _cross3(om, jom)
+        rg = _cross3(s, ra)
         o = 6 * k
         for i in range(3):
             internal[o + i] += m * acc[i] + rw[i]
             internal[o + 3 + i] += t1[i] + t2[i] + rg[i]
         # gravity on the centre of mass
-        _mtv(r, g, rg)
-        _cross(ws[k], rg, t1)
+        rg = _mtv3(r, gv)
+        t1 = _cross3(_vec(ws, k, 0), rg)
         for i in range(3):
             gforce[k, i] = wm[k] * g[i]
             gforce[k, 3 + i] = t1[i]
             external[o + i] += gforce[k, i]
             external[o + 3 + i] += gforce[k, 3 + i]
-        # tangent blocks
-        _hat(s, hs)
-        _hat(om, ho)
-        mass6[:, :] = 0.0
-        gyro6[:, :] = 0.0
-        stiff6[:, :] = 0.0
-        for i in range(3):
-            mass6[i, i] = m
-        _mm(r, hs, m1)
-        for i in range(3):
-            for j in range(3):
-                mass6[i, 3 + j] = -m1[i, j]
-                mass6[3 + i, j] = hs[i, 0] * r[j, 0] + hs[i, 1] * r[j, 1] + hs[i, 2] * r[j, 2]
-                mass6[3 + i, 3 + j] = jo[k, i, j]
-        _hat(oxs, hm)
-        _mm(ho, hs, m1)
-        for i in range(3):
-            for j in range(3):
-                m2[i, j] = -hm[i, j] - m1[i, j]
-        _mm(r, m2, m1)
-        _mm(ho, jo[k], m2)
-        _hat(jom, hm)
-        for i in range(3):
-            for j in range(3):
-                gyro6[i, 3 + j] = m1[i, j]
-                gyro6[3 + i, 3 + j] = m2[i, j] - hm[i, j]
-        _hat(w, hm)
-        _mm(r, hm, m1)
-        _hat(ra, hm)
-        _mm(hs, hm, m2)
-        for i in range(3):
-            for j in range(3):
-                stiff6[i, 3 + j] = -m1[i, j]
-                stiff6[3 + i, 3 + j] = m2[i, j]
-        for i in range(6):
-            for j in range(6):
-                lie[i, j] = c_mass * mass6[i, j] + c_gyro * gyro6[i, j]
+        # tangent blocks: mass M, gyroscopic G, stiffness S (3x3 blocks 00 01 10 11)
+        hs = _hat3(s)
+        ho = _hat3(om)
+        m01 = _neg3(_mm3(r, hs))
+        m10 = _mmt3(hs, r)
+        g01 = _mm3(r, _sub3(_neg3(_hat3(oxs)), _mm3(ho, hs)))
+        g11 = _sub3(_mm3(ho, jok), _hat3(jom))
+        s01 = _neg3(_mm3(r, _hat3(w)))
+        s11 = _mm3(hs, _hat3(ra))
+        # lie = c_mass M + c_gyro G, its rotation columns by T^-1 or the spatial jacobians
         if not spat:
-            for i in range(6):
-                for j in range(3):
-                    m1[0, j] = lie[i, 3] * tinv[k, 0, j] + lie[i, 4] * tinv[k, 1, j] \
-                        + lie[i, 5] * tinv[k, 2, j]
-                for j in range(3):
-                    lie[i, 3 + j] = m1[0, j]
+            l01 = _mm3(_axpy3(c_mass, m01, _scale3(c_gyro, g01)), tk)
+            l11 = _mm3(_axpy3(c_mass, jok, _scale3(c_gyro, g11)), tk)
         else:
             # spatial rate jacobians (solvers/spatial.py, SpatialStep.jacobians)
-            _mtv_m(r1[k], sminv[k], brn[k], tinv[k], core, m1, m2)
-            _hat(v1[k, 3:], dom)
-            _hat(vd1[k, 3:], dac)
-            cm = (1 - am) / (1 - af)
-            for i in range(3):
-                for j in range(3):
-                    dom[i, j] += (h * gamma) * core[i, j]
-                    dac[i, j] += cm * core[i, j]
-            for i in range(6):
-                for j in range(3):
-                    lie[i, 3 + j] = (mass6[i, 3] * dac[0, j] + mass6[i, 4] * dac[1, j]
-                                     + mass6[i, 5] * dac[2, j]) + (
-                        gyro6[i, 3] * dom[0, j] + gyro6[i, 4] * dom[1, j]
-                        + gyro6[i, 5] * dom[2, j])
+            core = _mm3(_mm3(_mtm3(rk1, minv), rn), tk)
+            dom = _bpcm3(_hat3(om), h * gamma, core)
+            dac = _bpcm3(_hat3(aa), cm, core)
+            l01 = _add3(_mm3(m01, dac), _mm3(g01, dom))
+            l11 = _add3(_mm3(jok, dac), _mm3(g11, dom))
         # gravity stiffness: hat(s) hat(R^T g)
-        _hat(ws[k], hm)
-        _hat(rg, m1)
-        _mm(hm, m1, m2)
-        for i in range(6):
-            for j in range(6):
-                kk = stiff6[i, j] + lie[i, j]
-                if i >= 3 and j >= 3:
-                    kk -= m2[i - 3, j - 3]
-                ktan[o + i, o + j] += kk
-    _joints(x1, rr, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, jangle,
-            scr)
-    # rotation matrices of the configuration (the recorder's `rotation`)
-    for k in range(n):
-        for i in range(3):
-            for j in range(3):
-                r1[k, i, j] = rr[k, i, j]
+        gs = _mm3(_hat3(_vec(ws, k, 0)), _hat3(rg))
+        cmm = c_mass * m
+        ktan[o, o] += cmm
+        ktan[o + 1, o + 1] += cmm
+        ktan[o + 2, o + 2] += cmm
+        _addblk(ktan, o, o + 3, _add3(s01, l01))
+        _addblk(ktan, o + 3, o, _scale3(c_mass, m10))
+        _addblk(ktan, o + 3, o + 3, _sub3(_add3(s11, l11), gs))
+        # rotation matrices of the configuration (the recorder's `rotation`; the joints')
+        _put3(r1, k, r)
+    _joints(x1, r1, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, jangle)
 
 
 @njit(**_OPTS)
-def _mtv_m(r1, minv, rn, tinv, out, a, b):
-    """r1^T minv rn tinv (3, 3); a, b work arrays."""
-    for i in range(3):
-        for j in range(3):
-            a[i, j] = r1[0, i] * minv[0, j] + r1[1, i] * minv[1, j] + r1[2, i] * minv[2, j]
-    _mm(a, rn, b)
-    _mm(b, tinv, out)
+def _scale3(c, a):
+    """c a (9-tuple)."""
+    return (c * a[0], c * a[1], c * a[2], c * a[3], c * a[4], c * a[5], c * a[6], c * a[7],
+            c * a[8])
 
 
-@njit(**_OPTS)
-def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, jangle,
-            scr):
+@njit(inline='always', **_OPTS)
+def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, jangle):
     """Spherical joints: rows Phi, B (c, 6n), forces B^T lambda and their Hessian."""
     ja, jb, la, lb, ca, cb, phi0, rows = jm
     nj = ja.size
     nc = rows.shape[0]
     if nj == 0:
         return
-    lamj = scr[4]
-    lamj[:, :] = 0.0
-    for r in range(nc):
-        lamj[rows[r, 0], rows[r, 1]] = lam[r]
-    (ra, rb, xa, xb, fa, fat, dv, t1, u, hu, hca, hcb, m1, m2, b, hess, av, mu, qq, qcb, rel,
-     haa, ma, hbb, ha, lat, fb) = scr[1]
     bmat[:, :] = 0.0
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for j in range(nj):
         na, nb = ja[j], jb[j]
+        l0 = 0.0
+        l1 = 0.0
+        l2 = 0.0
+        for r in range(nc):
+            if rows[r, 0] == j:
+                c = rows[r, 1]
+                if c == 0:
+                    l0 = lam[r]
+                elif c == 1:
+                    l1 = lam[r]
+                else:
+                    l2 = lam[r]
+        lamv = (l0, l1, l2)
         if na >= 0:
-            ra[:, :] = rot[na]
-            xa[:] = x[na]
+            ra = _get3(rot, na)
+            xa = _vec(x, na, 0)
         else:
-            ra[:, :] = 0.0
-            for i in range(3):
-                ra[i, i] = 1.0
-            xa[:] = 0.0
+            ra = _EYE3
+            xa = (0.0, 0.0, 0.0)
         if nb >= 0:
-            rb[:, :] = rot[nb]
-            xb[:] = x[nb]
+            rb = _get3(rot, nb)
+            xb = _vec(x, nb, 0)
         else:
-            rb[:, :] = 0.0
-            for i in range(3):
-                rb[i, i] = 1.0
-            xb[:] = 0.0
-        _mm(ra, la[j], fa)
-        for i in range(3):
-            for k in range(3):
-                fat[i, k] = fa[k, i]
-                lat[i, k] = la[j, k, i]
-        _mv(rb, cb[j], dv)
-        _mv(ra, ca[j], t1)
-        for i in range(3):
-            dv[i] = xb[i] + dv[i] - xa[i] - t1[i]
-        _mv(fat, dv, u)
+            rb = _EYE3
+            xb = (0.0, 0.0, 0.0)
+        laj = _get3(la, j)
+        caj = _vec(ca, j, 0)
+        cbj = _vec(cb, j, 0)
+        fa = _mm3(ra, laj)
+        fat = _tr3(fa)
+        dvb = _mv3(rb, cbj)
+        t1 = _mv3(ra, caj)
+        dv = (xb[0] + dvb[0] - xa[0] - t1[0], xb[1] + dvb[1] - xa[1] - t1[1],
+              xb[2] + dvb[2] - xa[2] - t1[2])
+        u = _mv3(fat, dv)
         travel[j] = u[0] - phi0[j, 0]
-        # B of the three rows (k, 3, 12)
-        b[:, :] = 0.0
+        # B of the three rows: 3x3 blocks on (x_a, theta_a, x_b, theta_b)
         if na >= 0:
-            _hat(ca[j], hca)
-            _mm(fat, ra, m1)
-            _mm(m1, hca, m2)
-            _hat(u, hu)
-            _mm(hu, lat, m1)
-            for i in range(3):
-                for k in range(3):
-                    b[i, k] = -fat[i, k]
-                    b[i, 3 + k] = m2[i, k] + m1[i, k]
+            bxa = _neg3(fat)
+            bta = _add3(_mm3(_mm3(fat, ra), _hat3(caj)), _mm3(_hat3(u), _tr3(laj)))
+        else:
+            bxa = zero
+            bta = zero
         if nb >= 0:
-            _hat(cb[j], hcb)
-            _mm(fat, rb, m1)
-            _mm(m1, hcb, m2)
-            for i in range(3):
-                for k in range(3):
-                    b[i, 6 + k] = fat[i, k]
-                    b[i, 9 + k] = -m2[i, k]
+            bxb = fat
+            btb = _neg3(_mm3(_mm3(fat, rb), _hat3(cbj)))
+        else:
+            bxb = zero
+            btb = zero
         # forces B^T lambda
-        for c in range(12):
-            jforce[j, c] = b[0, c] * lamj[j, 0] + b[1, c] * lamj[j, 1] + b[2, c] * lamj[j, 2]
+        f = _mtv3(bxa, lamv)
+        jforce[j, 0], jforce[j, 1], jforce[j, 2] = f[0], f[1], f[2]
+        f = _mtv3(bta, lamv)
+        jforce[j, 3], jforce[j, 4], jforce[j, 5] = f[0], f[1], f[2]
+        f = _mtv3(bxb, lamv)
+        jforce[j, 6], jforce[j, 7], jforce[j, 8] = f[0], f[1], f[2]
+        f = _mtv3(btb, lamv)
+        jforce[j, 9], jforce[j, 10], jforce[j, 11] = f[0], f[1], f[2]
         # hinge angle (reported for every joint, continuous)
-        _mm(rb, lb[j], fb)
-        sv = fa[0, 2] * fb[0, 1] + fa[1, 2] * fb[1, 1] + fa[2, 2] * fb[2, 1]
-        cv = fa[0, 1] * fb[0, 1] + fa[1, 1] * fb[1, 1] + fa[2, 1] * fb[2, 1]
+        fb = _mm3(rb, _get3(lb, j))
+        sv = fa[2] * fb[1] + fa[5] * fb[4] + fa[8] * fb[7]
+        cv = fa[1] * fb[1] + fa[4] * fb[4] + fa[7] * fb[7]
         raw = math.atan2(sv, cv)
         jangle[j] = jref[j] + ((raw - jref[j] + np.pi) % (2 * np.pi)) - np.pi
-        # Hessian (constraints/joints.py, joint_hessian; spherical: translations only)
-        hess[:, :] = 0.0
-        _mv(la[j], lamj[j], av)
-        _mv(ra, av, mu)
-        for i in range(3):
-            for k in range(3):
-                qq[i, k] = ra[0, i] * rb[0, k] + ra[1, i] * rb[1, k] + ra[2, i] * rb[2, k]
+        # Hessian (constraints/joints.py, joint_hessian; spherical: translations only),
+        # assembled block by block on the ends that carry dofs
+        av = _mv3(laj, lamv)
+        mu = _mv3(ra, av)
+        qq = _mtm3(ra, rb)
+        oa = 6 * na
+        ob = 6 * nb
         if nb >= 0:
-            _mtv(rb, mu, t1)
-            _hathat(cb[j], t1, hbb)
-        if na >= 0:
-            _mv(qq, cb[j], qcb)
-            for i in range(3):
-                t1[i] = xb[i] - xa[i]
-            _mtv(ra, t1, rel)
-            for i in range(3):
-                t1[i] = rel[i] + qcb[i]
-            _hathat(av, t1, haa)
-            _hathat(av, qcb, ma)
-            _hat(av, ha)
-            _mm(ra, ha, m1)                      # R_A hat(a)
-            for i in range(3):
-                for k in range(3):
-                    m2[i, k] = ha[i, 0] * ra[k, 0] + ha[i, 1] * ra[k, 1] + ha[i, 2] * ra[k, 2]
-            for i in range(3):
-                for k in range(3):
-                    hess[i, 3 + k] = m1[i, k]
-                    hess[6 + i, 3 + k] = -m1[i, k]
-                    hess[3 + i, k] = -m2[i, k]
-                    hess[3 + i, 6 + k] = m2[i, k]
-                    hess[3 + i, 3 + k] = haa[i, k]
-            if nb >= 0:
-                _mm(ma, qq, m1)
-                for i in range(3):
-                    for k in range(3):
-                        hess[3 + i, 9 + k] = -m1[i, k]
-        if nb >= 0:
-            for i in range(3):
-                for k in range(3):
-                    hess[9 + i, 9 + k] = hbb[i, k]
+            hbb = _hathat3(cbj, _mtv3(rb, mu))
+            _addblk(ktan, ob + 3, ob + 3, hbb)
             if na >= 0:
-                for i in range(3):
-                    for k in range(3):
-                        m1[i, k] = hbb[i, 0] * qq[k, 0] + hbb[i, 1] * qq[k, 1] \
-                            + hbb[i, 2] * qq[k, 2]
-                        hess[9 + i, 3 + k] = -m1[i, k]
-        # ground ends: no dofs
-        if na < 0:
-            for i in range(12):
-                for k in range(6):
-                    hess[i, k] = 0.0
-                    hess[k, i] = 0.0
-        if nb < 0:
-            for i in range(12):
-                for k in range(6, 12):
-                    hess[i, k] = 0.0
-                    hess[k, i] = 0.0
-        # assemble
-        for e in range(2):
-            ne = na if e == 0 else nb
-            if ne < 0:
-                continue
+                _addblk(ktan, ob + 3, oa + 3, _neg3(_mmt3(hbb, qq)))
+        if na >= 0:
+            qcb = _mv3(qq, cbj)
+            rel = _mtv3(ra, (xb[0] - xa[0], xb[1] - xa[1], xb[2] - xa[2]))
+            haa = _hathat3(av, (rel[0] + qcb[0], rel[1] + qcb[1], rel[2] + qcb[2]))
+            ha = _hat3(av)
+            m1 = _mm3(ra, ha)                      # R_A hat(a)
+            m2 = _mmt3(ha, ra)
+            _addblk(ktan, oa, oa + 3, m1)
+            _addblk(ktan, oa + 3, oa, _neg3(m2))
+            _addblk(ktan, oa + 3, oa + 3, haa)
+            if nb >= 0:
+                _addblk(ktan, ob, oa + 3, _neg3(m1))
+                _addblk(ktan, oa + 3, ob, m2)
+                _addblk(ktan, oa + 3, ob + 3, _neg3(_mm3(_hathat3(av, qcb), qq)))
+        # assemble the forces
+        if na >= 0:
             for i in range(6):
-                internal[6 * ne + i] += jforce[j, 6 * e + i]
-            for f in range(2):
-                nf = na if f == 0 else nb
-                if nf < 0:
-                    continue
-                for i in range(6):
-                    for k in range(6):
-                        ktan[6 * ne + i, 6 * nf + k] += hess[6 * e + i, 6 * f + k]
+                internal[oa + i] += jforce[j, i]
+        if nb >= 0:
+            for i in range(6):
+                internal[ob + i] += jforce[j, 6 + i]
         for r in range(nc):
             if rows[r, 0] != j:
                 continue
             rw_ = rows[r, 1]
             phi[r] = u[rw_] - phi0[j, rw_]
-            for e in range(2):
-                ne = na if e == 0 else nb
-                if ne < 0:
-                    continue
-                for i in range(6):
-                    bmat[r, 6 * ne + i] += b[rw_, 6 * e + i]
+            e = 3 * rw_
+            if na >= 0:
+                for i in range(3):
+                    bmat[r, oa + i] += bxa[e + i]
+                    bmat[r, oa + 3 + i] += bta[e + i]
+            if nb >= 0:
+                for i in range(3):
+                    bmat[r, ob + i] += bxb[e + i]
+                    bmat[r, ob + 3 + i] += btb[e + i]
 
 
 @njit(**_OPTS)
 def _lu_solve(a, rhs):
-    """Solve a x = rhs by Gaussian elimination with partial pivoting (a, rhs overwritten);
-    returns (x, ok). ok False for an exactly singular or non-finite matrix."""
+    """Solve a x = rhs by Gaussian elimination with partial pivoting, in place (a
+    overwritten, x in rhs); False for an exactly singular or non-finite matrix."""
     n = a.shape[0]
     for i in range(n):
         for j in range(n):
             if not math.isfinite(a[i, j]):
-                return rhs, False
+                return False
     for k in range(n):
         p = k
         big = abs(a[k, k])
@@ -554,7 +619,7 @@ def _lu_solve(a, rhs):
                 big = abs(a[i, k])
                 p = i
         if big == 0.0:
-            return rhs, False
+            return False
         if p != k:
             for j in range(n):
                 tmp = a[k, j]
@@ -575,10 +640,10 @@ def _lu_solve(a, rhs):
         for j in range(i + 1, n):
             acc -= a[i, j] * rhs[j]
         rhs[i] = acc / a[i, i]
-    return rhs, True
+    return True
 
 
-@njit(**_OPTS)
+@njit(inline='always', **_OPTS)
 def _norm_w(w, v, idx):
     acc = 0.0
     for i in idx:
@@ -587,7 +652,16 @@ def _norm_w(w, v, idx):
     return math.sqrt(acc)
 
 
-@njit(**_OPTS)
+@njit(inline='always', **_OPTS)
+def _norm_all(w, v):
+    acc = 0.0
+    for i in range(v.size):
+        t = w[i] * v[i]
+        acc += t * t
+    return math.sqrt(acc)
+
+
+@njit(inline='always', **_OPTS)
 def _move(d, tinv, dq, out):
     """d + (dx, T^-1(d) dtheta) (solvers/dynamic.py, move)."""
     n = d.shape[0]
@@ -609,17 +683,25 @@ def _new_out(n, nc, nj):
 
 
 @njit(**_OPTS)
-def _residual_dot(dq, out):
-    internal, external = out[7], out[8]
+def _new_work(n, nf, nc):
+    """The Newton loop's work arrays (made once per kernel call)."""
+    ndof = 6 * n
+    size = nf + nc
+    return (np.empty(ndof), np.empty((size, size)), np.empty(size), np.zeros(ndof),
+            np.zeros(nc), np.empty(ndof), np.empty(nc), np.empty((n, 6)), np.empty(nc),
+            np.empty((n, 6)), np.empty(nc))
+
+
+@njit(inline='always', **_OPTS)
+def _residual_dot(dq, internal, external):
     acc = 0.0
     for i in range(dq.size):
         acc += dq[i] * (internal[i] - external[i])
     return acc
 
 
-@njit(**_OPTS)
-def _all_finite_residual(out):
-    internal, external = out[7], out[8]
+@njit(inline='always', **_OPTS)
+def _all_finite_residual(internal, external):
     for i in range(internal.size):
         if not math.isfinite(internal[i] - external[i]):
             return False
@@ -628,7 +710,7 @@ def _all_finite_residual(out):
 
 @njit(**_OPTS)
 def _trial(d, tinv_d, dq, vec, lam0, dlam, lam_t, d_t, jref, h, params, model, jm, base,
-           out_t, scr):
+           out_t):
     """Move by ``vec`` (a multiple of dq) and evaluate; the multipliers follow by the same
     fraction (newton.py, move_with)."""
     _move(d, tinv_d, vec, d_t)
@@ -645,27 +727,28 @@ def _trial(d, tinv_d, dq, vec, lam0, dlam, lam_t, d_t, jref, h, params, model, j
         alpha = num / den if anyq else 1.0
         for i in range(nc):
             lam_t[i] = lam0[i] + alpha * dlam[i]
-    _evaluate(d_t, lam_t, jref, h, params, model, jm, base, out_t, scr)
+    _evaluate(d_t, lam_t, jref, h, params, model, jm, base, out_t)
 
 
-@njit(**_OPTS)
+@njit(inline='always', **_OPTS)
 def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d_w,
-                d_scale, divisor, reference, pair, out_c, hist, scr):
+                d_scale, divisor, reference, pair, out_c, hist, work):
     """newton_solve of one time step (solvers/newton.py, full Newton), in place on d and
     lam; ``pair`` two evaluations' work arrays, the iterate's and the trial's, swapped per
-    iteration; ``out_c`` the line search's. Returns (converged, iterations, ratio,
-    increment, ref, n_hist, which of ``pair`` holds the last iterate's evaluation)."""
+    iteration; ``out_c`` the line search's; ``work`` from :func:`_new_work`. Returns
+    (converged, iterations, ratio, increment, ref, n_hist, which of ``pair`` holds the last
+    iterate's evaluation)."""
     tol, inc_tol, ctol, max_it, line_search, max_back, max_rot = settings
     max_it = int(max_it)
     max_back = int(max_back)
+    resid, mat, rhs, dq, dlam, vec, lam0, d_t, lam_t, d_c, lam_c = work
     n = d.shape[0]
     ndof = 6 * n
     nf = free.size
     nc = lam.size
     cur = 0
     out = pair[cur]
-    _evaluate(d, lam, jref, h, params, model, jm, base, out, scr)
-    all_idx = np.arange(ndof)
+    _evaluate(d, lam, jref, h, params, model, jm, base, out)
     last_inc = 0.0
     turn_limit = np.inf
     polished = False
@@ -674,25 +757,14 @@ def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d
     iters = 0
     ratio = np.inf
     ref = 0.0
-    resid = np.empty(ndof)
     size = nf + nc
-    mat = np.empty((size, size))
-    rhs = np.empty(size)
-    dq = np.zeros(ndof)
-    dlam = np.zeros(nc)
-    vec = np.empty(ndof)
-    lam0 = np.empty(nc)
-    d_t = np.empty_like(d)
-    lam_t = np.empty(nc)
-    d_c = np.empty_like(d)
-    lam_c = np.empty(nc)
     for it in range(max_it + 1):
         out = pair[cur]
         out_t = pair[1 - cur]
         internal, external, ktan, phi = out[7], out[8], out[9], out[10]
         for i in range(ndof):
             resid[i] = internal[i] - external[i]
-        ref = max(_norm_w(r_w, external, all_idx), _norm_w(r_w, internal, all_idx), reference)
+        ref = max(_norm_all(r_w, external), _norm_all(r_w, internal), reference)
         res = _norm_w(r_w, resid, free)
         if not math.isfinite(res):
             break
@@ -755,20 +827,21 @@ def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d
                 for b in range(nc):
                     mat[nf + r, nf + b] = 0.0
                 rhs[nf + r] = -scale * phi[r]
-        sol, ok = _lu_solve(mat, rhs)
+        ok = _lu_solve(mat, rhs)
         if not ok:
             break
         fin = True
         for i in range(size):
-            if not math.isfinite(sol[i]):
+            if not math.isfinite(rhs[i]):
                 fin = False
         if not fin:
             break
-        dq[:] = 0.0
+        for i in range(ndof):
+            dq[i] = 0.0
         for a in range(nf):
-            dq[free[a]] = sol[a]
+            dq[free[a]] = rhs[a]
         for r in range(nc):
-            dlam[r] = scale * sol[nf + r]
+            dlam[r] = scale * rhs[nf + r]
         turn = 0.0
         for k in range(n):
             for i in range(3, 6):
@@ -781,24 +854,25 @@ def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d
                 dq[i] *= f
             for r in range(nc):
                 dlam[r] *= f
-        lam0[:] = lam
+        for r in range(nc):
+            lam0[r] = lam[r]
         tinv_d = out[6]
         # line search (newton.py, _line_search)
         _trial(d, tinv_d, dq, dq, lam0, dlam, lam_t, d_t, jref, h, params, model, jm, base,
-               out_t, scr)
+               out_t)
         alpha = 1.0
         if line_search > 0.5:
             kb = 0
-            while not _all_finite_residual(out_t) and kb < max_back:
+            while not _all_finite_residual(out_t[7], out_t[8]) and kb < max_back:
                 alpha *= 0.5
                 kb += 1
                 for i in range(ndof):
                     vec[i] = alpha * dq[i]
                 _trial(d, tinv_d, dq, vec, lam0, dlam, lam_t, d_t, jref, h, params, model,
-                       jm, base, out_t, scr)
+                       jm, base, out_t)
             if nc == 0:
-                g0 = _residual_dot(dq, out)
-                g1 = _residual_dot(dq, out_t)
+                g0 = _residual_dot(dq, out[7], out[8])
+                g1 = _residual_dot(dq, out_t[7], out_t[8])
                 if not (g0 >= 0 or not math.isfinite(g1) or g1 <= 0
                         or abs(g1) <= LINE_SEARCH_ETA * abs(g0)):
                     lo, g_lo, hi, g_hi = 0.0, g0, alpha, g1
@@ -809,8 +883,8 @@ def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d
                         for i in range(ndof):
                             vec[i] = a_ * dq[i]
                         _trial(d, tinv_d, dq, vec, lam0, dlam, lam_c, d_c, jref, h, params,
-                               model, jm, base, out_c, scr)
-                        gg = _residual_dot(dq, out_c)
+                               model, jm, base, out_c)
+                        gg = _residual_dot(dq, out_c[7], out_c[8])
                         if not math.isfinite(gg):
                             hi = a_
                             continue
@@ -830,10 +904,12 @@ def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d
                     for i in range(ndof):
                         vec[i] = alpha * dq[i]
                     _trial(d, tinv_d, dq, vec, lam0, dlam, lam_t, d_t, jref, h, params,
-                           model, jm, base, out_t, scr)
-        d[:, :] = d_t
-        if nc:
-            lam[:] = lam_t
+                           model, jm, base, out_t)
+        for k in range(n):
+            for i in range(6):
+                d[k, i] = d_t[k, i]
+        for r in range(nc):
+            lam[r] = lam_t[r]
         cur = 1 - cur
         last_inc = 0.0
         for i in range(ndof):
@@ -845,32 +921,33 @@ def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d
 def _step_setup(q, v, vd, a, hh, beta, gamma, spat, brn, sw, spa, sal, sth0, sminv):
     """R_n and the spatial relations' constants of a step (solvers/spatial.py, SpatialStep)."""
     n = q.shape[0]
-    u = np.empty(3)
-    tmp = np.empty(3)
-    inv = np.empty((3, 3))
-    hu = np.empty((3, 3))
     for k in range(n):
-        _quat_to_matrix(q[k], brn[k])
+        _put3(brn, k, _quat_matrix3(q[k, 0], q[k, 1], q[k, 2], q[k, 3]))
     if spat:
         for k in range(n):
-            _mv(brn[k], v[k, 3:], sw[k])
-            _mv(brn[k], a[k, 3:], spa[k])
-            _mv(brn[k], vd[k, 3:], sal[k])
-            _cross(sw[k], spa[k], tmp)
+            rn = _get3(brn, k)
+            w = _mv3(rn, _vec(v, k, 3))
+            pa = _mv3(rn, _vec(a, k, 3))
+            al = _mv3(rn, _vec(vd, k, 3))
+            tmp = _cross3(w, pa)
+            for i in range(3):
+                sw[k, i] = w[i]
+                spa[k, i] = pa[i]
+                sal[k, i] = al[i]
             for i in range(3):
                 sth0[k, i] = (hh * sw[k, i] + hh * hh * (0.5 - beta) * spa[k, i]
                               - (hh ** 3 * (1 - gamma) / 12) * tmp[i])
-                u[i] = (hh * gamma / 12) * sw[k, i]
+            c = hh * gamma / 12
+            u = (c * sw[k, 0], c * sw[k, 1], c * sw[k, 2])
             uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
-            _hat(u, hu)
+            hu = _hat3(u)
             den = beta * (beta * beta + uu) * hh * hh
             for i in range(3):
                 for j in range(3):
-                    inv[i, j] = beta * hu[i, j] + u[i] * u[j]
-                inv[i, i] += beta * beta
-            for i in range(3):
-                for j in range(3):
-                    sminv[k, i, j] = inv[i, j] / den
+                    val = beta * hu[3 * i + j] + u[i] * u[j]
+                    if i == j:
+                        val += beta * beta
+                    sminv[k, i, j] = val / den
 
 
 @njit(**_OPTS)
@@ -894,7 +971,7 @@ def iterate_terms(d, lam, jref, x, q, v, vd, a, hh, params0, model, jm):
     params = (am, af, beta, gamma, spatial, c_mass, c_gyro)
     out = _new_out(n, lam.size, jref.size)
     base = (x, q, v, vd, a, brn, sw, spa, sal, sth0, sminv)
-    _evaluate(d, lam, jref, hh, params, model, jm, base, out, _new_scratch(n, jref.size))
+    _evaluate(d, lam, jref, hh, params, model, jm, base, out)
     return out[7] - out[8], out[9], out[10], out[11], out[6]
 
 
@@ -912,9 +989,10 @@ def run_steps(count, step, n_steps, done, t, force_scale, state, params0, model,
     n = x.shape[0]
     nc = lam.size
     nj = jang.size
+    ndof = 6 * n
     pair = (_new_out(n, nc, nj), _new_out(n, nc, nj))
     out_c = _new_out(n, nc, nj)
-    scr = _new_scratch(n, nj)
+    work = _new_work(n, free.size, nc)
     hist = np.empty(int(settings[3]) + 1)
     brn = np.empty((n, 3, 3))
     sw = np.zeros((n, 3))
@@ -923,8 +1001,8 @@ def run_steps(count, step, n_steps, done, t, force_scale, state, params0, model,
     sth0 = np.zeros((n, 3))
     sminv = np.zeros((n, 3, 3))
     d = np.empty((n, 6))
-    u = np.empty(3)
-    tmp = np.empty(3)
+    lam_it = np.empty(nc)
+    base = (x, q, v, vd, a, brn, sw, spa, sal, sth0, sminv)
     spat = spatial > 0.5
     for s_ in range(count):
         if done >= n_steps:
@@ -941,29 +1019,32 @@ def run_steps(count, step, n_steps, done, t, force_scale, state, params0, model,
                 ap = (vd[k, i] - am * a[k, i]) / (1 - am)
                 d[k, i] = hh * v[k, i] + hh * hh * ((0.5 - beta) * a[k, i] + beta * ap)
             if spat:
-                for i in range(3):
-                    ap = (vd[k, 3 + i] - am * a[k, 3 + i]) / (1 - am)
-                    tmp[i] = ap
-                _mv(brn[k], tmp, u)       # pa1
-                w1 = np.empty(3)
-                th = np.empty(3)
-                for i in range(3):
-                    w1[i] = sw[k, i] + hh * ((1 - gamma) * spa[k, i] + gamma * u[i])
-                _cross(sw[k], w1, tmp)
-                for i in range(3):
-                    th[i] = (hh * sw[k, i] + hh * hh * ((0.5 - beta) * spa[k, i] + beta * u[i])
-                             - (hh * hh / 12) * tmp[i])
-                _mtv(brn[k], th, tmp)
+                ap3 = ((vd[k, 3] - am * a[k, 3]) / (1 - am),
+                       (vd[k, 4] - am * a[k, 4]) / (1 - am),
+                       (vd[k, 5] - am * a[k, 5]) / (1 - am))
+                rn = _get3(brn, k)
+                u = _mv3(rn, ap3)       # pa1
+                w1 = (sw[k, 0] + hh * ((1 - gamma) * spa[k, 0] + gamma * u[0]),
+                      sw[k, 1] + hh * ((1 - gamma) * spa[k, 1] + gamma * u[1]),
+                      sw[k, 2] + hh * ((1 - gamma) * spa[k, 2] + gamma * u[2]))
+                tmp = _cross3(_vec(sw, k, 0), w1)
+                th = (hh * sw[k, 0] + hh * hh * ((0.5 - beta) * spa[k, 0] + beta * u[0])
+                      - (hh * hh / 12) * tmp[0],
+                      hh * sw[k, 1] + hh * hh * ((0.5 - beta) * spa[k, 1] + beta * u[1])
+                      - (hh * hh / 12) * tmp[1],
+                      hh * sw[k, 2] + hh * hh * ((0.5 - beta) * spa[k, 2] + beta * u[2])
+                      - (hh * hh / 12) * tmp[2])
+                tmp = _mtv3(rn, th)
                 for i in range(3):
                     d[k, 3 + i] = tmp[i]
             for i in range(6):
                 if fixed[k, i]:
                     d[k, i] = 0.0
-        base = (x, q, v, vd, a, brn, sw, spa, sal, sth0, sminv)
-        lam_it = lam.copy()
+        for r in range(nc):
+            lam_it[r] = lam[r]
         conv, iters, ratio, inc, ref, nh, cur = newton_step(
             d, lam_it, jang, hh, params, model, jm, base, settings, free, r_w, d_w, d_scale,
-            divisor, force_scale, pair, out_c, hist, scr)
+            divisor, force_scale, pair, out_c, hist, work)
         out = pair[cur]
         if not conv:
             return s_, False
@@ -974,34 +1055,45 @@ def run_steps(count, step, n_steps, done, t, force_scale, state, params0, model,
         else:
             return s_, False     # the step did not reach the grid point (cannot happen)
         done += 1
-        (x1, q1, r1, a1, v1, vd1, tinv, internal, external, ktan, phi, bmat, jforce, gforce,
-         travel, jangle) = out
-        x[:] = x1
-        q[:] = q1
-        v[:] = v1
-        vd[:] = vd1
-        a[:] = a1
-        lam[:] = lam_it
-        jang[:] = jangle
+        (x1, q1, r1, a1, v1, vd1, _, internal, external, _, phi, _, jforce, gforce, travel,
+         jangle) = out
+        # the new state, and the step's outputs (element by element: no views)
+        for k in range(n):
+            for i in range(3):
+                x[k, i] = x1[k, i]
+                r_x[s_, k, i] = x1[k, i]
+                for j in range(3):
+                    r_rot[s_, k, i, j] = r1[k, i, j]
+            for i in range(4):
+                q[k, i] = q1[k, i]
+                r_q[s_, k, i] = q1[k, i]
+            for i in range(6):
+                v[k, i] = v1[k, i]
+                vd[k, i] = vd1[k, i]
+                a[k, i] = a1[k, i]
+                r_v[s_, k, i] = v1[k, i]
+                r_vd[s_, k, i] = vd1[k, i]
+                r_a[s_, k, i] = a1[k, i]
+                r_gf[s_, k, i] = gforce[k, i]
+        for r in range(nc):
+            lam[r] = lam_it[r]
+            r_lam[s_, r] = lam_it[r]
+            r_phi[s_, r] = phi[r]
+        for j in range(nj):
+            jang[j] = jangle[j]
+            r_jang[s_, j] = jangle[j]
+            r_trav[s_, j] = travel[j]
+            for i in range(12):
+                r_jf[s_, j, i] = jforce[j, i]
+        for i in range(ndof):
+            r_int[s_, i] = internal[i]
+            r_ext[s_, i] = external[i]
         r_time[s_] = t
         r_fs[s_] = force_scale
         r_it[s_] = iters
         r_res[s_] = ratio
         r_inc[s_] = inc
         r_nh[s_] = nh
-        r_hist[s_, :nh] = hist[:nh]
-        r_x[s_] = x
-        r_q[s_] = q
-        r_v[s_] = v
-        r_vd[s_] = vd
-        r_a[s_] = a
-        r_lam[s_] = lam
-        r_jang[s_] = jang
-        r_int[s_] = internal
-        r_ext[s_] = external
-        r_jf[s_] = jforce
-        r_phi[s_] = phi
-        r_trav[s_] = travel
-        r_gf[s_] = gforce
-        r_rot[s_] = r1
+        for i in range(nh):
+            r_hist[s_, i] = hist[i]
     return count, True
