@@ -287,7 +287,8 @@ def plot(path: str, panels: list[tuple[str, str, list[dict], str]]) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 5.0), squeeze=False)
-    styles = {"material": ("o", "-"), "spatial": ("s", "--"), "Exudyn": ("^", "-.")}
+    styles = {"material": ("o", "-"), "spatial": ("s", "--"), "Exudyn": ("^", "-."),
+              "compiled": ("*", ":")}
     for ax, (title, ylabel, rows, note) in zip(axes[0], panels, strict=True):
         curves = list(dict.fromkeys(r["curve"] for r in rows))
         for i, c in enumerate(curves):
