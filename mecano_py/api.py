@@ -337,6 +337,11 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     except BaseException as exc:
         close("failed", f"{type(exc).__name__}: {exc}")
         raise
+    finally:
+        # store.block -> store_block -> store is a cycle: without this, the run's system,
+        # states and records would live on until the collector found them (peak memory of
+        # the next run in the process)
+        del store.block
     if monitor is not None:
         read_energies()
     warnings = monitor.warnings() if monitor is not None else []

@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import gc
 import weakref
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mecano_py import api
 from mecano_py.assembly import _ORDERING, System, factorize
@@ -99,3 +101,37 @@ def test_release_matrices_keeps_the_vectors():
     assert ev.tangent is None and ev.group_results[0].tangent is None
     assert np.array_equal(ev.residual, residual)
     assert ev.group_results[0].force is not None
+
+
+@pytest.mark.parametrize("deck_name, overrides", [
+    ("heavy_top_joint.yaml", {"analysis.end": "0.05"}),
+    ("cantilever_tip_load.yaml", {}),
+    ("spin_up.yaml", {"analysis.end": "0.1"}),
+])
+def test_api_solve_leaves_no_cycle_holding_its_system(deck_name, overrides, monkeypatch):
+    """With the collector off, the System (and so its factors, states and records) of a
+    finished api.solve is freed by reference counting alone: no cycle keeps it until a
+    collection (store.block -> store_block -> store was one, a peak-memory regression of
+    the next run in a process)."""
+    import mecano_py.assembly as assembly
+
+    made = []
+
+    class Watched(assembly.System):
+        def __init__(self, model):
+            super().__init__(model)
+            made.append(weakref.ref(self))
+
+    monkeypatch.setattr(assembly, "System", Watched)
+    root = Path(__file__).resolve().parents[2] / "inputs"
+    deck = api.load_deck(root / deck_name, overrides=overrides)
+    model = api.build_model(deck)
+    gc.collect()
+    gc.disable()
+    try:
+        result = api.solve(model, deck)
+        assert result.ok and made
+        del result
+        assert all(ref() is None for ref in made)
+    finally:
+        gc.enable()
