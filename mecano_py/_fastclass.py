@@ -245,7 +245,15 @@ def _check_default_order(flds: tuple) -> None:
 
 
 def _init_fn(cls: type, flds: tuple, frozen: bool, globals_: dict):
-    """``__init__`` with the text ``dataclasses`` (3.11) generates, compiled once."""
+    """``__init__`` with the text ``dataclasses`` (3.11) generates, compiled once.
+
+    The only ``exec`` of the package, as in ``dataclasses`` itself: the text is made of the
+    field names of mecano_py's own class definitions (Python identifiers, checked) and fixed
+    templates; defaults, factories and types go in as objects, never as text. No deck or
+    user text can reach it."""
+    for f in flds:
+        if not f.name.isidentifier():
+            raise TypeError(f"field name {f.name!r} is not an identifier")
     local = {f"_type_{f.name}": f.type for f in flds if f.init}
     local.update({"MISSING": MISSING, "_HAS_DEFAULT_FACTORY": _HAS_DEFAULT_FACTORY,
                   "__dataclass_builtins_object__": object})

@@ -304,9 +304,7 @@ class CompiledRunner:
         """Steps from ``state`` (step ``done``) until ``n_steps`` or a step the kernel
         cannot converge; ``on_step`` for every stored step. Returns (state, done, index,
         force_scale, unreported) as solve_dynamic keeps them."""
-        from mecano_py.assembly import Evaluation
         from mecano_py.solvers.newton import _cache
-        from mecano_py.solvers.static import StepRecord
 
         counter = _cache(self.system)
 
@@ -339,69 +337,40 @@ class CompiledRunner:
             moved = moved or took > 0
             if took:
                 last = None
-            (r_time, r_fs, r_it, r_res, r_inc, r_hist, r_nh, r_x, r_q, r_v, r_vd, r_a,
-             r_lam, r_jang, r_int, r_ext, r_jf, r_phi, r_trav, r_gf, r_rot) = rec
-            sink = getattr(on_step, "block", None)
-            if took and sink is not None:   # the chunk's stored steps at once (StepBlock)
-                its = r_it[:took].astype(np.int64)
-                counter.factorizations += int(its.sum())
+            if took:
+                its = rec[2][:took].astype(np.int64)
+                within = np.cumsum(its)    # factorisations: one per Newton iteration
+                before = counter.factorizations
+                counter.factorizations = before + int(within[-1])
                 numbers = np.arange(done + 1, done + took + 1)
-                kept = np.flatnonzero((numbers % every == 0) | (numbers == n_steps))
+                kept = (np.flatnonzero((numbers % every == 0) | (numbers == n_steps))
+                        if on_step is not None else np.zeros(0, dtype=np.int64))
                 # iterations since the previous stored step (this one's included)
-                total = np.cumsum(its) + unreported
+                total = within + unreported
                 attempts = np.diff(np.concatenate([[0], total[kept]]))
                 unreported = int(total[-1] - (total[kept[-1]] if kept.size else 0))
                 if kept.size:
                     block = StepBlock(self, cls, rec, kept, np.arange(index + 1,
                                       index + 1 + kept.size), numbers[kept], attempts)
-                    within = np.cumsum(its)    # factorisations: one per iteration
                     block.factorizations_before = int(within[-1])   # taken with the chunk,
                     block.factorizations_at = within[kept]          # up to each stored step
                     index += int(kept.size)
-                    last = block.state(kept.size - 1) if kept[-1] == took - 1 else None
-                    sink(block)
+                    sink = getattr(on_step, "block", None)
+                    if sink is not None:      # the chunk's stored steps at once
+                        sink(block)
+                        if kept[-1] == took - 1:
+                            last = block.state(kept.size - 1)
+                    else:                     # one by one, each when its count is reached
+                        for i in range(kept.size):
+                            counter.factorizations = before + int(within[kept[i]])
+                            st, ev, record = block.step(i)
+                            on_step(st, ev, record)
+                            if kept[i] == took - 1:
+                                last = st
+                        counter.factorizations = before + int(within[-1])
                 done += took
-                force_scale = float(r_fs[took - 1])
-                t = float(r_time[took - 1])
-                if not ok:
-                    self.handed_back += 1
-                    break
-                continue
-            for s in range(took):
-                done += 1
-                its = int(r_it[s])
-                unreported += its
-                # one LU factorisation per Newton iteration, as full Newton counts them
-                counter.factorizations += its
-                force_scale = float(r_fs[s])
-                if on_step is None or not (done % every == 0 or done == n_steps):
-                    continue
-                # views of this chunk's fresh arrays (never written again)
-                st = cls(float(r_time[s]), r_x[s], r_q[s], [], r_v[s], r_vd[s], r_a[s],
-                         multipliers=r_lam[s] if self.joints else None,
-                         joint_angle=r_jang[s] if self.joints else None)
-                st.step, st.carry = done, {"force_scale": force_scale}
-                last = st if s == took - 1 else None
-                internal, external = r_int[s], r_ext[s]
-                strain, resultant, energy = self._empty
-                ev = Evaluation(internal - external, internal, external, None, strain,
-                                resultant, energy, [], self.gravity)
-                ev.rotation, ev.rotation_of = r_rot[s], st.q
-                ev.gravity_force = r_gf[s] if self.with_weight else None
-                if self.joints:
-                    ev.joint_force = r_jf[s]
-                    ev.constraint = r_phi[s]
-                    ev.joint_angle = r_jang[s].copy()
-                    ev.joint_travel = r_trav[s]
-                    ev.constraint_rows = self.system.rows
-                nh = int(r_nh[s])
-                index += 1
-                on_step(st, ev, StepRecord(index, st.time, settings.step, its,
-                                           float(r_res[s]), float(r_inc[s]), True, 0,
-                                           tuple(r_hist[s, :nh].tolist()), unreported))
-                unreported = 0
-            if took:
-                t = float(r_time[took - 1])
+                force_scale = float(rec[1][took - 1])
+                t = float(rec[0][took - 1])
             if not ok:
                 self.handed_back += 1
                 break

@@ -237,13 +237,12 @@ def test_auto_and_the_environment_choose(monkeypatch):
     assert compiled.compiled_runner(system, state, settings, 10**6) is None
 
 
-def test_a_step_the_kernel_cannot_converge_is_redone_by_the_interpreted_path(monkeypatch):
-    """The kernel is given no Newton iteration (max_iterations 0: it fails) on steps 5, 6
-    and 20: each is handed back and redone by the interpreted time_step, then the kernel
-    takes the next ones; the run equals the interpreted one (to round-off)."""
+def _kernel_failing_on(monkeypatch, failing: set[int]) -> list:
+    """Make every CompiledRunner's kernel fail the steps that start after ``failing`` steps
+    (no Newton iteration allowed: max_iterations 0), each in a call of its own; returns the
+    list of the runners made."""
     made = []
     init = compiled.CompiledRunner.__init__
-    failing = {4, 5, 19}      # `done` before the step
 
     class Kernel:
         def __init__(self, real):
@@ -256,8 +255,7 @@ def test_a_step_the_kernel_cannot_converge_is_redone_by_the_interpreted_path(mon
                 nw[3] = 0.0              # max_iterations
                 args[6] = tuple(nw)
                 return self.real.run_steps(1, step, n_steps, done, *args)
-            ahead = [f - done for f in failing if f > done]
-            count = min([count, *ahead])
+            count = min([count, *(f - done for f in failing if f > done)])
             return self.real.run_steps(count, step, n_steps, done, *args)
 
     def patched(self, system, settings):
@@ -266,6 +264,16 @@ def test_a_step_the_kernel_cannot_converge_is_redone_by_the_interpreted_path(mon
         made.append(self)
 
     monkeypatch.setattr(compiled.CompiledRunner, "__init__", patched)
+    return made
+
+
+def test_a_step_the_kernel_cannot_converge_is_redone_by_the_interpreted_path(monkeypatch):
+    """The kernel is given no Newton iteration (max_iterations 0: it fails) on steps 5, 6
+    and 20: each is handed back and redone by the interpreted time_step, then the kernel
+    takes the next ones; the run equals the interpreted one (to round-off)."""
+    failing = {4, 5, 19}      # `done` before the step
+    init = compiled.CompiledRunner.__init__
+    made = _kernel_failing_on(monkeypatch, failing)
     steps = 40
     sc, rc, kc = _run(_deck("heavy_top_joint.yaml", "ga0.9", "spatial", 1e-3, steps,
                             "compiled"))
@@ -407,27 +415,7 @@ def test_the_block_path_reports_what_the_step_by_step_path_does(monkeypatch, eve
     from mecano_py.monitor import EnergyMonitor
 
     if failing:
-        init = compiled.CompiledRunner.__init__
-
-        class Kernel:
-            def __init__(self, real):
-                self.real = real
-
-            def run_steps(self, count, step, n_steps, done, *args):
-                args = list(args)
-                if done in failing:
-                    nw = list(args[6])
-                    nw[3] = 0.0              # max_iterations: the kernel fails the step
-                    args[6] = tuple(nw)
-                    return self.real.run_steps(1, step, n_steps, done, *args)
-                count = min([count, *(f - done for f in failing if f > done)])
-                return self.real.run_steps(count, step, n_steps, done, *args)
-
-        def patched(self, system, settings):
-            init(self, system, settings)
-            self.kernel = Kernel(self.kernel)
-
-        monkeypatch.setattr(compiled.CompiledRunner, "__init__", patched)
+        _kernel_failing_on(monkeypatch, failing)
     seen = []
     observe = EnergyMonitor.observe_block
 

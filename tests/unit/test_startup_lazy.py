@@ -36,21 +36,27 @@ FAST_CLASS_MODULES = ("mecano_py.deck.types", "mecano_py.model", "mecano_py.elem
                       "mecano_py.solvers.newton", "mecano_py.api")
 
 
+def _probe(tmp_path: Path, code: str, env: dict[str, str] | None = None):
+    """Run ``code`` in a fresh interpreter with the checkout importable; the JSON it prints
+    after ``REPORT `` (on its last such line)."""
+    env = dict(os.environ if env is None else env)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    line = [x for x in done.stdout.splitlines() if x.startswith("REPORT ")][-1]
+    return json.loads(line[len("REPORT "):])
+
+
 def test_mecano_run_on_the_bend_leaves_the_other_paths_unloaded(tmp_path):
     out = tmp_path / "bend.h5"
     probe = (
         "import json, sys\nfrom mecano_py.cli import main\n"
         f"sys.argv = ['mecano', 'run', {str(BEND)!r}, '-q', '-o', {str(out)!r}]\n"
         "try:\n    main()\nexcept SystemExit as exc:\n    assert exc.code in (0, None), exc\n"
-        f"print('LOADED ' + json.dumps([m for m in {NOT_ON_THE_BEND_PATH!r} "
+        f"print('REPORT ' + json.dumps([m for m in {NOT_ON_THE_BEND_PATH!r} "
         "if m in sys.modules]))")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH",
-                                                                                  "")]))
-    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
-    line = [x for x in done.stdout.splitlines() if x.startswith("LOADED ")][-1]
-    assert json.loads(line[len("LOADED "):]) == []
+    assert _probe(tmp_path, probe) == []
     assert out.is_file()
 
 
@@ -78,13 +84,8 @@ def _run_bend_and_report(tmp_path: Path, extra_env: dict[str, str]) -> dict:
         "'openblas': os.environ.get('OPENBLAS_NUM_THREADS')}))")
     env = {k: v for k, v in os.environ.items() if k not in
            ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    env.update(extra_env, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH",
-                                                                                   "")]))
-    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
-    line = [x for x in done.stdout.splitlines() if x.startswith("REPORT ")][-1]
-    return json.loads(line[len("REPORT "):])
+    env.update(extra_env)
+    return _probe(tmp_path, probe, env)
 
 
 def test_the_cli_runs_with_one_blas_thread_unless_the_environment_chose(tmp_path):
@@ -113,13 +114,7 @@ def test_the_collector_is_paused_for_the_start_up_only(tmp_path):
         "    try:\n        main(args)\n    except SystemExit as exc:\n"
         "        states.append((exc.code, gc.isenabled(), gc.get_freeze_count()))\n"
         "print('REPORT ' + json.dumps({'seen': seen, 'states': states}))")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH",
-                                                                                  "")]))
-    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
-    line = [x for x in done.stdout.splitlines() if x.startswith("REPORT ")][-1]
-    report = json.loads(line[len("REPORT "):])
+    report = _probe(tmp_path, probe)
     assert report["seen"] == [True, True]                 # the solves ran with the collector
     (code1, on1, frozen1), (code2, on2, frozen2), (code3, on3, frozen3) = report["states"]
     assert (code1, code2, code3) == (0, 2, 0) and on1 and on2 and on3
