@@ -20,11 +20,11 @@ import dataclasses
 import json
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from mecano_py._fastclass import dataclass
 from mecano_py.errors import OptionError
 
 #: analysis settings a restart may change (they only say how far the run goes / what is kept)
