@@ -22,6 +22,10 @@ angular velocities), 1e-12 accurate on a 1e-3 grid of the spin-up.
     cd /work/main && python benchmarks/adaptive_steps.py --quick   # rtol 1e-3 .. 1e-5
     cd /work/main && python benchmarks/adaptive_steps.py --only spin-up --long   # ~40 min
     cd /work/main && python benchmarks/adaptive_steps.py --cache /tmp/refs  # keep references
+    cd /work/main && python benchmarks/adaptive_steps.py --start jerk --propagation linear
+
+Options --propagation, --start, --accumulation, --estimate, --max-step and --stretch set
+the AdaptiveSettings of every adaptive run (docs/theory.md, "Propagation", "Start").
 """
 
 from __future__ import annotations
@@ -232,14 +236,33 @@ def main() -> None:
                     "estimate before 2026-12)")
     ap.add_argument("--accumulation", type=float, default=None,
                     help="kappa of E = (T / h)^kappa |e| (default: AdaptiveSettings')")
+    ap.add_argument("--propagation", default=None,
+                    help="growth of early local errors: none, linear or tau (s) (default: "
+                    "AdaptiveSettings')")
+    ap.add_argument("--start", choices=["guess", "jerk"], default=None,
+                    help="first step: the guess or from the initial jerk (default: "
+                    "AdaptiveSettings')")
+    ap.add_argument("--max-step", type=float, default=None, help="max_step (s) of every run")
+    ap.add_argument("--stretch", type=float, default=None,
+                    help="how much longer than proposed the steps before the end may be")
     args = ap.parse_args()
     options = {"estimate": args.estimate}
+    if args.stretch is not None:
+        options["stretch"] = args.stretch
+    if args.max_step is not None:
+        options["max_step"] = args.max_step
     if args.accumulation is not None:
         options["accumulation"] = args.accumulation
+    if args.propagation is not None:
+        options["propagation"] = args.propagation if args.propagation in ("none", "linear") \
+            else float(args.propagation)
+    if args.start is not None:
+        options["start"] = args.start
     d = AdaptiveSettings(end=1.0, integrator=None, rtol=1.0)
     print(f"options: {options}; controller: {d.controller}, safety {d.safety}, accept "
           f"{d.accept}, growth {d.min_shrink} ... {d.max_growth} (first {d.first_growth}), "
-          f"stretch {d.stretch}, accumulation {d.accumulation}")
+          f"stretch {d.stretch}, accumulation {d.accumulation}, propagation "
+          f"{d.propagation}, start {d.start}")
     rtols = (1e-3, 1e-4, 1e-5) if args.quick else (1e-3, 1e-4, 1e-5, 1e-6)
 
     if args.only in (None, "top"):

@@ -111,7 +111,8 @@ def dynamic_settings(deck: Deck):
         extra = {} if c.accumulation is None else {"accumulation": c.accumulation}
         return AdaptiveSettings(end=a.end, integrator=IntegratorParams.from_deck(a.integrator),
                                 rtol=c.rtol, atol=c.atol, newton=newton, estimate=c.estimate,
-                                horizon=c.horizon, **extra,
+                                horizon=c.horizon, propagation=c.propagation,
+                                start=c.start, **extra,
                                 initial_step=c.initial_step if c.initial_step else a.step,
                                 min_step=c.min_step, max_step=c.max_step,
                                 output_every=a.output_every)

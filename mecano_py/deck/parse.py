@@ -1438,7 +1438,7 @@ class _Reader:
             kw["max_iterations"] = self.integer(n, _join(np_, "max_iterations"), ge=1)
 
     ACCURACY_KEYS = ("rtol", "atol", "initial_step", "min_step", "max_step", "estimate",
-                     "accumulation", "horizon")
+                     "accumulation", "horizon", "propagation", "start")
 
     def read_accuracy(self, node: Node, path: str, kw: dict[str, Any]) -> AccuracyDef:
         """``analysis.accuracy``: error-controlled steps (second-order integrators only)."""
@@ -1462,6 +1462,12 @@ class _Reader:
             a["horizon"] = self.choice(n, _join(path, "horizon"), ("auto", "run")) \
                 if isinstance(self.scalar(n, _join(path, "horizon")), str) else \
                 self.bounded(n, _join(path, "horizon"), gt=0)
+        if (n := am.get("propagation")) is not None:   # none | linear | a time > 0
+            a["propagation"] = self.choice(n, _join(path, "propagation"), ("none", "linear")) \
+                if isinstance(self.scalar(n, _join(path, "propagation")), str) else \
+                self.bounded(n, _join(path, "propagation"), gt=0)
+        if (n := am.get("start")) is not None:
+            a["start"] = self.choice(n, _join(path, "start"), ("guess", "jerk"))
         lo, hi = a.get("min_step"), a.get("max_step")
         if lo is not None and hi is not None and lo > hi:
             raise self.error(f"min_step {lo:g} exceeds max_step {hi:g}", node, path)

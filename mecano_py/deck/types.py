@@ -277,6 +277,8 @@ class AccuracyDef:
     estimate: str = "position"          # local error from positions or from accelerations
     accumulation: float | None = None   # kappa of E = (T / h)^kappa |e|; None = solver default
     horizon: float | str = "auto"       # T of E: auto (run, or 1 / omega_min if held), run, s
+    propagation: float | str = "none"   # growth 1 + (end - t) / tau: none, linear (tau = T), s
+    start: str = "guess"                # first step: guess (`step`) or jerk (from vdot')
 
 
 @dataclass(frozen=True)

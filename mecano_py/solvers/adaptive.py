@@ -40,6 +40,15 @@ most ``stretch`` times the proposed one, so none is short. A step whose Newton i
 fails is retried at a quarter of its size; below ``min_step`` the run stops with a
 ConvergenceError.
 
+Propagation (``propagation``, opt-in): a local error made at t grows by G(t) = 1 + (end - t)
+/ tau until the end (tau = the horizon T for "linear", or a time); the steps that minimise
+sum G(t_n) |e_n| (|e_n| ~ h_n^3) at a given number of steps go as G^(-1/3) (a Lagrange
+multiplier: 3 G h^2 = const), so E is multiplied by r(t)^k, r = G^(1/3) / mean G^(1/3)
+over the run (the mean keeps the number of steps). 1 / tau is the motion's rate: no step
+is longer than tau. Start (``start``, opt-in "jerk"): the first step is sized from the
+jerk (vdot(eps) - vdot_0) / eps at a Taylor-advanced state (starting_step, Hairer's
+starting step for d3q/dt3; at most the horizon), and kept for the second step.
+
 Variable steps and the pseudo-acceleration a_n: a_n approximates vdot(t_n + (alpha_m -
 alpha_f) h_prev), so before a step of a new size h it is rescaled to
 vdot_n + (h / h_prev)(a_n - vdot_n), which is what the recurrence would have given with the
@@ -103,6 +112,11 @@ class AdaptiveSettings:
     #                                            0: "step")
     horizon: float | str = "auto"    # T of E: "auto" = error_horizon (min(end - start,
     #                                  1 / omega_min)), "run" = end - start, or a time (s)
+    propagation: float | str = "none"   # growth G = 1 + (end - t) / tau of a local error
+    #                                  made at t: "none" (G = 1), "linear" (tau = the
+    #                                  horizon T) or tau (s); steps h ~ G^(-1/3)
+    start: str = "guess"             # first step: "guess" (initial_step, measures the
+    #                                  scale) or "jerk" (sized from the initial jerk)
     rejected: list = field(default_factory=list, compare=False)  # (t, h, E, reason) filled in
 
 
@@ -123,6 +137,87 @@ def accumulation_exponent(value: float | str) -> float:
     if isinstance(kappa, str) or not 0.0 <= float(kappa) <= 1.0:
         raise OptionError(f"accumulation must be in [0, 1], `unit-step` or `step`, not {value!r}")
     return float(kappa)
+
+
+def propagation_time(value: float | str, horizon: float) -> float:
+    """tau (s) of the growth G(t) = 1 + (end - t) / tau of a local error made at t: inf for
+    "none", the horizon T for "linear", else the time given (> 0)."""
+    if isinstance(value, str) and value in ("none", "linear"):
+        return math.inf if value == "none" else float(horizon)
+    if isinstance(value, str) or not float(value) > 0.0:
+        raise OptionError(f"propagation must be `none`, `linear` or a time > 0, not {value!r}")
+    return float(value)
+
+
+def propagation_weight(t: float, t0: float, end: float, tau: float) -> float:
+    """r(t) = G(t)^(1/3) / mean over [t0, end] of G^(1/3), G = 1 + (end - t) / tau: the
+    steps that minimise sum G(t_n) |e_n| for a given number of steps go as 1 / r (h ~
+    G^(-1/3)), and the mean keeps that number (1 for tau = inf)."""
+    if not math.isfinite(tau) or end <= t0:
+        return 1.0
+    span = end - t0
+    mean = 0.75 * tau * ((1.0 + span / tau) ** (4.0 / 3.0) - 1.0) / span
+    return (1.0 + max(end - t, 0.0) / tau) ** (1.0 / 3.0) / mean
+
+
+def accelerations_at(system, state) -> np.ndarray:
+    """(n, 6) accelerations (global translational, material angular) of ``state`` (with its
+    velocity and time) from M vdot = -g(q, v, t), consistent with the joints' second
+    derivatives: one mass-matrix (saddle-point) solve, no time step."""
+    from mecano_py.assembly import DynamicTerms, factorize
+    from mecano_py.solvers.dynamic import _constraint_acceleration_rhs, mass_matrix
+
+    n = system.model.n_nodes
+    v = state.velocity
+    dyn = DynamicTerms(v, np.zeros_like(v), 0.0, 0.0, np.broadcast_to(np.eye(3), (n, 3, 3)))
+    ev = system.evaluate(state, state.time, with_tangent=False, dynamics=dyn)
+    free = system.pattern.free
+    mass = mass_matrix(system, state)
+    rhs = -ev.residual[free]
+    if ev.constraint_jacobian is not None:
+        import scipy.sparse as sp
+
+        b = ev.constraint_jacobian
+        mass = sp.bmat([[mass, b.T], [b, None]], format="csc")
+        rhs = np.concatenate([rhs, _constraint_acceleration_rhs(system, state, v)])
+    out = np.zeros(system.model.n_dofs)
+    out[free] = factorize(mass).solve(rhs)[:free.size]
+    return out.reshape(-1, 6)
+
+
+def starting_step(system, state, p: IntegratorParams, inv_w: np.ndarray, horizon: float,
+                  kappa: float, guess: float, max_step: float, target: float = 0.5,
+                  evaluations: int = 4) -> float:
+    """First step (s) from the initial jerk (Hairer's starting step, for d3q/dt3): the
+    accelerations at the Taylor-advanced state (x + eps v + eps^2/2 a, R exp(eps Omega +
+    eps^2/2 A), v + eps a, t + eps) give j = (vdot(eps) - vdot_0) / eps, and h solves
+    (T / h)^kappa C h^3 |j|_w = ``target``; eps starts at ``guess`` and is set to h again
+    (growth <= 100 per evaluation) until h is within 2x of eps (the jerk measured over the
+    step itself), at most ``evaluations`` solves. ``guess`` if an evaluation fails."""
+    free = system.pattern.free
+    a0, v0 = state.acceleration, state.velocity
+    if a0 is None or v0 is None:
+        return guess
+    c = error_coefficient(p)
+    k = 3.0 - kappa
+    eps, h = guess, guess
+    for _ in range(evaluations):
+        trial = state.moved((eps * v0 + 0.5 * eps * eps * a0).reshape(-1), "additive")
+        trial.velocity = v0 + eps * a0
+        trial.time = state.time + eps
+        try:
+            a1 = accelerations_at(system, trial)
+        except (RuntimeError, np.linalg.LinAlgError, ValueError):
+            return h
+        e = np.zeros(system.model.n_nodes * 6)
+        e[free] = c * ((a1 - a0).reshape(-1)[free] / eps) * inv_w
+        unit = error_norm(e.reshape(-1, 3)) * horizon ** kappa   # E = unit h^k
+        h = (target / unit) ** (1.0 / k) if unit > 0 and np.isfinite(unit) else math.inf
+        h = min(h, 100.0 * eps, max_step)
+        if 0.5 * eps <= h <= 2.0 * eps:
+            break
+        eps = h
+    return h
 
 
 def error_weights(system, rtol: float, atol: float) -> np.ndarray:
@@ -285,7 +380,6 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     max_step = min(settings.max_step if settings.max_step is not None else span, span)
     h = settings.initial_step if settings.initial_step is not None else \
         1e-2 * math.sqrt(settings.rtol) * span
-    h = min(max(h, min_step), max_step)
     inv_w = error_weights(system, settings.rtol, settings.atol)
     if settings.horizon == "auto":
         horizon = error_horizon(system, state, span)
@@ -299,6 +393,17 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     settings.rejected.clear()            # the log of this run only, if settings are reused
     kappa = accumulation_exponent(settings.accumulation)
     k = 3.0 - kappa                      # E ~ h^k
+    tau = propagation_time(settings.propagation, horizon)
+    # the growth rate 1 / tau is the motion's (a held structure: omega_min); a step longer
+    # than tau does not resolve it, and the position estimate no longer measures its error
+    if tau < min_step:
+        raise OptionError(f"propagation time {tau:g} s is below min_step {min_step:g} s")
+    max_step = min(max_step, tau)
+    if settings.start not in ("guess", "jerk"):
+        raise OptionError(f"start must be `guess` or `jerk`, not {settings.start!r}")
+    if settings.start == "jerk":     # at most the horizon (a held structure: 1 / omega_min)
+        h = starting_step(system, state, p, inv_w, horizon, kappa, h, min(max_step, horizon))
+    h = min(max(h, min_step), max_step)
     # PI control as in Hairer's DOPRI5: h E^-(1/k - 0.75 b2) E_prev^b2, b2 = 0.2 / k
     b2 = 0.2 / k if settings.controller == "pi" else 0.0
     b1 = 1.0 / k - 0.75 * b2
@@ -316,12 +421,13 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
         grow = True
         while True:
             remaining = end - state.time
-            if h * settings.stretch >= remaining * (1 - 1e-9):
+            longest = min(h * settings.stretch, max_step)
+            if longest >= remaining * (1 - 1e-9):
                 h = remaining
-            elif h * settings.stretch > 0.25 * remaining:
-                # even steps to the end (each at most `stretch` times the proposed one)
-                # rather than a tiny last one
-                h = remaining / math.ceil(remaining / (h * settings.stretch) - 1e-9)
+            elif longest > 0.25 * remaining:
+                # even steps to the end (each at most `stretch` times the proposed one, and
+                # at most max_step) rather than a tiny last one
+                h = remaining / math.ceil(remaining / longest - 1e-9)
             if h < min_step and h < remaining:
                 raise ConvergenceError(
                     f"dynamic analysis stopped at t = {state.time:.6g}: the error-controlled "
@@ -349,6 +455,8 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
                 err = local_error(system, base, new, h, p, inv_w, ev.constraint_jacobian,
                                   previous_rate if settings.estimate == "velocity" else None)
             err *= (horizon / h) ** kappa
+            if math.isfinite(tau):       # errors made early grow for longer
+                err *= propagation_weight(state.time + 0.5 * h, t0, end, tau) ** k
             if not np.isfinite(err):
                 err = math.inf
             if err <= settings.accept:
@@ -376,7 +484,9 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
             # the first step (from a guess) only measured the scale: elementary control
             # without the floor, growth up to first_growth
             factor = settings.safety * max(err, 1e-300) ** (-1.0 / k)
-            cap = settings.first_growth
+            # (a first step sized from the jerk is kept: the acceleration estimate of the
+            # first two steps can be far off with index-3 joints)
+            cap = settings.first_growth if settings.start == "guess" else 1.0
             e = 1.0                      # no memory of the guess in the PI control
         else:
             e = max(err, 1e-4)
@@ -385,6 +495,8 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
             # no growth before the position estimate has measured a step
             cap = 1.0 if accepted == 2 and settings.estimate == "position" else \
                 settings.max_growth
+            if accepted == 2 and settings.estimate == "position" and settings.start == "jerk":
+                e = 1.0                  # nor memory of it in the PI control
         # no growth right after a rejection or a Newton failure
         factor = min(cap if grow else 1.0, max(settings.min_shrink, factor))
         e_prev = e
@@ -404,8 +516,9 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     return state
 
 
-__all__ = ["AdaptiveSettings", "error_coefficient", "error_horizon", "error_weights", "integrate",
-           "local_error", "scheme_order", "solve_dynamic_adaptive"]
+__all__ = ["AdaptiveSettings", "accelerations_at", "error_coefficient", "error_horizon",
+           "error_weights", "integrate", "local_error", "propagation_time",
+           "propagation_weight", "scheme_order", "solve_dynamic_adaptive", "starting_step"]
 
 
 def integrate(system, state, settings,

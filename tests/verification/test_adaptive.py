@@ -20,7 +20,9 @@ horizon 1 / omega_1 = 0.26 s, a held structure: error_horizon): error / rtol at 
 0.50, 5.2, 1.6, 0.22, max over the accepted steps 0.88, 5.2, 5.3, 3.9; attempts 8, 16, 40,
 118 against 9, 9, 49, 438 fixed steps of equal end error, 6, 9, 29, 107 of equal maximum
 error (the early large steps' errors persist as a bending vibration: no local controller
-beats uniform steps on this motion).
+beats uniform steps on this motion). The opt-in `propagation: linear, start: jerk` (steps
+~ G^(-1/3) for a linear growth G of early errors, a jerk-sized first step) beats the fixed
+step on both tops at every rtol: tests/unit/test_adaptive_propagation.py.
 """
 
 from __future__ import annotations
