@@ -175,12 +175,69 @@ def coefficient(name: str, theta2: np.ndarray) -> np.ndarray:
     return np.where(small, series, closed)
 
 
+_TABLES: dict = {}   # (names, numbers of terms) -> their series, zero-padded, highest first
+_SPECS: dict = {}    # names -> (the smallest series switch, the limits of each)
+
+
+def coefficients(names: tuple[str, ...], theta2: np.ndarray, per_row: bool = False
+                 ) -> np.ndarray:
+    """Several coefficient functions of one real ``theta2``, stacked on a new first axis:
+    row k has the bits of ``coefficient(names[k], theta2)`` (one Horner loop for all).
+    ``per_row``: ``theta2`` has that first axis already, row k is the argument of names[k].
+
+    Each series is cut as ``coefficient`` cuts it and padded with leading zeros (``0 x + c``
+    is ``c`` exactly), so the rows take the same IEEE operations as separate calls."""
+    theta2 = np.asarray(theta2)
+    spec = _SPECS.get(names)
+    if spec is None:
+        spec = _SPECS[names] = list(zip([_LIMITS_LIST[n] for n in names],
+                                        [_SERIES_BELOW[n] for n in names], strict=True))
+    real = theta2.size and theta2.dtype == _F8
+    if not real:
+        tops = [math.nan] * len(names)
+    elif per_row:
+        tops = np.maximum.reduce(np.abs(theta2).reshape(len(names), -1), axis=1).tolist()
+    else:
+        tops = [float(np.maximum.reduce(np.abs(theta2), axis=None))] * len(names)
+    counts = []
+    for (limits, below), top in zip(spec, tops, strict=True):
+        if not top < below:      # complex, empty, NaN or past a series: one by one
+            return np.stack([coefficient(name, arg) for name, arg in
+                             zip(names, theta2 if per_row else [theta2] * len(names),
+                                 strict=True)])
+        # coefficient's cut: limits[0] = 0, so this is max(1, min(n, 12)) for any top >= 0
+        counts.append(bisect_left(limits, top) or 1)
+    counts = tuple(counts)
+    key = (names, counts, theta2.ndim - per_row)
+    table = _TABLES.get(key)
+    if table is None:
+        width = max(counts)
+        nd = theta2.ndim - per_row
+        table = np.zeros((width, len(names)) + (1,) * nd)
+        for k, (name, n) in enumerate(zip(names, counts, strict=True)):
+            table[width - n:, k] = np.array(_SERIES[name][n - 1::-1]).reshape((n,) + (1,) * nd)
+        if len(_TABLES) >= 256:
+            _TABLES.clear()
+        _TABLES[key] = table
+    if table.shape[0] == 1:
+        shape = theta2.shape if per_row else (len(names),) + theta2.shape
+        return np.broadcast_to(table[0], shape).copy()
+    out = table[0] * theta2        # c_top x: Horner's first step from c_top
+    out += table[1]
+    for row in table[2:]:
+        out *= theta2
+        out += row
+    return out
+
+
 # --------------------------------------------------------------------------- skew matrices
 
 _F8 = np.dtype(float)
 _SMALL = 96         # array sizes up to which gathers beat per-component slices (call overhead)
 _C1 = np.array([1, 2, 0])
 _C2 = np.array([2, 0, 1])
+_C12 = np.array([_C1, _C2])     # gathers of both at once: (..., 2, 3)
+_C21 = np.array([_C2, _C1])
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -198,7 +255,9 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]).reshape(
             a.shape if a.ndim >= b.ndim else b.shape)
     if a.size <= _SMALL and b.size <= _SMALL:    # few vectors: fewer calls, the same bits
-        return a[..., _C1] * b[..., _C2] - a[..., _C2] * b[..., _C1]
+        # (a[i+1], a[i+2]) times (b[i+2], b[i+1]) in one product, then their difference
+        prod = a[..., _C12] * b[..., _C21]
+        return prod[..., 0, :] - prod[..., 1, :]
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
@@ -400,7 +459,7 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
             p.shape if p.ndim >= q.ndim else q.shape)
     pw, pv = p[..., :1], p[..., 1:]
     qw, qv = q[..., :1], q[..., 1:]
-    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
+    w = pw * qw - np.add.reduce(pv * qv, axis=-1, keepdims=True)   # np.sum, minus its wrapper
     v = pw * qv + qw * pv + cross(pv, qv)
     return np.concatenate([w, v], axis=-1)
 
@@ -505,4 +564,21 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
 
 def log(r: np.ndarray) -> np.ndarray:
     """Rotational vector (|psi| <= pi) of rotation matrices (..., 3, 3)."""
+    r = np.asarray(r, dtype=float)
+    if r.ndim > 2 and r.shape[-2:] == (3, 3) and r.size > 9:
+        tr = r.trace(axis1=-2, axis2=-1)
+        if tr.min() > -0.5:
+            # matrix_to_quat's w-pivot branch then rotvec_from_quat, the same operations in
+            # fewer calls: there w > 0, so its sign factor is 1 (multiplying by it is exact)
+            s = np.sqrt(1.0 + tr) * 2.0
+            q = np.empty(tr.shape + (4,))
+            q[..., 0] = 0.25 * s
+            flat = r.reshape(r.shape[:-2] + (9,))
+            q[..., 1:] = (flat[..., _QV_PLUS] - flat[..., _QV_MINUS]) / s[..., None]
+            q = q / _norm_last(q, keepdims=True)
+            v = q[..., 1:].copy()
+            s = _norm_last(v)
+            angle = 2.0 * np.arctan2(s, q[..., 0])
+            if (s > 1e-8).all():
+                return (angle / s)[..., None] * v
     return rotvec_from_quat(matrix_to_quat(r))

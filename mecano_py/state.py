@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 
 from mecano_py import rotations as so3
+from mecano_py._fastclass import dataclass
 from mecano_py.elements.beam import BeamHistory, initial_history
+
+KEEP_ROTATIONS = 4 * 256     # q.size up to which rotation_matrices keeps its result
+_MOVE_NAMES = ("b", "c", "a")
 
 
 @dataclass
@@ -46,7 +50,18 @@ class State:
                      c(self.multipliers), c(self.joint_angle), self.step, dict(self.carry))
 
     def rotation_matrices(self) -> np.ndarray:
-        return so3.quat_to_matrix(self.q)
+        """(n, 3, 3) rotation matrices of ``q``. A small model's are kept (read-only) while
+        ``q`` is the same array with the same values: one state is asked for them by the
+        evaluation, the retraction and the chord fit of an iteration."""
+        q = self.q
+        kept = self.__dict__.get("_rotations")
+        if kept is not None and kept[0] is q and kept[1] == q.tobytes():
+            return kept[2]
+        rot = so3.quat_to_matrix(q)
+        if q.size <= KEEP_ROTATIONS:
+            rot.flags.writeable = False
+            self.__dict__["_rotations"] = (q, q.tobytes(), rot)
+        return rot
 
     def moved(self, dq: np.ndarray, retraction: str = "se3") -> State:
         """New state after a full-dof increment ``dq`` (6 n,) of (dx global, dtheta material).
@@ -59,15 +74,27 @@ class State:
         """
         d = dq.reshape(-1, 6)
         dtheta = d[:, 3:]
+        # rotations.tangent(dtheta) and quat_from_rotvec(dtheta), written out with one
+        # theta^2 and their coefficients b, c (of theta^2) and a (of theta^2 / 4) made
+        # together: the same operations, fewer calls
+        t2 = so3.c_einsum("...i,...i->...", dtheta, dtheta)
+        args = np.empty((3,) + t2.shape)
+        args[:2] = t2
+        args[2] = 0.25 * t2
+        c_b, c_c, c_a = so3.coefficients(_MOVE_NAMES, args, per_row=True)
         if retraction == "se3":
             rot = self.rotation_matrices()
-            local = np.einsum("nji,nj->ni", rot, d[:, :3])
-            dx = np.einsum("nij,nj->ni", rot, np.einsum("nji,nj->ni", so3.tangent(dtheta), local))
+            local = so3.c_einsum("nji,nj->ni", rot, d[:, :3])
+            h = so3.hat(dtheta)
+            tan = so3._EYE3 + (-c_b)[:, None, None] * h + c_c[:, None, None] * (h @ h)
+            dx = so3.c_einsum("nij,nj->ni", rot, so3.c_einsum("nji,nj->ni", tan, local))
         elif retraction == "additive":
             dx = d[:, :3]
         else:
             raise ValueError(f"unknown retraction `{retraction}`; valid: se3, additive")
-        q = so3.quat_normalize(so3.quat_multiply(self.q, so3.quat_from_rotvec(dtheta)))
+        w = np.cos(0.5 * np.sqrt(t2))
+        turn = np.concatenate([w[..., None], (0.5 * c_a)[..., None] * dtheta], axis=-1)
+        q = so3.quat_normalize(so3.quat_multiply(self.q, turn))
         return State(self.time, self.x + dx, q, self.histories, multipliers=self.multipliers,
                      joint_angle=self.joint_angle)
 

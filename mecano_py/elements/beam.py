@@ -28,6 +28,8 @@ Blocks are ordered ``(x_1, theta_1, x_2, theta_2)``.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from mecano_py import rotations as so3
@@ -66,6 +68,11 @@ class BeamGroup:
     @property
     def size(self) -> int:
         return int(self.nodes.shape[0])
+
+    def __getstate__(self) -> dict:
+        # a pickled or copied group leaves the kernel's kept constants and rotation terms
+        # (``_constants``, up to ~1 MB) behind: they are made again on first use
+        return {k: v for k, v in self.__dict__.items() if k != "_kernel_constants"}
 
 
 @dataclass
@@ -137,6 +144,158 @@ def beam_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
     return _paper_forces(group, x, node_rotation, history, with_tangent)
 
 
+# groups up to this size keep the rotation terms of their last few states (~1 kB per
+# element and state): there the per-call overhead of numpy, not the arithmetic, is the cost
+TURNS_KEPT_ELEMENTS = 128
+
+
+class _Constants:
+    """Per-group arrays of the objective kernel, made once (views where they can be); a
+    group's arrays are not changed after the model is built."""
+
+    def __init__(self, group: BeamGroup) -> None:
+        self.offset = group.offset            # the arrays these were made from (checked)
+        self.length = group.length
+        self.nodes = group.nodes
+        self.stiffness = group.stiffness
+        L = group.length
+        self.il = (1.0 / L)[:, None, None]
+        self.l_col = L[:, None]
+        self.l3 = L[:, None, None]
+        self.half_l = 0.5 * L
+        self.lam_t0 = _t(group.offset)[:, 0]
+        self.lam_t1 = _t(group.offset)[:, 1]
+        self.offset0 = group.offset[:, 0]
+        self.offset1 = group.offset[:, 1]
+        self.n0 = group.nodes[:, 0].copy()
+        self.n1 = group.nodes[:, 1].copy()
+        self.stiff3 = group.stiffness[:, :, None]
+        # the rotation terms of the last few node-rotation states (small groups only): the
+        # chord fit (solvers/predictor.py) makes them for the state the next evaluation sees
+        self.turns: dict[int, dict[bytes, _Turns]] | None = {} \
+            if group.size <= TURNS_KEPT_ELEMENTS else None   # thread id -> state -> terms
+
+
+def _constants(group: BeamGroup) -> _Constants:
+    c = group.__dict__.get("_kernel_constants")
+    if c is None or c.offset is not group.offset or c.length is not group.length \
+            or c.nodes is not group.nodes or c.stiffness is not group.stiffness:
+        c = _Constants(group)
+        group.__dict__["_kernel_constants"] = c   # frozen dataclass: its own dict, not a field
+    return c
+
+
+# the series coefficients of the kernel, of |phi / 2|^2 (3 each) and |phi|^2 (the last)
+_NAMES = ("a", "b", "c", "d")
+_NAMES_P = ("ap", "bp", "cp", "dp")      # their derivatives (the tangent's terms)
+
+
+class _Turns:
+    """The objective kernel's terms that depend on the node rotations only, at one state.
+
+    ``triad``: Q = R_1^T R_2, phi = log Q, h = exp(phi / 2), R_gp = R_1 h and the series
+    coefficients a, b, c (of |phi / 2|^2), d (of |phi|^2); ``jacobians``: T(phi)^-1,
+    T(phi / 2), the right spin of Q and the spin Jacobians of phi and R_gp (node spins);
+    ``derivatives``: the coefficients of the tangent's derivative terms. Each part is made
+    on first use; kept for later callers, so nothing writes into them (R_gp, returned,
+    is read-only)."""
+
+    def __init__(self, group: BeamGroup, c: _Constants, rn: np.ndarray, level: int,
+                 kept: bool) -> None:
+        # (made in the order of the kernel before these were kept apart, and what is not
+        # needed is dropped as early: large groups' page faults follow the heap's layout)
+        ends = rn @ group.offset                                        # (m, 2, 3, 3)
+        r1, r2 = ends[:, 0], ends[:, 1]
+        q = self.q = _t(r1) @ r2                                        # R1^T R2
+        phi = self.phi = so3.log(q)
+        half = self.half = 0.5 * phi
+        # exp and T of phi / 2 and T^-1 of phi from one hat(phi / 2), its square and one set of
+        # coefficients: the expressions of rotations.exp / tangent / tangent_inv (hat(phi) =
+        # 2 hat(phi / 2) and phi . phi = 4 t2 exactly, so the same bits), minus repeated work
+        t2 = _einsum("mi,mi->m", half, half)
+        self.hh = so3.hat(half)
+        self.hh2 = self.hh @ self.hh
+        args = self.args = np.empty((4,) + t2.shape)
+        args[:3] = t2
+        args[3] = 4.0 * t2
+        c3 = so3.coefficients(_NAMES, args, per_row=True)[:, :, None, None]   # (4, m, 1, 1)
+        self.c_a, self.c_b, self.c_c, self.c_d = c3
+        self.ti = None
+        self.c_ap = None
+        if level >= 1:
+            self.ti = _EYE3 + self.hh + self.c_d * (4.0 * self.hh2)     # T(phi)^-1
+        self.h = _EYE3 + self.c_a * self.hh + self.c_b * self.hh2       # exp(phi / 2)
+        if level >= 1:
+            self._half_tangent()
+        elif not kept:
+            self.hh = self.hh2 = None     # no jacobians will be asked of it
+        self.r_gp = r1 @ self.h
+        self.r_gp.flags.writeable = False     # returned (BeamResult.rotation_gp) and kept
+        if level >= 1:
+            self._spins(c)
+        if level >= 2:
+            self.derivatives()
+        elif not kept:
+            self.args = None
+
+    def _half_tangent(self) -> None:
+        self.t_half = _EYE3 + (-self.c_b) * self.hh + self.c_c * self.hh2   # T(phi / 2)
+        self.hh = self.hh2 = None         # needed no more
+
+    def _spins(self, c: _Constants) -> None:
+        m = self.q.shape[0]
+        js = self.js = np.empty((m, 3, 6))                              # right spin of Q
+        js[:, :, :3] = -_t(self.q) @ c.lam_t0
+        js[:, :, 3:] = c.lam_t1
+        jphi = self.jphi = self.ti @ js
+        jgp = self.jgp = 0.5 * (self.t_half @ jphi)
+        jgp[:, :, :3] += _t(self.h) @ c.lam_t0
+
+    def jacobians(self, c: _Constants) -> None:
+        """The spin Jacobians of a state first made for its triad (kept: hh, hh2 there)."""
+        self.ti = _EYE3 + self.hh + self.c_d * (4.0 * self.hh2)
+        self._half_tangent()
+        self._spins(c)
+
+    def derivatives(self) -> None:
+        self.c_ap, self.c_bp, self.c_cp, self.c_dp = so3.coefficients(
+            _NAMES_P, self.args, per_row=True)[:, :, None, None]
+        self.args = None
+
+
+def _turns(group: BeamGroup, c: _Constants, node_rotation: np.ndarray, level: int) -> _Turns:
+    """The rotation terms of ``group`` at ``node_rotation`` (n, 3, 3), parts up to ``level``
+    (0 triad, 1 jacobians, 2 derivatives) made; kept for small groups."""
+    rn = node_rotation[group.nodes]
+    kept = c.turns
+    if kept is None:
+        return _Turns(group, c, rn, level, False)
+    # one store per thread: a _Turns gains its parts in place (jacobians, derivatives), so
+    # two threads solving the same model must not share one
+    if len(kept) > 16:      # stores of threads that have ended (their ids are reused)
+        kept.clear()
+    kept = kept.get(threading.get_ident()) or kept.setdefault(threading.get_ident(), {})
+    key = rn.tobytes()
+    t = kept.get(key)
+    if t is not None:
+        if level >= 1 and t.ti is None:
+            t.jacobians(c)
+        if level >= 2 and t.c_ap is None:
+            t.derivatives()
+        return t
+    t = _Turns(group, c, rn, level, True)
+    if len(kept) >= 8:
+        kept.clear()
+    kept[key] = t
+    return t
+
+
+def objective_triads(group: BeamGroup, node_rotation: np.ndarray) -> _Turns:
+    """R_gp = R_1 exp(log(R_1^T R_2) / 2) and its parts (``_Turns``, read-only), for the
+    chord fit of solvers/predictor.py; node rotations (n, 3, 3) global."""
+    return _turns(group, _constants(group), node_rotation, 0)
+
+
 def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
                       with_tangent: bool) -> BeamResult:
     """The objective formulation with the Jacobians kept as 3 x 3 blocks.
@@ -146,111 +305,105 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     (element-end spin = Lambda^T node spin) and only non-zero blocks are formed, so that a
     full-Newton iteration touches each (m, 12, 12) array once (memory-bound on large N).
     Rotation-only Jacobians are (m, 3, 6): columns (theta_1, theta_2) of the node spins.
+    Column pairs (theta_1, theta_2) are updated together through (.., 2, 6) views.
     """
     m = group.size
-    L = group.length
-    il = (1.0 / L)[:, None, None]
-    ends = node_rotation[group.nodes] @ group.offset               # (m, 2, 3, 3)
-    r1, r2 = ends[:, 0], ends[:, 1]
-    lam_t = _t(group.offset)                                        # (m, 2, 3, 3) Lambda^T
-    d = x[group.nodes[:, 1]] - x[group.nodes[:, 0]]
-    q = _t(r1) @ r2                                                 # R1^T R2
-    phi = so3.log(q)
-    half = 0.5 * phi
-    # exp and T of phi / 2 and T^-1 of phi from one hat(phi / 2), its square and one set of
-    # coefficients: the expressions of rotations.exp / tangent / tangent_inv (hat(phi) =
-    # 2 hat(phi / 2) and phi . phi = 4 t2 exactly, so the same bits), minus repeated work
-    t2 = _einsum("mi,mi->m", half, half)
-    hh = so3.hat(half)
-    hh2 = hh @ hh
-    c_a, c_b, c_c, c_d = (so3.coefficient(k, arg)[:, None, None]
-                          for k, arg in (("a", t2), ("b", t2), ("c", t2), ("d", 4.0 * t2)))
-    ti = _EYE3 + hh + c_d * (4.0 * hh2)                             # T(phi)^-1
-    h = _EYE3 + c_a * hh + c_b * hh2                                # exp(phi / 2)
-    t_half = _EYE3 + (-c_b) * hh + c_c * hh2                        # T(phi / 2)
-    del hh, hh2
-    r_gp = r1 @ h
-    js = np.empty((m, 3, 6))                                        # right spin of Q
-    js[:, :, :3] = -_t(q) @ lam_t[:, 0]
-    js[:, :, 3:] = lam_t[:, 1]
-    jphi = ti @ js
-    jgp = 0.5 * (t_half @ jphi)
-    jgp[:, :, :3] += _t(h) @ lam_t[:, 0]
-    kappa = phi / L[:, None]
-    gamma = _einsum("mji,mj->mi", r_gp, d) / L[:, None]           # R_gp^T x'
+    c = _constants(group)
+    il = c.il
+    t = _turns(group, c, node_rotation, 2 if with_tangent else 1)
+    q, phi, h, r_gp, jphi, jgp = t.q, t.phi, t.h, t.r_gp, t.jphi, t.jgp
+    if with_tangent:
+        half, t_half, ti, js = t.half, t.t_half, t.ti, t.js
+        c_a, c_b, c_c, c_d = t.c_a, t.c_b, t.c_c, t.c_d
+        c_ap, c_bp, c_cp, c_dp = t.c_ap, t.c_bp, t.c_cp, t.c_dp
+    if c.turns is None:
+        del t    # not kept (a large group): its arrays go when the kernel is done with them
+    d = x[c.n1] - x[c.n0]
+    kappa = phi / c.l_col
+    gamma = _einsum("mji,mj->mi", r_gp, d) / c.l_col               # R_gp^T x'
     b = np.zeros((m, 6, 12))                                        # d(Gamma, K)/d(x, theta)
+    bv = b.reshape(m, 6, 2, 6)
     rgt = _t(r_gp) * il
     b[:, :3, 0:3] = -rgt
     b[:, :3, 6:9] = rgt
     hg = so3.hat(gamma) @ jgp
-    b[:, :3, 3:6] = hg[:, :, :3]
-    b[:, :3, 9:12] = hg[:, :, 3:]
+    bv[:, :3, :, 3:] = hg.reshape(m, 3, 2, 3)
     b[:, 3:, 3:6] = jphi[:, :, :3] * il
     b[:, 3:, 9:12] = jphi[:, :, 3:] * il
-    del rgt, hg, ends, r1, r2
+    del rgt, hg
     strain = np.concatenate([gamma - E1, kappa], axis=1) - group.strain0
     resultant = group.stiffness * strain
     n_res, m_res = resultant[:, :3], resultant[:, 3:]
-    force = L[:, None] * _einsum("mki,mk->mi", b, resultant)
-    energy = 0.5 * L * _einsum("mk,mk->m", strain, resultant)
+    force = c.l_col * _einsum("mki,mk->mi", b, resultant)
+    energy = c.half_l * _einsum("mk,mk->m", strain, resultant)
     if not with_tangent:
         return BeamResult(force, None, strain, resultant, energy, r_gp, kappa)
 
-    tangent = _t(b) @ (group.stiffness[:, :, None] * b)            # material part B^T C B
+    tangent = _t(b) @ (c.stiff3 * b)                                # material part B^T C B
+    tv = tangent.reshape(m, 12, 2, 6)
     jg = b[:, :3]
     hn = so3.hat(n_res)
     p = so3.cross(n_res, gamma)                                     # N x gamma
     dp = hn @ jg                                                    # (m, 3, 12), N fixed
-    del b, jg   # dead from here: freed for the temporaries below (peak memory)
+    del b, bv, jg   # dead from here: freed for the temporaries below (peak memory)
     # translation rows: R_gp N / L at end 2, minus at end 1 (spin columns only)
-    d_rn = (r_gp @ (hn @ jgp)) * il
-    tangent[:, 6:9, 3:6] -= d_rn[:, :, :3]
-    tangent[:, 6:9, 9:12] -= d_rn[:, :, 3:]
-    tangent[:, 0:3, 3:6] += d_rn[:, :, :3]
-    tangent[:, 0:3, 9:12] += d_rn[:, :, 3:]
+    d_rn = ((r_gp @ (hn @ jgp)) * il).reshape(m, 3, 2, 3)
+    tv[:, 6:9, :, 3:] -= d_rn
+    tv[:, 0:3, :, 3:] += d_rn
     del d_rn, jgp
     # spin rows (element-end frames, turned to the node frames by Lambda at the end)
-    mu = m_res / L[:, None] + 0.5 * _mv(_t(t_half), p)
-    w = _mv(_t(ti), mu)
-    dmu = 0.5 * (_t(t_half) @ dp)
+    t_half_t, ti_t = _t(t_half), _t(ti)
+    mu = m_res / c.l_col + 0.5 * _mv(t_half_t, p)
+    w = _mv(ti_t, mu)
+    dmu = 0.5 * (t_half_t @ dp)
     # d(T(phi/2)^T p)/d(phi/2) / 4 and d(exp(phi/2) p)/d(phi/2) / 2, applied to dphi in one
-    # product: rotations.derivative_applied's sums, its parts and coefficients made once
-    _, hat_p, sym_p, o1_p, o2_p = so3._derivative_parts(half, p)
-    c_ap, c_bp, c_cp = (so3.coefficient(k, t2)[:, None, None] for k in ("ap", "bp", "cp"))
+    # product: rotations.derivative_applied's sums, its parts made once for both
+    hat_p, sym_p, o1_p, o2_p = _parts(half, p, True)
     g = np.empty((m, 6, 3))
     g[:, :3] = (-c_b) * hat_p + c_c * sym_p + c_bp * o1_p + c_cp * o2_p     # T^T, transposed
     g[:, 3:] = 0.5 * ((-c_a) * hat_p + c_b * sym_p + c_ap * o1_p + c_bp * o2_p)   # exp
     del hat_p, sym_p, o1_p, o2_p
     gj = g @ jphi                                                   # (m, 6, 6)
     del g
-    dmu_t = 0.25 * gj[:, :3]
-    dmu[:, :, 3:6] += dmu_t[:, :, :3]
-    dmu[:, :, 9:12] += dmu_t[:, :, 3:]
-    del dmu_t
-    dw = _t(ti) @ dmu                                               # (m, 3, 12)
+    dmu.reshape(m, 3, 2, 6)[:, :, :, 3:] += (0.25 * gj[:, :3]).reshape(m, 3, 2, 3)
+    dw = ti_t @ dmu                                                 # (m, 3, 12)
     del dmu
     # d(T(phi)^-T mu)/dphi = hat(mu) / 2 + d sym + (d'/t) (phi x (phi x mu)) phi^T, as
     # rotations.derivative_applied (whose (phi x mu) phi^T term has a zero coefficient here)
-    pm = _einsum("mi,mi->m", phi, mu)[:, None, None]
-    sym = _einsum("mi,mj->mij", phi, mu) + pm * _EYE3 - 2.0 * _einsum("mi,mj->mij", mu, phi)
-    o2 = _einsum("mi,mj->mij", so3.cross(phi, so3.cross(phi, mu)), phi)
-    c_dp = so3.coefficient("dp", 4.0 * t2)[:, None, None]
-    extra = (0.5 * so3.hat(mu) + c_d * sym + c_dp * o2) @ jphi
+    hat_mu, sym, _, o2 = _parts(phi, mu, False)
+    extra = (0.5 * hat_mu + c_d * sym + c_dp * o2) @ jphi
     del sym, o2
-    dw[:, :, 3:6] += extra[:, :, :3]
-    dw[:, :, 9:12] += extra[:, :, 3:]
+    dw.reshape(m, 3, 2, 6)[:, :, :, 3:] += extra.reshape(m, 3, 2, 3)
     del extra
     row1 = h @ dp
     del dp
     row1 -= q @ dw
     extra = gj[:, 3:] + q @ (so3.hat(w) @ js)
     del gj
-    row1[:, :, 3:6] += extra[:, :, :3]
-    row1[:, :, 9:12] += extra[:, :, 3:]
-    tangent[:, 3:6] += group.offset[:, 0] @ row1
-    tangent[:, 9:12] += group.offset[:, 1] @ dw
-    tangent *= L[:, None, None]
+    row1.reshape(m, 3, 2, 6)[:, :, :, 3:] += extra.reshape(m, 3, 2, 3)
+    tangent[:, 3:6] += c.offset0 @ row1
+    tangent[:, 9:12] += c.offset1 @ dw
+    tangent *= c.l3
     return BeamResult(force, tangent, strain, resultant, energy, r_gp, kappa)
+
+
+def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a b^T of (m, 3) arrays, (m, 3, 3): one exact product per entry either way (a broadcast
+    product costs less per call, einsum less per element on large groups)."""
+    if a.size <= so3._SMALL:
+        return a[:, :, None] * b[:, None, :]
+    return _einsum("mi,mj->mij", a, b)
+
+
+def _parts(psi: np.ndarray, v: np.ndarray, first: bool) -> tuple:
+    """hat(v), psi v^T + (psi.v) I - 2 v psi^T, (psi x v) psi^T (if ``first``, else None),
+    (psi x (psi x v)) psi^T of (m, 3) arrays: rotations._derivative_parts' expressions,
+    nothing kept."""
+    pv = _einsum("mi,mi->m", psi, v)
+    pxv = so3.cross(psi, v)
+    sym = _outer(psi, v) + pv[:, None, None] * _EYE3 - 2.0 * _outer(v, psi)
+    return (so3.hat(v), sym, _outer(pxv, psi) if first else None,
+            _outer(so3.cross(psi, pxv), psi))
 
 
 def _paper_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,

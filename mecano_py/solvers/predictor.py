@@ -45,6 +45,8 @@ import weakref
 import numpy as np
 
 from mecano_py import rotations as so3
+from mecano_py.elements.beam import _constants, objective_triads
+from mecano_py.rotations import c_einsum as _einsum  # np.einsum minus its Python wrapper
 
 DENSE_NODES = 400      # model nodes up to which the fit is solved dense (else SuperLU)
 # rad: a correction that turns some node by more than this is left as the retraction gives
@@ -97,8 +99,8 @@ class ChordFit:
             if unknown.size:
                 blocks.setdefault(unknown.tobytes(), [[], unknown])[0].append(c)
         lap = self._matrix(n, "laplacian") if blocks else None
-        self.blocks = [(np.array(comps), u, self._factor(lap, u), lap[u])
-                       for comps, u in blocks.values()]
+        self.blocks = [(np.array(comps), u, self._factor(lap, u), lap[u],
+                        np.ix_(u, np.array(comps))) for comps, u in blocks.values()]
         self.incidence_t = self._matrix(n, "incidence") if self.blocks else None
         self._last = None           # (state returned last, its triads, its x and q)
 
@@ -175,25 +177,25 @@ class ChordFit:
 
         return spla.splu(lap[unknown][:, unknown].tocsc())
 
-    def _triads(self, state) -> list[tuple[np.ndarray, ...]]:
-        """Per group at ``state``: (R_gp, Gamma = R_gp^T d / L, phi = log(R_1^T R_2),
-        Q = R_1^T R_2, h = exp(phi / 2)); the last returned state's are kept."""
+    def _triads(self, state) -> list[tuple]:
+        """Per group at ``state``: (the rotation terms of the beam kernel, elements/beam.py
+        ``objective_triads``: R_gp, phi = log(R_1^T R_2), Q = R_1^T R_2, h = exp(phi / 2) and
+        their series coefficients; Gamma = R_gp^T d / L); the last returned state's are kept
+        (and the kernel keeps the rotation terms of small groups, for the evaluation of the
+        state returned)."""
         last = self._last
-        if last is not None and last[0] is state and np.array_equal(last[2], state.x) \
-                and np.array_equal(last[3], state.q):
+        # (np.array_equal's comparison, minus its wrapper: the shapes are the system's)
+        if last is not None and last[0] is state and bool((last[2] == state.x).all()) \
+                and bool((last[3] == state.q).all()):
             return last[1]
         rot = state.rotation_matrices()
+        x = state.x
         out = []
         for g in self.groups:
-            ends = rot[g.nodes] @ g.offset
-            r1 = ends[:, 0]
-            q = np.swapaxes(r1, 1, 2) @ ends[:, 1]
-            phi = so3.log(q)
-            h = so3.exp(0.5 * phi)
-            r_gp = r1 @ h
-            d = state.x[g.nodes[:, 1]] - state.x[g.nodes[:, 0]]
-            gamma = np.einsum("mji,mj->mi", r_gp, d) / g.length[:, None]
-            out.append((r_gp, gamma, phi, q, h))
+            turns = objective_triads(g, rot)
+            c = _constants(g)
+            gamma = _einsum("mji,mj->mi", turns.r_gp, x[c.n1] - x[c.n0]) / c.l_col
+            out.append((turns, gamma))
         return out
 
     def _changes(self, triads, dq: np.ndarray) -> list[np.ndarray]:
@@ -205,30 +207,36 @@ class ChordFit:
         dtheta_gp = T(phi / 2) dphi / 2 + h^T s_1, s_I the spins of the element ends."""
         d6 = dq.reshape(-1, 6)
         out = []
-        for (r_gp, gamma, phi, q, h), g in zip(triads, self.groups, strict=True):
-            lam_t = np.swapaxes(g.offset, -1, -2)
-            s1 = np.einsum("mij,mj->mi", lam_t[:, 0], d6[g.nodes[:, 0], 3:])
-            s2 = np.einsum("mij,mj->mi", lam_t[:, 1], d6[g.nodes[:, 1], 3:])
-            spin = s2 - np.einsum("mji,mj->mi", q, s1)
-            t2 = np.einsum("mi,mi->m", phi, phi)[:, None]
+        for (turns, gamma), g in zip(triads, self.groups, strict=True):
+            c = _constants(g)
+            phi, q, half = turns.phi, turns.q, turns.half
+            e1, e2 = d6[c.n0], d6[c.n1]
+            s1 = _einsum("mij,mj->mi", c.lam_t0, e1[:, 3:])
+            s2 = _einsum("mij,mj->mi", c.lam_t1, e2[:, 3:])
+            spin = s2 - _einsum("mji,mj->mi", q, s1)
             # T^-1 v = v + phi x v / 2 + d phi x (phi x v); T(p) v = v - b p x v + c p x (p x v)
+            # (d of |phi|^2, b and c of |phi / 2|^2: the kernel's coefficients, (m, 1))
+            m = phi.shape[0]
             pv = so3.cross(phi, spin)
-            dphi = spin + 0.5 * pv + so3.coefficient("d", t2) * so3.cross(phi, pv)
-            half = 0.5 * phi
+            dphi = spin + 0.5 * pv + turns.c_d.reshape(m, 1) * so3.cross(phi, pv)
             hv = so3.cross(half, dphi)
-            t_dphi = dphi - so3.coefficient("b", 0.25 * t2) * hv \
-                + so3.coefficient("c", 0.25 * t2) * so3.cross(half, hv)
-            dgp = 0.5 * t_dphi + np.einsum("mji,mj->mi", h, s1)
-            dd = d6[g.nodes[:, 1], :3] - d6[g.nodes[:, 0], :3]
-            out.append(np.einsum("mji,mj->mi", r_gp, dd) / g.length[:, None]
+            t_dphi = dphi - turns.c_b.reshape(m, 1) * hv \
+                + turns.c_c.reshape(m, 1) * so3.cross(half, hv)
+            dgp = 0.5 * t_dphi + _einsum("mji,mj->mi", turns.h, s1)
+            dd = e2[:, :3] - e1[:, :3]
+            out.append(_einsum("mji,mj->mi", turns.r_gp, dd) / c.l_col
                        + so3.cross(gamma, dgp))
         return out
 
     def apply(self, before, dq: np.ndarray, after):
         """``after`` (the retraction of ``before`` by ``dq``) with its beam nodes
         re-positioned on the target chords; a new state, or ``after`` itself."""
-        turn = np.abs(dq.reshape(-1, 6)[:, 3:])
-        if not self.active or not turn.any() or turn.max() > MAX_TURN:
+        if not self.active:
+            return after
+        # the largest turn: 0 (no turn at all) or past MAX_TURN leave the retraction's state
+        turn = float(np.maximum.reduce(np.abs(dq.reshape(-1, 6)[:, 3:]), axis=None)) \
+            if dq.size else 0.0
+        if turn == 0.0 or turn > MAX_TURN:
             return after
         model = self.system.model
         if model.attached_node.size:      # the first-order motion of attached nodes
@@ -236,13 +244,13 @@ class ChordFit:
             a, b = model.attached_node, model.attached_body
             rot_b = before.rotation_matrices()[b]
             d[a, 3:] = d[b, 3:]                               # R_a = R_b: same spin
-            d[a, :3] = d[b, :3] - np.einsum("kij,kj->ki", rot_b,
+            d[a, :3] = d[b, :3] - _einsum("kij,kj->ki", rot_b,
                                             so3.cross(model.attached_offset, d[b, 3:]))
             dq = d.reshape(-1)
         start = self._triads(before)
         moved = self._triads(after)
-        strains = [g0 + dg for (_, g0, *_), dg in zip(start, self._changes(start, dq),
-                                                        strict=True)]
+        strains = [g0 + dg for (_, g0), dg in zip(start, self._changes(start, dq),
+                                                  strict=True)]
         return self._place(after, moved, strains)
 
     def transport(self, state, start, previous=None, factor: float = 0.0):
@@ -256,9 +264,9 @@ class ChordFit:
         if np.abs(turn).max() > MAX_TURN:
             return start
         now = self._triads(state)
-        strains = [g0 for _, g0, *_ in now]
+        strains = [g0 for _, g0 in now]
         if previous is not None and factor:
-            strains = [g0 + factor * (g0 - gp) for g0, (_, gp, *_)
+            strains = [g0 + factor * (g0 - gp) for g0, (_, gp)
                        in zip(strains, self._triads(previous), strict=True)]
         return self._place(start, self._triads(start), strains)
 
@@ -266,9 +274,10 @@ class ChordFit:
         """``after`` with its beam nodes on the chords L R_gp Gamma (R_gp of ``moved``, the
         triads of ``after``; ``strains`` per group); a new state."""
         model = self.system.model
-        targets = [g.length[:, None] * np.einsum("mij,mj->mi", r_gp, gamma)
-                   for (r_gp, *_), gamma, g in zip(moved, strains, self.groups, strict=True)]
-        chord = np.concatenate(targets)               # (m, 3) target x_b - x_a
+        targets = [g.length[:, None] * _einsum("mij,mj->mi", turns.r_gp, gamma)
+                   for (turns, _), gamma, g in zip(moved, strains, self.groups, strict=True)]
+        # (m, 3) target x_b - x_a
+        chord = targets[0] if len(targets) == 1 else np.concatenate(targets)
         n = after.x.shape[0]
         x = after.x.copy()
         if model.attached_node.size:      # x_a = x_body + offset: chords between bodies
@@ -278,31 +287,36 @@ class ChordFit:
             ends = np.concatenate([g.nodes for g in self.groups])
             chord = chord + offset[ends[:, 0]] - offset[ends[:, 1]]
         sums = self.incidence_t @ (self.weight[:, None] * chord)      # B^T W d, (n, 3)
-        for comps, unknown, solver, lap_u in self.blocks:
+        for comps, unknown, solver, lap_u, cells in self.blocks:
             # normal equations L_uu x_u = (B^T W d)_u - L_ua x_a, with x_a the kept values
             xa = after.x[:, comps]
             xa[unknown] = 0.0
-            rhs = sums[unknown][:, comps] - lap_u @ xa
-            x[np.ix_(unknown, comps)] = solver @ rhs if isinstance(solver, np.ndarray) \
-                else solver.solve(rhs)
+            rhs = sums[cells] - lap_u @ xa
+            x[cells] = solver @ rhs if isinstance(solver, np.ndarray) else solver.solve(rhs)
         if model.attached_node.size:      # attached nodes follow their bodies' nodes
             x[model.attached_node] = x[model.attached_body] + offset[model.attached_node]
         out = _with_positions(after, x)
         # the triads of the state returned, for the next correction (which starts from it
         # unless a line search tries again): rotations as after, chords of the fit
         kept = []
-        for (r_gp, _, phi, q, h), g in zip(moved, self.groups, strict=True):
-            d = x[g.nodes[:, 1]] - x[g.nodes[:, 0]]
-            kept.append((r_gp, np.einsum("mji,mj->mi", r_gp, d) / g.length[:, None], phi, q, h))
+        for (turns, _), g in zip(moved, self.groups, strict=True):
+            c = _constants(g)
+            kept.append((turns, _einsum("mji,mj->mi", turns.r_gp, x[c.n1] - x[c.n0])
+                         / c.l_col))
         self._last = (out, kept, x.copy(), out.q.copy())   # (a state changed in place is
         return out                                           # recomputed)
 
 
 def _with_positions(state, x: np.ndarray):
-    """A shallow copy of ``state`` with positions ``x`` (arrays other than x shared)."""
-    import copy
+    """A shallow copy of ``state`` with positions ``x`` (arrays other than x shared): what
+    copy.copy makes of a plain class instance, without its reduce protocol."""
+    if not hasattr(state, "__dict__"):
+        import copy
 
-    out = copy.copy(state)
+        out = copy.copy(state)
+    else:
+        out = object.__new__(type(state))
+        out.__dict__.update(state.__dict__)
     out.x = x
     return out
 
