@@ -121,17 +121,39 @@ def _new_step_dataset(group: h5py.Group, name: str, shape: tuple[int, ...],
                                         dcpl=dcpl))
 
 
+def _new_model_dataset(group: h5py.Group, name: str, array: np.ndarray) -> None:
+    """``group.create_dataset(name, data=array)`` for a numeric array of at least one axis
+    (contiguous, no filters), through the low-level calls (~0.2 ms less per dataset: a
+    dozen per file); anything else (strings, scalars) goes to ``create_dataset`` itself.
+    tests/unit/test_hdf5_fast_paths.py compares the two."""
+    if array.dtype.kind not in "biuf" or array.ndim == 0:
+        group.create_dataset(name, data=array)
+        return
+    array = np.ascontiguousarray(array)
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_obj_track_times(False)
+    dcpl.set_attr_creation_order(   # h5py's global default, as create_dataset reads it
+        h5py.h5p.CRT_ORDER_TRACKED | h5py.h5p.CRT_ORDER_INDEXED
+        if h5py.get_config().track_order else 0)
+    space = h5py.h5s.create_simple(array.shape)
+    tid = h5py.h5t.py_create(array.dtype, logical=1)
+    dsid = h5py.h5d.create(group.id, name.encode("utf-8"), tid, space, dcpl=dcpl)
+    if array.size:
+        dsid.write(h5py.h5s.ALL, h5py.h5s.ALL, array)
+
+
 def _append_block(dataset: h5py.Dataset, start: int, block: np.ndarray) -> None:
     """Grow ``dataset`` (steps, *shape) to ``start + len(block)`` steps and write ``block``
     into the new rows: what ``dataset[start:start + len(block)] = block`` does, through the
     low-level calls (h5py's selection machinery costs ~0.12 ms per call, more than writing a
     small model's step). The memory type is the block's own, converted to the file's type by
-    HDF5, as ``Dataset.__setitem__`` does for an array."""
-    dataset.resize(start + block.shape[0], axis=0)
+    HDF5, as ``Dataset.__setitem__`` does for an array. The block's per-step shape must be
+    the dataset's (``append`` checks every step): the new extent is taken from it."""
+    dsid = dataset.id
+    dsid.set_extent((start + block.shape[0],) + block.shape[1:])   # Dataset.resize, unwrapped
     if block.size == 0:
         return   # a field with a zero-length axis: nothing to write
     block = np.ascontiguousarray(block)
-    dsid = dataset.id
     space = dsid.get_space()
     space.select_hyperslab((start,) + (0,) * (block.ndim - 1), block.shape)
     dsid.write(h5py.h5s.create_simple(block.shape), space, block)
@@ -290,17 +312,20 @@ class ResultWriter:
             root[key] = value
         groups: dict[str, h5py.Group] = {}
 
-        def create(path: str, **kwargs) -> h5py.Dataset:
-            # in its group, found once per group (h5py looks the parent up per path otherwise)
+        def group_of(path: str) -> tuple[h5py.Group, str]:
+            # found once per group (h5py looks the parent up per path otherwise)
             head, _, leaf = path.rpartition("/")
             group = groups.get(head)
             if group is None:
                 group = groups[head] = self._file.require_group(head) if head else self._file
-            return group.create_dataset(leaf, **kwargs)
+            return group, leaf
 
         for key, array in model.items():
-            options = _COMPRESSION if array.nbytes >= _COMPRESS_MIN_BYTES else {}
-            create(f"model/{key}", data=array, **options)
+            group, leaf = group_of(f"model/{key}")
+            if array.nbytes >= _COMPRESS_MIN_BYTES:
+                group.create_dataset(leaf, data=array, **_COMPRESSION)
+            else:
+                _new_model_dataset(group, leaf, array)
         self._datasets = {}
         for path, (shape, dtype) in self._fields.items():
             step_bytes = dtype.itemsize * math.prod(shape)

@@ -203,25 +203,28 @@ def test_writer_refuses_a_file_open_in_this_process(tmp_path):
         assert f.attrs["status"] == "completed" and list(f["steps/time"][:]) == [0.0]
 
 
-def test_a_signal_during_a_write_waits_for_the_write_to_end(tmp_path):
+def test_a_signal_during_a_write_waits_for_the_write_to_end(tmp_path, monkeypatch):
     """SIGINT sent while a block of steps is written is raised only once it is written."""
-    from mecano_py.output import ResultWriter
+    from mecano_py.output import ResultWriter, hdf5
 
     out = tmp_path / "signal.h5"
-    writer = ResultWriter(out, attrs={}, model={}, fields={"steps/time": ((), "f8")},
+    writer = ResultWriter(out, attrs={}, model={},
+                          fields={"steps/time": ((), "f8"), "steps/other": ((), "f8")},
                           write_interval=1e9)
     for k in range(5):
-        writer.append({"steps/time": float(k)})     # the first is written, 4 are buffered
-    real = writer._datasets["steps/time"].resize
+        writer.append({"steps/time": float(k), "steps/other": -float(k)})
+    real = hdf5._append_block
 
-    def resize_then_signal(*args, **kwargs):
-        real(*args, **kwargs)
-        os.kill(os.getpid(), signal.SIGINT)          # in the middle of the block's write
+    def append_then_signal(dataset, start, block):
+        real(dataset, start, block)
+        os.kill(os.getpid(), signal.SIGINT)   # after the first field, before the second
 
-    writer._datasets["steps/time"].resize = resize_then_signal
+    monkeypatch.setattr(hdf5, "_append_block", append_then_signal)
     with pytest.raises(KeyboardInterrupt):
         writer._write_buffer()
+    monkeypatch.undo()
     writer.close("interrupted", "test")
     with h5py.File(out, "r") as f:
         assert list(f["steps/time"][:]) == [0.0, 1.0, 2.0, 3.0, 4.0]
+        assert list(f["steps/other"][:]) == [-0.0, -1.0, -2.0, -3.0, -4.0]
         assert f.attrs["status"] == "interrupted"

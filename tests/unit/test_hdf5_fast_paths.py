@@ -20,7 +20,9 @@ from mecano_py.output.hdf5 import (
     _COMPRESSION,
     ResultWriter,
     _append_block,
+    _as_model_array,
     _chunk_shape,
+    _new_model_dataset,
     _new_step_dataset,
 )
 
@@ -102,3 +104,37 @@ def test_a_result_file_is_the_same_bytes_as_with_the_h5py_calls(tmp_path, monkey
     monkeypatch.setattr(hdf5, "_new_step_dataset", _high_level)
     monkeypatch.setattr(hdf5, "_append_block", _set_item)
     assert fast == run(tmp_path / "h5py.h5")
+
+
+# model arrays: floats, ints, bool, unsigned, empty ones, a 3-d one, then the fallbacks
+# (variable-length strings, an empty name list, a 0-d array)
+MODEL = {"x": np.linspace(0.0, 1.0, 27).reshape(9, 3), "elements": np.arange(16).reshape(8, 2),
+         "fixed": np.array([True, False, True, True, False]), "u": np.arange(7, dtype="u1"),
+         "none": np.zeros(0), "none6": np.zeros((0, 6)), "cube": np.ones((2, 3, 3), dtype="i4"),
+         "names": ["a", "tip", "B7"], "empty_names": [], "scalar": np.array(2.5)}
+
+
+def _write_model(path: Path, create) -> None:
+    with h5py.File(path, "w") as f:
+        for i, (key, value) in enumerate(MODEL.items()):
+            create(f.require_group(f"model/g{i % 3}"), key, _as_model_array(key, value))
+
+
+def test_model_datasets_are_written_byte_for_byte_as_h5py_writes_them(tmp_path):
+    _write_model(tmp_path / "h5py.h5", lambda g, name, a: g.create_dataset(name, data=a))
+    _write_model(tmp_path / "fast.h5", _new_model_dataset)
+    a, b = (tmp_path / "h5py.h5").read_bytes(), (tmp_path / "fast.h5").read_bytes()
+    assert len(a) > 4000 and a == b
+    with h5py.File(tmp_path / "fast.h5", "r") as f:
+        assert f["model/g0/x"][...].tolist() == MODEL["x"].tolist()
+        assert f["model/g2/fixed"].dtype == np.dtype(bool)
+        assert f["model/g2/none6"].shape == (0, 6)
+        assert [n.decode() for n in f["model/g1/names"][...]] == MODEL["names"]
+
+
+def test_the_model_comparison_can_fail(tmp_path):
+    # the byte comparison sees one other creation property (creation times tracked)
+    _write_model(tmp_path / "a.h5", _new_model_dataset)
+    _write_model(tmp_path / "b.h5",
+                 lambda g, name, a: g.create_dataset(name, data=a, track_times=True))
+    assert (tmp_path / "a.h5").read_bytes() != (tmp_path / "b.h5").read_bytes()
