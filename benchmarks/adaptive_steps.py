@@ -262,7 +262,8 @@ def main() -> None:
     print(f"options: {options}; controller: {d.controller}, safety {d.safety}, accept "
           f"{d.accept}, growth {d.min_shrink} ... {d.max_growth} (first {d.first_growth}), "
           f"stretch {d.stretch}, accumulation {d.accumulation}, propagation "
-          f"{d.propagation}, start {d.start}")
+          f"{options.get('propagation', d.propagation)}, start {options.get('start', d.start)}"
+          " (options given above, else the defaults)")
     rtols = (1e-3, 1e-4, 1e-5) if args.quick else (1e-3, 1e-4, 1e-5, 1e-6)
 
     if args.only in (None, "top"):
