@@ -278,3 +278,28 @@ def test_restart_with_the_spatial_rate_relations_is_bitwise(tmp_path):
     assert_same_run(full.output, out, 7)
     with h5py.File(full.output, "r") as a, h5py.File(out, "r") as b:
         np.testing.assert_array_equal(a["nodes/position"][()], b["nodes/position"][()])
+
+
+def test_restart_of_an_error_controlled_run_warns_and_keeps_the_tolerance(tmp_path):
+    # the controller's memory is not stored (docs/reliability.md, Limits): the continued
+    # steps differ, but they meet the same tolerance and the run says so
+    over = {"analysis.end": 0.05, "analysis.accuracy": {"rtol": 1e-4}}
+    deck = api.load_deck(REPO / "inputs" / "heavy_top_joint.yaml", overrides=over)
+    full = api.solve(api.build_model(deck), deck, output=tmp_path / "full.h5", progress=None)
+    assert full.status == "completed" and not any("restart" in w for w in full.warnings)
+    deck = api.load_deck(REPO / "inputs" / "heavy_top_joint.yaml", overrides=over)
+    model = api.build_model(deck)
+    again = api.solve(model, deck, output=tmp_path / "again.h5",
+                      restart=(tmp_path / "full.h5", 10), progress=None)
+    assert again.status == "completed"
+    assert any(w.startswith("restart of an error-controlled run") for w in again.warnings)
+    with h5py.File(tmp_path / "again.h5", "r") as f:
+        assert "restart of an error-controlled run" in f.attrs["message"]
+        assert f["steps/time"][-1] == pytest.approx(0.05, abs=1e-12)
+    # each run's error at the end is a few rtol L (0.3 rtol L uninterrupted, docs/theory.md
+    # "Measured"; the restarted one starts its controller again from a guessed step):
+    # measured 2.1 rtol L apart, held to 10 rtol L (L the model's length scale, as the
+    # controller's weights take it)
+    size = model.length_scale
+    gap = np.abs(again.state.x - full.state.x).max()
+    assert 0 < gap < 10 * 1e-4 * size, (gap, size)
