@@ -172,7 +172,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     start = time.perf_counter()
     from mecano_py.restart import state_fields, state_row
 
-    fields = step_fields(model, dynamic=dynamic) | state_fields(model, system, dynamic)
+    fields = step_fields(model, dynamic=dynamic) | state_fields(
+        model, system, dynamic, adaptive=dynamic and deck.analysis.accuracy is not None)
     point = in_place = None
     copied = 0
     if restart is not None:
@@ -354,14 +355,6 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         # the likely cause of a dynamic divergence (only the monitor warns in dynamics): say
         # it where the failure is read
         message = f"{message}; before that, {warnings[0]}"
-    if point is not None and dynamic and deck.analysis.accuracy is not None:
-        # the step-size controller's memory (its last error, proposed step, position history,
-        # the run's start) is not stored: docs/reliability.md, "Limits"
-        text = (f"restart of an error-controlled run (analysis.accuracy): the steps after "
-                f"stored step {point.step} are chosen afresh, so they differ from an "
-                f"uninterrupted run's (to the same tolerance)")
-        log.warning("%s", text)
-        warnings.append(text)
     # a completed run has no message of its own: its warnings go there, for readers of the file
     close(status, message or "; ".join(f"warning: {w}" for w in warnings))
     if in_place is not None:

@@ -34,8 +34,14 @@ RESTART_MAY_CHANGE = ("end", "steps", "times", "output_every")
 _NOT_COMPARED = ("title", "output", "text", "path", "line", "overrides")
 
 
-def state_fields(model, system, dynamic: bool) -> dict[str, tuple[tuple[int, ...], str]]:
-    """Per-step ``/state`` fields of a run (path -> (per-step shape, dtype))."""
+#: ``state.carry`` arrays of an error-controlled run (solvers/adaptive.py packs them)
+CONTROLLER_CARRY = ("controller", "error_history", "previous_rate")
+
+
+def state_fields(model, system, dynamic: bool, adaptive: bool = False
+                 ) -> dict[str, tuple[tuple[int, ...], str]]:
+    """Per-step ``/state`` fields of a run (path -> (per-step shape, dtype)); ``adaptive``:
+    an error-controlled dynamic run, whose step-size controller is stored too."""
     n = model.n_nodes
     out: dict[str, tuple[tuple[int, ...], str]] = {
         "state/step": ((), "i8"),
@@ -44,6 +50,11 @@ def state_fields(model, system, dynamic: bool) -> dict[str, tuple[tuple[int, ...
     if dynamic:
         out["state/acceleration"] = ((n, 6), "f8")
         out["state/pseudo"] = ((n, 6), "f8")
+        if adaptive:
+            from mecano_py.solvers.adaptive import controller_shapes
+
+            out |= {f"state/{k}": (shape, "f8")
+                    for k, shape in controller_shapes(system).items()}
     else:
         out["state/next_step"] = ((), "f8")
     if model.joints is not None:
@@ -67,6 +78,11 @@ def state_row(state, fields: dict) -> dict[str, np.ndarray | float | int]:
     if "state/acceleration" in fields:
         row["state/acceleration"] = state.acceleration
         row["state/pseudo"] = state.pseudo
+    if "state/controller" in fields:
+        for key in CONTROLLER_CARRY:    # zeros before the first step: nothing to resume
+            value = state.carry.get(key)
+            row[f"state/{key}"] = np.zeros(fields[f"state/{key}"][0]) if value is None \
+                else value
     if "state/multipliers" in fields:
         row["state/multipliers"] = state.multipliers
         row["state/joint_angle"] = state.joint_angle
@@ -234,6 +250,8 @@ def load_restart(source: str | os.PathLike, step: int | None, deck, model, syste
         else:
             histories.append(None)
     carry = {"force_scale": float(at("state/force_scale")), "index": k}
+    if "state/controller" in fields:
+        carry |= {key: at(f"state/{key}") for key in CONTROLLER_CARRY}
     if not dynamic:
         carry |= {"next_step": float(at("state/next_step")), "cuts": int(at("steps/cuts"))}
     state = State(float(at("steps/time")), at("nodes/position"), q, histories,

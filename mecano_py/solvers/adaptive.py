@@ -357,6 +357,32 @@ def _rescaled(state, ratio: float):
     return out
 
 
+#: the scalars of ``state.carry["controller"]``, in this order (restart.py stores the array)
+CONTROLLER_SCALARS = ("next_step", "last_step", "e_prev", "accepted", "start", "horizon")
+
+
+def controller_shapes(system) -> dict[str, tuple[int, ...]]:
+    """Per-step shapes of the controller arrays a stored step carries (``state.carry``):
+    its scalars, the last two accepted (increment over the free dofs, step) of the position
+    estimate and the last mean acceleration (rate, step); a step 0 marks an empty slot."""
+    nf = int(system.pattern.free.size)
+    return {"controller": (len(CONTROLLER_SCALARS),), "error_history": (2, nf + 1),
+            "previous_rate": (nf + 1,)}
+
+
+def _controller_carry(system, h, h_prev, e_prev, accepted, t0, horizon, history,
+                      previous_rate) -> dict[str, np.ndarray]:
+    nf = int(system.pattern.free.size)
+    hist = np.zeros((2, nf + 1))
+    for row, (d, step) in zip(hist[2 - len(history):], history, strict=True):
+        row[:nf], row[nf] = d, step
+    rate = np.zeros(nf + 1)
+    if previous_rate is not None:
+        rate[:nf], rate[nf] = previous_rate
+    return {"controller": np.array([h, h_prev or 0.0, e_prev, accepted, t0, horizon]),
+            "error_history": hist, "previous_rate": rate}
+
+
 def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
                            on_step: Callable[[object, object, StepRecord], None] | None = None):
     """Integrate from ``state`` (motion set, as from initial_dynamic_state) to ``settings.end``
@@ -372,7 +398,13 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     if scheme_order(p) < 2:
         raise OptionError(f"error-controlled steps need a second-order integrator; "
                           f"`{p.name}` with these parameters is first order")
-    t0, end = float(state.time), float(settings.end)
+    # a restarted run (restart.py) carries its controller: the same steps as the run it
+    # continues (the run's start and horizon, the proposed step, the PI memory, the position
+    # estimate's history)
+    resume = state.carry.get("controller")
+    if resume is not None and not resume[0] > 0:
+        resume = None                    # stored before the first step: a fresh start
+    t0, end = float(state.time if resume is None else resume[4]), float(settings.end)
     span = end - t0
     if span <= 0:
         return state
@@ -381,7 +413,9 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     h = settings.initial_step if settings.initial_step is not None else \
         1e-2 * math.sqrt(settings.rtol) * span
     inv_w = error_weights(system, settings.rtol, settings.atol)
-    if settings.horizon == "auto":
+    if resume is not None:
+        horizon = float(resume[5])
+    elif settings.horizon == "auto":
         horizon = error_horizon(system, state, span)
     elif settings.horizon == "run":
         horizon = span
@@ -401,7 +435,7 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     max_step = min(max_step, tau)
     if settings.start not in ("guess", "jerk"):
         raise OptionError(f"start must be `guess` or `jerk`, not {settings.start!r}")
-    if settings.start == "jerk":     # at most the horizon (a held structure: 1 / omega_min)
+    if settings.start == "jerk" and resume is None:   # at most the horizon (1 / omega_min)
         h = starting_step(system, state, p, inv_w, horizon, kappa, h, min(max_step, horizon))
     h = min(max(h, min_step), max_step)
     # PI control as in Hairer's DOPRI5: h E^-(1/k - 0.75 b2) E_prev^b2, b2 = 0.2 / k
@@ -414,6 +448,16 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     force_scale = 0.0
     index = 0
     accepted = 0
+    if resume is not None:
+        h, h_prev = float(resume[0]), (float(resume[1]) or None)
+        e_prev, accepted = float(resume[2]), int(resume[3])
+        nf = int(system.pattern.free.size)
+        history = [(row[:nf].copy(), float(row[nf])) for row in state.carry["error_history"]
+                   if row[nf] > 0]
+        rate = state.carry["previous_rate"]
+        previous_rate = (rate[:nf].copy(), float(rate[nf])) if rate[nf] > 0 else None
+        force_scale = float(state.carry.get("force_scale", 0.0))
+        index = int(state.carry.get("index", 0))
     unreported = 0       # iterations since the last stored step (output_every > 1)
     tiny = 1e-12 * max(1.0, abs(end))
     while state.time < end - tiny:
@@ -505,6 +549,8 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
         if on_step is not None and (accepted % settings.output_every == 0
                                     or state.time >= end):
             index += 1
+            state.carry = {"force_scale": force_scale, "index": index} | _controller_carry(
+                system, h, h_prev, e_prev, accepted, t0, horizon, history, previous_rate)
             on_step(state, ev, StepRecord(index, state.time, taken, report.iterations,
                                           report.residual, report.increment, True, cuts,
                                           tuple(report.residuals), unreported, error=err,
@@ -516,7 +562,8 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     return state
 
 
-__all__ = ["AdaptiveSettings", "accelerations_at", "error_coefficient", "error_horizon",
+__all__ = ["CONTROLLER_SCALARS", "AdaptiveSettings", "accelerations_at", "controller_shapes",
+           "error_coefficient", "error_horizon",
            "error_weights", "integrate", "local_error", "propagation_time",
            "propagation_weight", "scheme_order", "solve_dynamic_adaptive", "starting_step"]
 

@@ -280,26 +280,28 @@ def test_restart_with_the_spatial_rate_relations_is_bitwise(tmp_path):
         np.testing.assert_array_equal(a["nodes/position"][()], b["nodes/position"][()])
 
 
-def test_restart_of_an_error_controlled_run_warns_and_keeps_the_tolerance(tmp_path):
-    # the controller's memory is not stored (docs/reliability.md, Limits): the continued
-    # steps differ, but they meet the same tolerance and the run says so
-    over = {"analysis.end": 0.05, "analysis.accuracy": {"rtol": 1e-4}}
-    deck = api.load_deck(REPO / "inputs" / "heavy_top_joint.yaml", overrides=over)
+@pytest.mark.parametrize("deck_name, over, from_step", [
+    # a top on a spherical joint, default controller, from the 5th stored step
+    ("heavy_top_joint", {"analysis.end": 0.05, "analysis.accuracy": {"rtol": 1e-4}}, 5),
+    # every third accepted step stored, propagation and the jerk start (opt-in keys)
+    ("heavy_top_joint", {"analysis.end": 0.05, "analysis.output_every": 3,
+                         "analysis.accuracy": {"rtol": 1e-4, "propagation": "linear",
+                                               "start": "jerk"}}, 4),
+    # a beam (held structure: horizon 1 / omega_1), from the first step, before the
+    # position estimate has its history
+    ("spin_up", {"analysis.end": 1.5, "analysis.accuracy": {"rtol": 1e-5}}, 1),
+])
+def test_restart_of_an_error_controlled_run_takes_the_same_steps(tmp_path, deck_name, over,
+                                                                 from_step):
+    # the controller (proposed step, PI memory, accepted count, the run's start and horizon,
+    # the position estimate's history) is stored with every step (/state/controller ...)
+    deck = api.load_deck(REPO / "inputs" / f"{deck_name}.yaml", overrides=over)
     full = api.solve(api.build_model(deck), deck, output=tmp_path / "full.h5", progress=None)
-    assert full.status == "completed" and not any("restart" in w for w in full.warnings)
-    deck = api.load_deck(REPO / "inputs" / "heavy_top_joint.yaml", overrides=over)
-    model = api.build_model(deck)
-    again = api.solve(model, deck, output=tmp_path / "again.h5",
-                      restart=(tmp_path / "full.h5", 10), progress=None)
-    assert again.status == "completed"
-    assert any(w.startswith("restart of an error-controlled run") for w in again.warnings)
-    with h5py.File(tmp_path / "again.h5", "r") as f:
-        assert "restart of an error-controlled run" in f.attrs["message"]
-        assert f["steps/time"][-1] == pytest.approx(0.05, abs=1e-12)
-    # each run's error at the end is a few rtol L (0.3 rtol L uninterrupted, docs/theory.md
-    # "Measured"; the restarted one starts its controller again from a guessed step):
-    # measured 2.1 rtol L apart, held to 10 rtol L (L the model's length scale, as the
-    # controller's weights take it)
-    size = model.length_scale
-    gap = np.abs(again.state.x - full.state.x).max()
-    assert 0 < gap < 10 * 1e-4 * size, (gap, size)
+    assert full.status == "completed" and full.steps > from_step + 2
+    deck = api.load_deck(REPO / "inputs" / f"{deck_name}.yaml", overrides=over)
+    again = api.solve(api.build_model(deck), deck, output=tmp_path / "again.h5",
+                      restart=(tmp_path / "full.h5", from_step), progress=None)
+    assert again.warnings == full.warnings
+    assert_same_run(tmp_path / "full.h5", tmp_path / "again.h5", from_step)
+    with h5py.File(tmp_path / "full.h5", "r") as f:
+        assert f["state/controller"].shape[1] == 6 and f["state/controller"][0].tolist() == [0] * 6
