@@ -162,27 +162,15 @@ def propagation_weight(t: float, t0: float, end: float, tau: float) -> float:
 
 def accelerations_at(system, state) -> np.ndarray:
     """(n, 6) accelerations (global translational, material angular) of ``state`` (with its
-    velocity and time) from M vdot = -g(q, v, t), consistent with the joints' second
-    derivatives: one mass-matrix (saddle-point) solve, no time step."""
-    from mecano_py.assembly import DynamicTerms, factorize
-    from mecano_py.solvers.dynamic import _constraint_acceleration_rhs, mass_matrix
+    velocity and time), consistent with the joints' second derivatives (dynamic.py
+    ``consistent_accelerations``: one mass-matrix solve, no time step); RuntimeError where
+    the mass matrix is singular."""
+    from mecano_py.solvers.dynamic import consistent_accelerations
 
-    n = system.model.n_nodes
-    v = state.velocity
-    dyn = DynamicTerms(v, np.zeros_like(v), 0.0, 0.0, np.broadcast_to(np.eye(3), (n, 3, 3)))
-    ev = system.evaluate(state, state.time, with_tangent=False, dynamics=dyn)
-    free = system.pattern.free
-    mass = mass_matrix(system, state)
-    rhs = -ev.residual[free]
-    if ev.constraint_jacobian is not None:
-        import scipy.sparse as sp
-
-        b = ev.constraint_jacobian
-        mass = sp.bmat([[mass, b.T], [b, None]], format="csc")
-        rhs = np.concatenate([rhs, _constraint_acceleration_rhs(system, state, v)])
-    out = np.zeros(system.model.n_dofs)
-    out[free] = factorize(mass).solve(rhs)[:free.size]
-    return out.reshape(-1, 6)
+    acc, _, _ = consistent_accelerations(system, state, state.velocity.copy())
+    if acc is None:
+        raise RuntimeError("singular mass matrix")
+    return acc
 
 
 def starting_step(system, state, p: IntegratorParams, inv_w: np.ndarray, horizon: float,

@@ -276,14 +276,39 @@ def initial_dynamic_state(system, state):
     if model.joints is not None:
         v0 = _consistent_velocity(system, st, v0)
     st.velocity = v0
-    zero = np.zeros_like(v0)
-    _attached_motion(model, st, v0, zero)   # the centripetal part of attached accelerations
-    dyn = DynamicTerms(v0, zero, 0.0, 0.0, np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
-    ev = system.evaluate(st, st.time, with_tangent=False, dynamics=dyn)
+    acc, multipliers, ev = consistent_accelerations(system, st, v0)
+    if acc is None:
+        log.warning("the mass matrix is singular (dofs without mass): initial accelerations "
+                    "set to zero")
+        _check_massless_modes(system, st)
+        acc = np.zeros((model.n_nodes, 6))
+        _attached_motion(model, st, v0, acc)
+    elif multipliers is not None:
+        st.multipliers = multipliers
+    st.acceleration = acc
+    st.pseudo = st.acceleration.copy()
+    if model.joints is not None:   # the initial state's reactions, with lambda_0
+        dyn = DynamicTerms(v0, st.acceleration, 0.0, 0.0,
+                           np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
+        ev = system.evaluate(st, st.time, with_tangent=False, dynamics=dyn)
+    return st, ev
+
+
+def consistent_accelerations(system, state, velocity: np.ndarray):
+    """Accelerations (n, 6) (global translational, material angular) of ``state`` moving at
+    ``velocity`` (attached nodes' entries set in place), from M vdot = -g(q, v, t) with the
+    joints' second derivatives, the joints' multipliers (None without joints) and the
+    evaluation at zero acceleration that gave g; accelerations and multipliers None where
+    the mass matrix is singular. One mass-matrix (saddle-point) solve."""
+    model = system.model
+    zero = np.zeros_like(velocity)
+    _attached_motion(model, state, velocity, zero)   # the centripetal part of attached ones
+    dyn = DynamicTerms(velocity, zero, 0.0, 0.0,
+                       np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
+    ev = system.evaluate(state, state.time, with_tangent=False, dynamics=dyn)
     free = system.pattern.free
-    acc = np.zeros(model.n_dofs)
     try:
-        mass = mass_matrix(system, st)
+        mass = mass_matrix(system, state)
         rhs = -ev.residual[free]
         if ev.constraint_jacobian is not None:
             # consistent accelerations and multipliers: [[M, B^T], [B, 0]] [vdot; lambda]
@@ -292,28 +317,18 @@ def initial_dynamic_state(system, state):
 
             b = ev.constraint_jacobian
             mass = sp.bmat([[mass, b.T], [b, None]], format="csc")
-            rhs = np.concatenate([rhs, _constraint_acceleration_rhs(system, st, v0)])
+            rhs = np.concatenate([rhs, _constraint_acceleration_rhs(system, state, velocity)])
         # a small model without joints has a dense mass matrix: no scipy import for it
-        lu = factorize(mass)
-        sol = lu.solve(rhs)
-        if np.all(np.isfinite(sol)):
-            acc[free] = sol[:free.size]
-            if ev.constraint_jacobian is not None:
-                st.multipliers = sol[free.size:]
-        else:
-            raise RuntimeError("non-finite")
+        sol = factorize(mass).solve(rhs)
     except RuntimeError:
-        log.warning("the mass matrix is singular (dofs without mass): initial accelerations "
-                    "set to zero")
-        _check_massless_modes(system, st)
-    st.acceleration = acc.reshape(-1, 6)
-    _attached_motion(model, st, v0, st.acceleration)
-    st.pseudo = st.acceleration.copy()
-    if model.joints is not None:   # the initial state's reactions, with lambda_0
-        dyn = DynamicTerms(v0, st.acceleration, 0.0, 0.0,
-                           np.broadcast_to(np.eye(3), (model.n_nodes, 3, 3)))
-        ev = system.evaluate(st, st.time, with_tangent=False, dynamics=dyn)
-    return st, ev
+        return None, None, ev
+    if not np.all(np.isfinite(sol)):
+        return None, None, ev
+    acc = np.zeros(model.n_dofs)
+    acc[free] = sol[:free.size]
+    acc = acc.reshape(-1, 6)
+    _attached_motion(model, state, velocity, acc)
+    return acc, (sol[free.size:] if ev.constraint_jacobian is not None else None), ev
 
 
 def _consistent_velocity(system, state, v0: np.ndarray) -> np.ndarray:

@@ -183,23 +183,13 @@ def test_spin_up_with_propagation_and_jerk_start():
     fixed step of equal end error: a fixed run with as many steps is less accurate
     (measured 12 and 36 attempts against 13 and 47 fixed steps; at 1e-4, 13 against 12, it
     is not: benchmarks/README.md)."""
-    from test_adaptive import _sampled, _spin_errors, _spin_up
+    from test_adaptive import _sampled, _spin_errors, _spin_run, _spin_up
 
     deck, model, ref = _spin_up()
     length = model.length_scale
     for rtol in (1e-3, 1e-4, 1e-5):
-        system, st = _start(model)
-        ds = api.dynamic_settings(deck)
-        s = AdaptiveSettings(end=3.0, integrator=ds.integrator, rtol=rtol, newton=ds.newton,
-                             propagation="linear", start="jerk")
-        samples = [(st.time, st.x.copy(), st.rotation_matrices())]
-        records = []
-
-        def keep(a, _b, r, samples=samples, records=records):
-            samples.append((a.time, a.x.copy(), a.rotation_matrices()))
-            records.append(r)
-
-        solve_dynamic_adaptive(system, st, s, keep)
+        samples, records, s = _spin_run(model, deck, rtol, propagation="linear",
+                                        start="jerk")
         assert max(r.step_size for r in records) <= 0.2637 * 1.01
         end, _ = _spin_errors(samples, ref, length)
         assert rtol / 10 <= end <= 10 * rtol, (rtol, end)

@@ -73,6 +73,24 @@ def _start(model):
     return system, st
 
 
+def _spin_run(model, deck, rtol, **keys):
+    """The spin-up to t = 3 with error-controlled steps (AdaptiveSettings ``keys``): the
+    sampled (t, x, R) of every accepted step, the step records and the settings."""
+    system, st = _start(model)
+    ds = api.dynamic_settings(deck)
+    s = AdaptiveSettings(end=3.0, integrator=ds.integrator, rtol=rtol, newton=ds.newton,
+                         **keys)
+    samples = [(st.time, st.x.copy(), st.rotation_matrices())]
+    records = []
+
+    def keep(a, _b, r):
+        samples.append((a.time, a.x.copy(), a.rotation_matrices()))
+        records.append(r)
+
+    solve_dynamic_adaptive(system, st, s, keep)
+    return samples, records, s
+
+
 def _adaptive(model, deck, rtol, end):
     system, st = _start(model)
     ds = api.dynamic_settings(deck)
@@ -328,17 +346,7 @@ def test_spin_up_error_follows_tolerance():
     length = model.length_scale
     maxima = []
     for rtol in (1e-3, 1e-4, 1e-5):
-        system, st = _start(model)
-        ds = api.dynamic_settings(deck)
-        s = AdaptiveSettings(end=3.0, integrator=ds.integrator, rtol=rtol, newton=ds.newton)
-        samples = [(st.time, st.x.copy(), st.rotation_matrices())]
-        records = []
-
-        def keep(a, _b, r, samples=samples, records=records):
-            samples.append((a.time, a.x.copy(), a.rotation_matrices()))
-            records.append(r)
-
-        solve_dynamic_adaptive(system, st, s, keep)
+        samples, records, s = _spin_run(model, deck, rtol)
         assert all(r.error <= 1.2 for r in records)
         end, top = _spin_errors(samples, ref, length)
         assert rtol / 10 <= end <= 10 * rtol, (rtol, end)
