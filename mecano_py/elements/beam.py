@@ -71,7 +71,7 @@ class BeamGroup:
 
     def __getstate__(self) -> dict:
         # a pickled or copied group leaves the kernel's kept constants and rotation terms
-        # (``_constants``, up to ~1 MB) behind: they are made again on first use
+        # (``group_constants``, up to ~1 MB) behind: they are made again on first use
         return {k: v for k, v in self.__dict__.items() if k != "_kernel_constants"}
 
 
@@ -176,7 +176,9 @@ class _Constants:
             if group.size <= TURNS_KEPT_ELEMENTS else None   # thread id -> state -> terms
 
 
-def _constants(group: BeamGroup) -> _Constants:
+def group_constants(group: BeamGroup) -> _Constants:
+    """The objective kernel's per-group arrays (made once, kept in the group; the chord fit
+    of solvers/predictor.py reads them too)."""
     c = group.__dict__.get("_kernel_constants")
     if c is None or c.offset is not group.offset or c.length is not group.length \
             or c.nodes is not group.nodes or c.stiffness is not group.stiffness:
@@ -293,7 +295,7 @@ def _turns(group: BeamGroup, c: _Constants, node_rotation: np.ndarray, level: in
 def objective_triads(group: BeamGroup, node_rotation: np.ndarray) -> _Turns:
     """R_gp = R_1 exp(log(R_1^T R_2) / 2) and its parts (``_Turns``, read-only), for the
     chord fit of solvers/predictor.py; node rotations (n, 3, 3) global."""
-    return _turns(group, _constants(group), node_rotation, 0)
+    return _turns(group, group_constants(group), node_rotation, 0)
 
 
 def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray,
@@ -308,7 +310,7 @@ def _objective_forces(group: BeamGroup, x: np.ndarray, node_rotation: np.ndarray
     Column pairs (theta_1, theta_2) are updated together through (.., 2, 6) views.
     """
     m = group.size
-    c = _constants(group)
+    c = group_constants(group)
     il = c.il
     t = _turns(group, c, node_rotation, 2 if with_tangent else 1)
     q, phi, h, r_gp, jphi, jgp = t.q, t.phi, t.h, t.r_gp, t.jphi, t.jgp

@@ -45,7 +45,7 @@ import weakref
 import numpy as np
 
 from mecano_py import rotations as so3
-from mecano_py.elements.beam import _constants, objective_triads
+from mecano_py.elements.beam import group_constants, objective_triads
 from mecano_py.rotations import c_einsum as _einsum  # np.einsum minus its Python wrapper
 
 DENSE_NODES = 400      # model nodes up to which the fit is solved dense (else SuperLU)
@@ -193,7 +193,7 @@ class ChordFit:
         out = []
         for g in self.groups:
             turns = objective_triads(g, rot)
-            c = _constants(g)
+            c = group_constants(g)
             gamma = _einsum("mji,mj->mi", turns.r_gp, x[c.n1] - x[c.n0]) / c.l_col
             out.append((turns, gamma))
         return out
@@ -208,7 +208,7 @@ class ChordFit:
         d6 = dq.reshape(-1, 6)
         out = []
         for (turns, gamma), g in zip(triads, self.groups, strict=True):
-            c = _constants(g)
+            c = group_constants(g)
             phi, q, half = turns.phi, turns.q, turns.half
             e1, e2 = d6[c.n0], d6[c.n1]
             s1 = _einsum("mij,mj->mi", c.lam_t0, e1[:, 3:])
@@ -300,7 +300,7 @@ class ChordFit:
         # unless a line search tries again): rotations as after, chords of the fit
         kept = []
         for (turns, _), g in zip(moved, self.groups, strict=True):
-            c = _constants(g)
+            c = group_constants(g)
             kept.append((turns, _einsum("mji,mj->mi", turns.r_gp, x[c.n1] - x[c.n0])
                          / c.l_col))
         self._last = (out, kept, x.copy(), out.q.copy())   # (a state changed in place is

@@ -162,7 +162,7 @@ def test_threads_on_one_group_keep_separate_terms_and_the_same_bits():
         out = []
         for _ in range(20):
             for r in states[k % 2::2]:
-                beam._constants(group).turns.clear()   # new terms every time: more races
+                beam.group_constants(group).turns.clear()   # new terms every time: more races
                 beam.objective_triads(group, r)
                 out.append(beam.beam_forces(group, x, r))
         return out
