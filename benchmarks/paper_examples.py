@@ -165,7 +165,9 @@ def _timed_child(cmd: list[str], env: dict) -> tuple[float, float]:
     return wall, cpu
 
 
-def bend(repeats: int, exu: bool) -> None:
+def bend(repeats: int, exu: bool, python: str | None = None) -> None:
+    """``python``: the interpreter of the whole-process runs (default: this one); see
+    benchmarks/README.md on a clean virtual environment."""
     print("\n## 1. 45-degree bend, 8 elements, P = 600 in 6 increments\n")
     ours, theirs = [], []
     for _ in range(repeats):
@@ -176,12 +178,14 @@ def bend(repeats: int, exu: bool) -> None:
     cache = tempfile.mkdtemp(prefix="mecano_pyc_")
     out = Path(cache) / "bend45.h5"
     env = _child_env(cache)
-    exe = shutil.which("mecano")
-    run = ([exe] if exe else [sys.executable, "-c",
+    exe = shutil.which("mecano") if python is None else None
+    python = python or sys.executable
+    run = ([exe] if exe else [python, "-c",
                               "import sys; from mecano_py.cli import main; sys.exit(main())"])
     m_cmd = run + ["run", str(ROOT / "inputs" / "bend45.yaml"), "-q", "-o", str(out)]
-    x_cmd = [sys.executable, str(Path(__file__).with_name("exudyn_bend.py"))]
-    proc_m, proc_x = [], []
+    x_cmd = [python, str(Path(__file__).with_name("exudyn_bend.py"))]
+    bare_cmd = [python, "-c", "pass"]   # the interpreter's own start-up, site included
+    proc_m, proc_x, bare = [], [], []
     _timed_child(m_cmd, env)
     if exu:
         _timed_child(x_cmd, env)
@@ -189,6 +193,7 @@ def bend(repeats: int, exu: bool) -> None:
         proc_m.append(_timed_child(m_cmd, env))
         if exu:
             proc_x.append(_timed_child(x_cmd, env))
+        bare.append(_timed_child(bare_cmd, env))
     shutil.rmtree(cache, ignore_errors=True)
 
     def row(name, runs, procs):
@@ -215,6 +220,8 @@ def bend(repeats: int, exu: bool) -> None:
               f"solve CPU {med([x['cpu'] for x in ours]) / med([x['cpu'] for x in theirs]):.2f}"
               f", whole process wall {pm[0] / px[0]:.2f}, CPU {pm[1] / px[1]:.2f} "
               "(target <= 1.0)")
+    print(f"interpreter {python}: `python -c pass` {1e3 * med([b[0] for b in bare]):.1f} ms "
+          "wall (in both processes)")
 
 
 # --- 2. heavy top -----------------------------------------------------------------------------
@@ -355,6 +362,9 @@ def main() -> None:
     ap.add_argument("--only", default="bend,top,truss")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--python", default=None,
+                    help="interpreter of the bend's whole-process runs, e.g. a clean venv's "
+                         "(needs numpy, click, pyyaml, h5py, exudyn; mecano_py from this checkout)")
     a = ap.parse_args()
     exu = have_exudyn()
     if not exu:
@@ -362,7 +372,7 @@ def main() -> None:
     repeats = 2 if a.quick else a.repeats
     parts = a.only.split(",")
     if "bend" in parts:
-        bend(repeats, exu)
+        bend(repeats, exu, a.python)
     if "top" in parts:
         steps = [0.002, 0.001] if a.quick else [0.002, 0.001, 0.0005]
         xsteps = [0.002, 0.001] if a.quick else [0.002, 0.001, 0.0005, 0.0002]
