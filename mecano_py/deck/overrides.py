@@ -21,12 +21,17 @@ from __future__ import annotations
 import copy
 import re
 from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING
 
-import yaml
-from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
-
+# kind checks for PyYAML's nodes that do not import PyYAML: a run without overrides never
+# needs it (this module is imported for OverrideError); the new nodes are PyYAML's
+from mecano_py.deck.reader import MappingNode, ScalarNode, SequenceNode
 from mecano_py.deck.types import Deck
 from mecano_py.errors import DeckError, OptionError
+
+if TYPE_CHECKING:
+    import yaml
+    from yaml.nodes import Node
 
 __all__ = ["OverrideError", "format_override", "parse_assignment", "parse_assignments",
            "read_overridden", "split_values"]
@@ -147,6 +152,8 @@ class _Applier:
             self.keep.append(n)
 
     def value_node(self, key: str, value: str, mark: yaml.Mark) -> Node:
+        import yaml
+
         try:
             node = yaml.compose(value, Loader=yaml.SafeLoader)
         except yaml.YAMLError as err:
@@ -154,7 +161,7 @@ class _Applier:
             raise self.fail(key, value, f"cannot read the value as YAML: {problem}",
                             None) from None
         if node is None:
-            node = ScalarNode(_NULL_TAG, "", mark, mark)
+            node = yaml.nodes.ScalarNode(_NULL_TAG, "", mark, mark)
         _remark(node, mark)
         return node
 
@@ -205,12 +212,14 @@ class _Applier:
                     raise self.fail(key, value, f"unknown {what} `{name}`{hint}; overrides "
                                     f"change existing entities; known: {', '.join(known)}",
                                     node)
+                from yaml import nodes
+
                 mark = node.start_mark
-                knode = ScalarNode(_STR_TAG, name, mark, mark)
+                knode = nodes.ScalarNode(_STR_TAG, name, mark, mark)
                 if i + 1 == len(parts):
                     vnode = self.value_node(key, value, mark)
                 else:
-                    vnode = MappingNode(_MAP_TAG, [], mark, mark)
+                    vnode = nodes.MappingNode(_MAP_TAG, [], mark, mark)
                 node.value.append((knode, vnode))
                 self.own(knode, key, value)
                 self.own(vnode, key, value)
@@ -265,7 +274,9 @@ class _Applier:
     def descend(node: Node) -> Node:
         """A copy of ``node`` to change; null (``analysis:`` left empty) -> empty mapping."""
         if isinstance(node, ScalarNode) and node.tag == _NULL_TAG:
-            return MappingNode(_MAP_TAG, [], node.start_mark, node.end_mark)
+            from yaml.nodes import MappingNode as YamlMappingNode
+
+            return YamlMappingNode(_MAP_TAG, [], node.start_mark, node.end_mark)
         new = copy.copy(node)
         if isinstance(node, (MappingNode, SequenceNode)):
             new.value = list(node.value)

@@ -1,10 +1,12 @@
 """YAML text -> validated, typed :class:`~mecano_py.deck.types.Deck`.
 
-The text is composed with ``yaml.SafeLoader`` into a node tree (which keeps line numbers) and
-read here node by node, so every error names the file, the 1-based line, the entity path
-(``beams.arm.from``) and what would be valid. Scalars are constructed with PyYAML's
-``SafeConstructor``; plain scalars such as ``1e7`` or ``1.0e7`` (strings for YAML 1.1) are read
-as numbers. The first error is raised as :class:`~mecano_py.errors.DeckError`.
+The text is composed into a node tree (which keeps line numbers) by
+:mod:`mecano_py.deck.reader` when it is an ordinary deck (no PyYAML imported), else by
+``yaml.SafeLoader`` (libyaml when present), and read here node by node, so every error names
+the file, the 1-based line, the entity path (``beams.arm.from``) and what would be valid.
+Scalars are constructed as PyYAML's ``SafeConstructor`` does; plain scalars such as ``1e7`` or
+``1.0e7`` (strings for YAML 1.1) are read as numbers. The first error is raised as
+:class:`~mecano_py.errors.DeckError`.
 """
 
 from __future__ import annotations
@@ -18,10 +20,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
-from yaml.constructor import SafeConstructor
-from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
+from mecano_py.deck import reader
+from mecano_py.deck.reader import (  # kind checks: the reader's nodes and PyYAML's
+    MappingNode,
+    Node,
+    ScalarNode,
+    SequenceNode,
+)
 from mecano_py.deck.types import (
     DOF_NAMES,
     AccuracyDef,
@@ -90,9 +96,17 @@ _FAST_MAX_BRACKETS = 500
 _NOT_COMPOSED = object()
 
 
+def _compose_plain(text: str) -> MappingNode | None:
+    """The node tree of an ordinary deck read without PyYAML (mecano_py/deck/reader.py), or
+    None: PyYAML reads the text (libyaml, then the pure-Python loader for the errors)."""
+    return reader.compose(text)
+
+
 def _compose_fast(text: str):
     """The node tree of ``text`` from libyaml, or _NOT_COMPOSED (no libyaml, an error, or a
     text that could nest too deeply for it)."""
+    import yaml
+
     loader = getattr(yaml, "CSafeLoader", None)
     if (loader is None or len(text) > _FAST_MAX_CHARS
             or text.count("[") + text.count("{") > _FAST_MAX_BRACKETS):
@@ -126,6 +140,27 @@ def loads_deck(text: str, *, source: str = "<string>",
                overrides: Mapping[str, str] | None = None) -> Deck:
     """Validate the deck given as YAML ``text``; ``source`` names it in error messages;
     ``overrides`` (dotted key -> YAML flow text) are applied to the tree before validation."""
+    # an ordinary deck without overrides: no PyYAML (overrides edit PyYAML's node tree)
+    root = None if overrides else _compose_plain(text)
+    if root is None:
+        root = _compose_yaml(text, source)
+    if overrides:
+        from mecano_py.deck.overrides import read_overridden
+        deck = read_overridden(root, overrides, source)
+        deck.overrides = {str(k): str(v) for k, v in overrides.items()}
+    else:
+        deck = _Reader(source).deck(root)
+    deck.text = text
+    log.info("deck %s: %d nodes, %d beams, %d loads", source, len(deck.nodes), len(deck.beams),
+             len(deck.loads))
+    return deck
+
+
+def _compose_yaml(text: str, source: str):
+    """The node tree of ``text`` from PyYAML (libyaml, else the pure-Python loader, which
+    words the syntax errors), or None for an empty document; DeckError for a YAML error."""
+    import yaml
+
     root = _compose_fast(text)
     try:
         if root is _NOT_COMPOSED:
@@ -148,16 +183,7 @@ def loads_deck(text: str, *, source: str = "<string>",
     except RecursionError:
         raise DeckError("YAML structure nested too deeply (no deck needs more than a few "
                         "levels)", file=source) from None
-    if overrides:
-        from mecano_py.deck.overrides import read_overridden
-        deck = read_overridden(root, overrides, source)
-        deck.overrides = {str(k): str(v) for k, v in overrides.items()}
-    else:
-        deck = _Reader(source).deck(root)
-    deck.text = text
-    log.info("deck %s: %d nodes, %d beams, %d loads", source, len(deck.nodes), len(deck.beams),
-             len(deck.loads))
-    return deck
+    return root
 
 
 # ----------------------------------------------------------------------------------------------
@@ -265,7 +291,7 @@ class _Reader:
 
     def __init__(self, source: str) -> None:
         self.source = source
-        self.ctor = SafeConstructor()
+        self.ctor = None       # PyYAML's SafeConstructor, made for PyYAML's nodes only
         self.materials: dict[str, Material] = {}
         self.sections: dict[str, Section] = {}
         self.nodes: dict[str, NodeDef] = {}
@@ -289,6 +315,13 @@ class _Reader:
         # a plain scalar: style None from the pure-Python loader, '' from libyaml
         if node.tag == _STR_TAG and not node.style and _FLOAT_RE.match(node.value):
             return float(node.value.replace("_", ""))
+        value = getattr(node, "pyvalue", _NOT_COMPOSED)   # constructed by deck/reader.py
+        if value is not _NOT_COMPOSED:
+            return value
+        import yaml
+
+        if self.ctor is None:
+            self.ctor = yaml.constructor.SafeConstructor()
         try:
             return self.ctor.construct_object(node)
         except yaml.YAMLError as err:

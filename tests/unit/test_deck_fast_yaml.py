@@ -37,6 +37,8 @@ def test_libyaml_gives_the_tree_and_deck_of_the_pure_loader(path, monkeypatch):
     fast = parse._compose_fast(text)
     assert fast is not parse._NOT_COMPOSED
     assert _tree(fast) == _tree(yaml.compose(text, Loader=yaml.SafeLoader))
+    # both through PyYAML, not mecano_py/deck/reader.py (tests/unit/test_deck_reader.py)
+    monkeypatch.setattr(parse, "_compose_plain", lambda text: None)
     deck = parse.loads_deck(text, source=str(path))
     monkeypatch.setattr(parse, "_compose_fast", lambda text: parse._NOT_COMPOSED)
     pure = parse.loads_deck(text, source=str(path))

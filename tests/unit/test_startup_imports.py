@@ -46,7 +46,8 @@ def test_a_small_run_without_a_file_never_imports_h5py_or_scipy(tmp_path):
             f"res = api.solve(api.build_model(deck), deck)\n"
             f"assert res.ok and res.iterations > 0")
     loaded = _loaded_after(code, tmp_path)
-    assert {"numpy", "yaml"} <= loaded
+    assert "numpy" in loaded
+    assert "yaml" not in loaded       # an ordinary deck is read by mecano_py/deck/reader.py
     # no joints, no springs: their kernels stay unloaded; no file: no h5py; 48 free dofs: dense
     assert not loaded & {"scipy", "h5py", "mecano_py.output.hdf5",
                          "mecano_py.constraints.joints", "mecano_py.elements.springs"}
@@ -59,7 +60,7 @@ def test_mecano_run_on_the_bend_imports_h5py_to_write_but_never_scipy(tmp_path):
             "try:\n    main()\nexcept SystemExit as exc:\n    assert exc.code in (0, None), exc")
     loaded = _loaded_after(code, tmp_path)
     assert out.is_file()
-    assert {"h5py", "mecano_py.output.hdf5", "numpy", "yaml", "click"} <= loaded
+    assert {"h5py", "mecano_py.output.hdf5", "numpy", "click"} <= loaded and "yaml" not in loaded
     assert not loaded & {"scipy", "mecano_py.constraints.joints", "mecano_py.elements.springs"}
 
 

@@ -29,6 +29,7 @@ NOT_ON_THE_BEND_PATH = (
     "mecano_py.constraints.joints", "mecano_py.elements.springs", "mecano_py.plot",
     "mecano_py.study", "mecano_py.batch", "mecano_py.advise", "mecano_py.output.inspection",
     "mecano_py.output.xdmf", "mecano_py.cli_tools",
+    "yaml",     # an ordinary deck is read by mecano_py/deck/reader.py
 )
 #: modules of the bend's path whose dataclasses must come from mecano_py._fastclass
 FAST_CLASS_MODULES = ("mecano_py.deck.types", "mecano_py.model", "mecano_py.elements.beam",
