@@ -30,7 +30,13 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    as_completed,
+    wait,
+)
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -472,13 +478,25 @@ def _exit_reason(code: int | None) -> str:
     return f"worker process crashed (exit code {code})"
 
 
+#: serialises Process.start() and the reading of an exit status across the threads of
+#: _run_isolated. A forkserver child's status is 8 bytes that the server writes once on the
+#: process's sentinel pipe, and Popen.poll() reads them without a lock; start() polls every
+#: live child (multiprocessing.process._cleanup). Two threads polling one process at once:
+#: one reads the status, the other reads EOF and stores 255 ("exit code 255" for a worker
+#: killed by SIGKILL). With the spawn method the loser of the race gets ECHILD from waitpid.
+_STATUS_LOCK = threading.Lock()
+
+
 def _run_isolated(ctx, runner: Runner, case: Case, quantities: Sequence[Quantity]
                   ) -> CaseResult:
     """Run one case in a process of its own; a process that dies is reported as such."""
+    from multiprocessing.connection import wait as wait_ready
+
     start = time.perf_counter()
     receiver, sender = ctx.Pipe(duplex=False)
     process = ctx.Process(target=_isolated_entry, args=(sender, runner, case, quantities))
-    process.start()
+    with _STATUS_LOCK:
+        process.start()
     sender.close()
     try:
         result = receiver.recv()
@@ -486,11 +504,22 @@ def _run_isolated(ctx, runner: Runner, case: Case, quantities: Sequence[Quantity
         result = None
     finally:
         receiver.close()
-    process.join()
+    wait_ready([process.sentinel])   # the process has ended (its status is ready): no read
+    with _STATUS_LOCK:               # one reader at a time (see _STATUS_LOCK)
+        process.join()
+        code = process.exitcode
     if result is None:
-        return _failed(case, _exit_reason(process.exitcode),
-                       wall_time=time.perf_counter() - start)
+        return _failed(case, _exit_reason(code), wall_time=time.perf_counter() - start)
     return result
+
+
+def _outcome(case: Case, fut) -> CaseResult:
+    """The result of a finished pool future; an exception (the runner raised, or the case
+    cannot be pickled) is a ``failed`` result."""
+    try:
+        return fut.result()
+    except Exception as err:
+        return _failed(case, f"internal failure ({type(err).__name__}: {err})")
 
 
 def _context():
@@ -526,23 +555,34 @@ def _stop(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
 def _run_local(cases: Sequence[Case], todo: Sequence[int], quantities: Sequence[Quantity],
                jobs: int, runner: Runner, done: Callable[[int, CaseResult], None]) -> None:
     ctx = _context()
-    unresolved: list[int] = []
     pool = ProcessPoolExecutor(max_workers=max(1, min(jobs, len(todo))), mp_context=ctx)
     futures = {}
     finished: set[int] = set()
+    broken = False
     try:
-        futures = {pool.submit(runner, cases[i], quantities): i for i in todo}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            finished.add(i)
+        # all workers first: a pool starting a worker in submit() while another dies can
+        # lose it (never stopped: it hangs the shutdown) or pass a closed queue to it (EBADF)
+        launch = getattr(pool, "_launch_processes", None)    # CPython 3.10 to 3.13 have it
+        if launch is not None:
+            launch()
+        for i in todo:
             try:
-                result = fut.result()
-            except BrokenProcessPool:
-                unresolved.append(i)
-                continue
-            except Exception as err:  # the runner raised, or the case cannot be pickled
-                result = _failed(cases[i], f"internal failure ({type(err).__name__}: {err})")
-            done(i, result)
+                futures[pool.submit(runner, cases[i], quantities)] = i
+            except BrokenProcessPool:    # a worker died while the cases were being queued
+                broken = True
+                break
+        pending = set() if broken else set(futures)
+        while pending and not broken:
+            ready, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for fut in ready:
+                if isinstance(fut.exception(), BrokenProcessPool):
+                    broken = True
+                    break
+                i = futures[fut]
+                finished.add(i)
+                done(i, _outcome(cases[i], fut))
+            # a broken pool ends no more futures (one queued as it broke may never end)
+            broken = broken or bool(getattr(pool, "_broken", False))
     except BaseException:
         _stop(pool)
         for fut, i in futures.items():     # the runs stopped by _stop: their own status
@@ -550,11 +590,21 @@ def _run_local(cases: Sequence[Case], todo: Sequence[int], quantities: Sequence[
                     and fut.exception() is None:
                 done(i, fut.result())
         raise
-    pool.shutdown(wait=True)
-    if not unresolved:
+    if not broken:
+        pool.shutdown(wait=True)
         return
-    # a worker died and took the pool down: run what did not finish one case per process,
-    # so that a crash is pinned on the case that causes it and the others complete
+    # A worker died and took the pool down. The pool may have lost a worker it was starting
+    # meanwhile (never stopped: shutdown(wait=True) would wait for it forever) and a case
+    # queued meanwhile (its future never ends): stop every worker and keep what had finished.
+    _stop(pool)
+    for fut, i in futures.items():
+        if i not in finished and fut.done() and not fut.cancelled() \
+                and not isinstance(fut.exception(), BrokenProcessPool):
+            finished.add(i)
+            done(i, _outcome(cases[i], fut))
+    unresolved = [i for i in todo if i not in finished]
+    # run what did not finish one case per process, so that a crash is pinned on the case
+    # that causes it and the others complete
     with ThreadPoolExecutor(max_workers=max(1, min(jobs, len(unresolved)))) as threads:
         futures = {threads.submit(_run_isolated, ctx, runner, cases[i], quantities): i
                    for i in sorted(unresolved)}

@@ -199,6 +199,26 @@ def test_worker_crash_marks_only_that_case_failed(tmp_path: Path) -> None:
     assert rows["kill"]["status"] == "failed" and "SIGKILL" in rows["kill"]["message"]
 
 
+def test_many_worker_crashes_each_report_their_own_status(tmp_path: Path) -> None:
+    """Regression: threads rerun crashed cases one per process; a thread starting a process
+    polled the others' (multiprocessing's _cleanup) and two reads of one exit status left one
+    with "exit code 255". Without batch._STATUS_LOCK this test failed in 8 of 10 runs (2
+    cores); it also covers a pool that breaks while the cases are being queued (it hung or
+    raised). `crash` imports nothing heavy: each worker starts in milliseconds."""
+    from crashers import crash
+
+    deck = tmp_path / "small.yaml"
+    deck.write_text(SMALL)
+    names = ["kill", "exit"] * 200
+    cases = [Case(str(deck), (), str(tmp_path / f"{i}.h5"), n) for i, n in enumerate(names)]
+    results = run_cases(cases, jobs=4, runner=crash)
+    expected = {"kill": "worker process crashed (killed by SIGKILL)",
+                "exit": "worker process crashed (exit code 3)"}
+    wrong = [(i, r.case.name, r.message) for i, r in enumerate(results)
+             if (r.status, r.message) != ("failed", expected[r.case.name])]
+    assert not wrong, wrong
+
+
 def test_sigterm_stops_the_batch_and_indexes_what_ran(tmp_path: Path, repo_root: Path) -> None:
     """SIGTERM to `mecano batch`: the running case closes its file as `interrupted`, the
     index is written, exit code 130."""
