@@ -152,7 +152,7 @@ _BOOLS = {"yes": True, "Yes": True, "YES": True, "no": False, "No": False, "NO":
 _NULLS = ("null", "Null", "NULL")
 _INFS = (".inf", ".Inf", ".INF")
 _NANS = (".nan", ".NaN", ".NAN")
-_resolvers: list[re.Pattern] = []
+_resolvers: tuple[re.Pattern, ...] = ()
 
 
 def _bad_chars(text: str) -> bool:
@@ -212,11 +212,13 @@ def _number(value: str) -> tuple[str, Any] | None:
     return None
 
 
-def _numeric_resolvers() -> list[re.Pattern]:
+def _numeric_resolvers() -> tuple[re.Pattern, ...]:
     """PyYAML's float, int and timestamp resolver regexes (yaml/resolver.py, verbatim),
-    compiled on first use: only an odd number-like scalar needs them."""
+    compiled on first use: only an odd number-like scalar needs them. The tuple is bound
+    whole, so a thread never sees some of them only (a list being extended, it could)."""
+    global _resolvers
     if not _resolvers:
-        _resolvers.extend(re.compile(p, re.X) for p in (
+        _resolvers = tuple(re.compile(p, re.X) for p in (
             r'''^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+][0-9]+)?
                     |\.[0-9][0-9_]*(?:[eE][-+][0-9]+)?
                     |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*
