@@ -185,7 +185,11 @@ def bend(repeats: int, exu: bool, python: str | None = None) -> None:
     m_cmd = run + ["run", str(ROOT / "inputs" / "bend45.yaml"), "-q", "-o", str(out)]
     x_cmd = [python, str(Path(__file__).with_name("exudyn_bend.py"))]
     bare_cmd = [python, "-c", "pass"]   # the interpreter's own start-up, site included
-    proc_m, proc_x, bare = [], [], []
+    # Exudyn as a user runs it (numpy's OpenBLAS with its default threads) and with one BLAS
+    # thread, as `mecano` sets for itself: OpenBLAS's spinning idle threads can cost wall
+    # time on a busy machine (on a quiet one either can be the faster), so both are printed
+    env_one = dict(env, OPENBLAS_NUM_THREADS="1")
+    proc_m, proc_x, proc_x1, bare = [], [], [], []
     _timed_child(m_cmd, env)
     if exu:
         _timed_child(x_cmd, env)
@@ -193,6 +197,7 @@ def bend(repeats: int, exu: bool, python: str | None = None) -> None:
         proc_m.append(_timed_child(m_cmd, env))
         if exu:
             proc_x.append(_timed_child(x_cmd, env))
+            proc_x1.append(_timed_child(x_cmd, env_one))
         bare.append(_timed_child(bare_cmd, env))
     shutil.rmtree(cache, ignore_errors=True)
 
@@ -220,6 +225,9 @@ def bend(repeats: int, exu: bool, python: str | None = None) -> None:
               f"solve CPU {med([x['cpu'] for x in ours]) / med([x['cpu'] for x in theirs]):.2f}"
               f", whole process wall {pm[0] / px[0]:.2f}, CPU {pm[1] / px[1]:.2f} "
               "(target <= 1.0)")
+        x1 = med([p[0] for p in proc_x1])
+        print(f"Exudyn's process with OPENBLAS_NUM_THREADS=1: {x1:.3f} s wall; "
+              f"whole process wall ratio {pm[0] / x1:.2f}")
     print(f"interpreter {python}: `python -c pass` {1e3 * med([b[0] for b in bare]):.1f} ms "
           "wall (in both processes)")
 
