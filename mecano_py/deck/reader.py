@@ -102,39 +102,40 @@ class ScalarNode(Node):
         return f"ScalarNode(tag={self.tag!r}, value={self.value!r})"
 
 
-class SequenceNode(Node):
-    """A sequence: ``value`` is the list of item nodes; ``flow_style`` True for ``[...]``."""
+class _Collection(Node):
+    """A sequence or a mapping: ``value`` is its list of items; ``flow_style`` True for the
+    flow forms (``[...]``, ``{...}``)."""
+
+    __slots__ = ("tag", "value", "flow_style", "start_mark")
+    tag_of = ""
+
+    def __init__(self, value: list, start_mark: Mark, flow_style: bool) -> None:
+        self.tag = self.tag_of
+        self.value = value
+        self.start_mark = start_mark
+        self.flow_style = flow_style
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(value={self.value!r})"
+
+
+class SequenceNode(_Collection):
+    """A sequence: ``value`` is the list of item nodes."""
 
     id = "sequence"
     _kinds = frozenset(("sequence",))
-    __slots__ = ("tag", "value", "flow_style", "start_mark")
-
-    def __init__(self, value: list, start_mark: Mark, flow_style: bool) -> None:
-        self.tag = SEQ_TAG
-        self.value = value
-        self.start_mark = start_mark
-        self.flow_style = flow_style
-
-    def __repr__(self) -> str:
-        return f"SequenceNode(value={self.value!r})"
+    __slots__ = ()
+    tag_of = SEQ_TAG
 
 
-class MappingNode(Node):
+class MappingNode(_Collection):
     """A mapping: ``value`` is the list of (key node, value node) pairs, in text order
-    (duplicates kept, as PyYAML's composer does); ``flow_style`` True for ``{...}``."""
+    (duplicates kept, as PyYAML's composer does)."""
 
     id = "mapping"
     _kinds = frozenset(("mapping",))
-    __slots__ = ("tag", "value", "flow_style", "start_mark")
-
-    def __init__(self, value: list, start_mark: Mark, flow_style: bool) -> None:
-        self.tag = MAP_TAG
-        self.value = value
-        self.start_mark = start_mark
-        self.flow_style = flow_style
-
-    def __repr__(self) -> str:
-        return f"MappingNode(value={self.value!r})"
+    __slots__ = ()
+    tag_of = MAP_TAG
 
 
 class _Bail(Exception):
