@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, field
 from pathlib import Path
+from typing import Any
 
 from mecano_py._fastclass import dataclass
 from mecano_py.deck import Deck, load_deck, loads_deck
@@ -141,7 +142,8 @@ def _preload(system, state, deck: Deck):
 
 def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
           progress: Callable[[object], None] | None = None,
-          restart: tuple[str | Path, int | None] | None = None) -> RunResult:
+          restart: tuple[str | Path, int | None] | None = None,
+          open_writer: Callable[..., Any] | None = None) -> RunResult:
     """Run the deck's analysis on ``model``; write every converged step to ``output`` if given.
 
     The file's status is set last: ``completed``, ``diverged`` (ConvergenceError: the
@@ -152,6 +154,9 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     (None: the last) as an uninterrupted run would; ``output`` then receives steps 0..K
     copied and the continuation (``output`` = ``path``: replaced when the run ends; see
     docs/reliability.md). ``steps`` counts the copied steps too, ``iterations`` not.
+
+    ``open_writer``: what makes the result writer, with ``ResultWriter``'s signature (None:
+    ``ResultWriter`` itself, in this process; the CLI's writer process gives its ``open``).
     """
     from mecano_py.assembly import System
     from mecano_py.memory import configure_malloc
@@ -198,10 +203,12 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         # buffer the steps of half a second of wall time per write (HDF5 costs ~0.3 ms per
         # dataset and step otherwise, more than a small model's step; statics too: the
         # 45-degree bend's 7 stored steps cost more to write one by one than to solve)
-        from mecano_py.output import ResultWriter  # h5py: imported only to write a file
+        if open_writer is None:
+            from mecano_py.output import ResultWriter  # h5py: imported only to write a file
 
+            open_writer = ResultWriter
         try:
-            writer = ResultWriter(out, attrs=attrs, model=model_arrays(model), fields=fields,
+            writer = open_writer(out, attrs=attrs, model=model_arrays(model), fields=fields,
                                   write_interval=WRITE_INTERVAL)
             if point is not None:
                 copied = copy_rows(writer, point)

@@ -50,6 +50,27 @@ def single_threaded_blas() -> bool:
 
 
 _START_FROZEN = [False]   # gc.freeze() done (once per process)
+_PROGRAM = [False]        # mecano is this process's program (entry()), not called in-process
+
+
+def entry() -> None:
+    """The ``mecano`` console script (and ``python -m mecano_py.cli``): :func:`main` as the
+    process's program, so that ``run`` may write its file from a writer process."""
+    _PROGRAM[0] = True
+    main()
+
+
+def _start_writer_process(restart: Path | None):
+    """A writer process for the run's file (mecano_py/output/writer_process.py: h5py is
+    imported and the file written beside the solve), forked before the deck is read; None
+    where the file is written in this process: mecano called in-process (a caller's process
+    is not forked), a restart (it reads its file with h5py here anyway), or
+    ``writer_process_wanted()`` says no."""
+    if not _PROGRAM[0] or restart is not None:
+        return None
+    from mecano_py.output.writer_process import WriterProcess, writer_process_wanted
+
+    return WriterProcess.start() if writer_process_wanted() else None
 
 
 def _pause_collector() -> None:
@@ -128,6 +149,19 @@ def run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...] 
         in_place: bool = False) -> None:
     """Solve DECK and write the results to an HDF5 file."""
     _pause_collector()   # until the solve starts
+    try:
+        writer_process = _start_writer_process(restart)
+    except MecanoError as exc:
+        _fail(exc)
+    try:
+        _run(deck, output, quiet, settings, restart, from_step, in_place, writer_process)
+    finally:
+        if writer_process is not None:   # a run that did not open or close its file
+            writer_process.abandon()
+
+
+def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...],
+         restart: Path | None, from_step: int | None, in_place: bool, writer_process) -> None:
     from mecano_py import api
 
     def static_progress(record) -> None:
@@ -158,10 +192,12 @@ def run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...] 
             s = model.summary()
             click.echo(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
                        f"{s['free dofs']} free dofs -> {target}")
-        from mecano_py import output as _writer  # noqa: F401 - h5py: imported still paused
+        if writer_process is None:
+            from mecano_py.output import hdf5  # noqa: F401 - h5py: imported still paused
         _resume_collector()
         result = api.solve(model, d, output=target, progress=None if quiet else progress,
-                           **({} if restart is None else {"restart": (restart, from_step)}))
+                           **({} if restart is None else {"restart": (restart, from_step)}),
+                           open_writer=None if writer_process is None else writer_process.open)
         for name in result.redundant:
             click.echo(f"warning: redundant constraint dropped (the others carry its "
                        f"reaction): {name}", err=True)
@@ -234,4 +270,4 @@ class DynamicProgress:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    entry()

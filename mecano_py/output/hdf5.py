@@ -9,7 +9,6 @@ each time so that a crash keeps every appended step.  The root attribute ``statu
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import math
@@ -24,16 +23,17 @@ import h5py
 import numpy as np
 
 from mecano_py import __version__
-from mecano_py.errors import ConvergenceError, OptionError
+from mecano_py.errors import OptionError
+from mecano_py.output.status import (
+    LAYOUT_VERSION,
+    PROGRAM,
+    ClosesOnExit,
+    check_status,
+    signals_deferred,
+)
+from mecano_py.output.steps import StepBuffer, model_value, validate_attrs, validate_fields
 
 logger = logging.getLogger(__name__)
-
-PROGRAM = "mecano_py"
-LAYOUT_VERSION = 1
-FINAL_STATUSES = ("completed", "diverged", "interrupted", "failed")
-RESERVED_ATTRS = frozenset(
-    {"program", "version", "layout_version", "status", "started", "ended", "message", "steps"}
-)
 
 # Chunking: aim at ~64 kB chunks, never more than 1 MB, and at most this many steps per chunk.
 _TARGET_CHUNK_BYTES = 64 * 1024
@@ -46,38 +46,6 @@ _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 _WRITE_LOCKING = "best-effort"  # lock where the file system supports it, do not fail elsewhere
 
 PathLike = str | os.PathLike
-
-
-@contextlib.contextmanager
-def _signals_deferred():
-    """Hold SIGINT and SIGTERM back while a block of steps or the status is written, so that
-    Ctrl-C or a batch system's SIGTERM never cuts a write short and loses the buffered
-    steps: their Python handlers are swapped for one that only notes the signal, and the
-    original handlers are run (KeyboardInterrupt raised, ...) right after the block. Python
-    runs signal handlers in the main thread only, whatever thread the OS delivers to (BLAS
-    threads included); in other threads this is a no-op."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[tuple[int, Any]] = []
-    previous = {}
-    for signum in (signal.SIGINT, getattr(signal, "SIGTERM", None)):
-        if signum is not None and signal.getsignal(signum) is not None:
-            previous[signum] = signal.signal(signum, lambda n, f: caught.append((n, f)))
-    try:
-        yield
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        for signum, frame in caught:
-            handler = previous[signum]
-            if callable(handler):
-                handler(signum, frame)
-            elif handler == signal.SIG_DFL:
-                os.kill(os.getpid(), signum)
 
 
 def _utc_now() -> str:
@@ -175,29 +143,15 @@ def _chunk_shape(step_shape: tuple[int, ...], itemsize: int) -> tuple[int, ...]:
 
 
 def _as_model_array(key: str, value: np.ndarray | list[str]) -> np.ndarray:
-    """Model value as an array; strings become variable-length UTF-8 (an empty list too:
-    lists are how names are given)."""
-    if isinstance(value, list) and not value:
-        return np.zeros(0, dtype=h5py.string_dtype())
-    array = np.asarray(value)
-    if array.dtype.kind in "UOS":
-        if array.dtype.kind == "S":
-            array = np.char.decode(array, "utf-8")
-        if not all(isinstance(item, str) for item in array.ravel().tolist()):
-            raise ValueError(f"model `{key}`: expected numbers or a list of str")
+    """Model value as an array (checked by :func:`steps.model_value`); strings become
+    variable-length UTF-8."""
+    array = model_value(key, value)
+    if array.dtype.kind == "U":
         return np.asarray(array, dtype=h5py.string_dtype())
-    if array.dtype.kind not in "biuf":
-        raise ValueError(f"model `{key}`: unsupported dtype {array.dtype}")
     return array
 
 
-def _check_path(kind: str, path: str) -> None:
-    parts = path.split("/")
-    if not path or path.startswith("/") or path.endswith("/") or "" in parts:
-        raise ValueError(f"{kind} path `{path}` must be relative, like `nodes/position`")
-
-
-class ResultWriter:
+class ResultWriter(ClosesOnExit):
     """Write a result file step by step.
 
     ``fields`` maps a dataset path (``"nodes/position"``) to its per-step shape and dtype
@@ -218,17 +172,10 @@ class ResultWriter:
         the file with every step written."""
         self.path = os.fspath(path)
         self._write_interval = float(write_interval)
-        self._buffer: list[dict[str, np.ndarray]] = []
-        self._castable: set = set()   # (field, dtype) pairs already checked
-        self._written = 0
-        self._last_write = -math.inf
-        self._fields = self._validate_fields(fields)
-        self._validate_attrs(attrs)
-        model_arrays = {}
-        for key, value in model.items():
-            _check_path("model", key)
-            model_arrays[key] = _as_model_array(key, value)
-        self._steps = 0
+        self._fields = validate_fields(fields)
+        self._buffer = StepBuffer(self._fields)
+        validate_attrs(attrs)
+        model_arrays = {key: _as_model_array(key, value) for key, value in model.items()}
         self._closed = False
         self._file = self._create_file()
         try:
@@ -243,43 +190,6 @@ class ResultWriter:
         logger.info("writing results to %s (%d fields)", self.path, len(self._fields))
 
     # -- construction -------------------------------------------------------------------------
-
-    @staticmethod
-    def _validate_fields(fields: Mapping[str, tuple[tuple[int, ...], str]]
-                         ) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
-        checked: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
-        for path, spec in fields.items():
-            _check_path("field", path)
-            if path == "model" or path.startswith("model/"):
-                raise ValueError(f"field `{path}`: `/model` is reserved for the model")
-            try:
-                shape, dtype_name = spec
-                shape = tuple(int(d) for d in shape)
-                dtype = np.dtype(dtype_name)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(
-                    f"field `{path}`: expected ((shape...), dtype), got {spec!r}") from exc
-            if any(d < 0 for d in shape):
-                raise ValueError(f"field `{path}`: negative dimension in shape {shape}")
-            if dtype.kind not in "biuf":
-                raise ValueError(f"field `{path}`: dtype must be numeric or bool, got {dtype}")
-            checked[path] = (shape, dtype)
-        for path in checked:
-            for other in checked:
-                if other.startswith(path + "/"):
-                    raise ValueError(f"field `{path}` cannot be both a dataset and the group "
-                                     f"of `{other}`")
-        return checked
-
-    @staticmethod
-    def _validate_attrs(attrs: Mapping[str, str | int | float]) -> None:
-        for key, value in attrs.items():
-            if key in RESERVED_ATTRS:
-                raise ValueError(f"attribute `{key}` is written by the writer itself; "
-                                 f"reserved: {', '.join(sorted(RESERVED_ATTRS))}")
-            if not isinstance(value, str | int | float | np.integer | np.floating):
-                raise ValueError(f"attribute `{key}` must be a str, int or float, "
-                                 f"got {type(value).__name__}")
 
     def _create_file(self) -> h5py.File:
         in_use = OptionError(f"output file {self.path} is in use by another run")
@@ -345,7 +255,7 @@ class ResultWriter:
     @property
     def steps(self) -> int:
         """Number of steps appended so far."""
-        return self._steps
+        return self._buffer.steps
 
     @property
     def closed(self) -> bool:
@@ -356,46 +266,7 @@ class ResultWriter:
         """Append one step: every declared field, with its declared shape, all finite."""
         if self._closed:
             raise ValueError(f"result file {self.path} is already closed")
-        missing = [p for p in self._fields if p not in values]
-        extra = [p for p in values if p not in self._fields]
-        if missing or extra:
-            parts = []
-            if missing:
-                parts.append(f"missing {', '.join(f'`{p}`' for p in missing)}")
-            if extra:
-                parts.append(f"unknown {', '.join(f'`{p}`' for p in extra)}")
-            raise ValueError(f"step {self._steps}: {'; '.join(parts)} "
-                             f"(declared: {', '.join(self._fields)})")
-        arrays: dict[str, np.ndarray] = {}
-        castable = self._castable
-        for path, (shape, dtype) in self._fields.items():
-            value = values[path]
-            if type(value) is float:    # most scalar fields: no numpy call to check them
-                if not math.isfinite(value):
-                    raise ValueError(f"field `{path}`: 1 non-finite value(s) (NaN/inf) in "
-                                     f"step {self._steps}; refusing to write them")
-                if shape != ():
-                    raise ValueError(f"field `{path}`: expected shape {shape}, got ()")
-                if (path, float) not in castable:
-                    if not np.can_cast(np.float64, dtype, casting="same_kind"):
-                        raise ValueError(f"field `{path}`: expected dtype {dtype}, got float64")
-                    castable.add((path, float))
-                arrays[path] = value
-                continue
-            array = np.asarray(value)
-            if array.shape != shape:
-                raise ValueError(f"field `{path}`: expected shape {shape}, got {array.shape}")
-            if (path, array.dtype) not in castable:
-                if not np.can_cast(array.dtype, dtype, casting="same_kind"):
-                    raise ValueError(f"field `{path}`: expected dtype {dtype}, got {array.dtype}")
-                castable.add((path, array.dtype))
-            if array.dtype.kind in "fc" and not np.isfinite(array).all():
-                bad = int(np.count_nonzero(~np.isfinite(array)))
-                raise ValueError(f"field `{path}`: {bad} non-finite value(s) (NaN/inf) in step "
-                                 f"{self._steps}; refusing to write them")
-            arrays[path] = array
-        self._buffer.append(arrays)
-        self._steps += 1
+        self._buffer.append(values)
         now = time.monotonic()
         if now - self._last_write >= self._write_interval:
             self._write_buffer()
@@ -403,60 +274,46 @@ class ResultWriter:
 
     def _write_buffer(self) -> None:
         """Write the buffered steps as one block per field, then flush."""
-        if not self._buffer:
-            return
-        start, count = self._written, len(self._buffer)
-        with _signals_deferred():
+        taken = self._buffer.take()
+        if taken is not None:
+            self.write_blocks(*taken)
+
+    def write_blocks(self, start: int, blocks: Mapping[str, np.ndarray]) -> None:
+        """Write steps ``start`` ... as one block (count, *shape) per field, already checked
+        (:class:`steps.StepBuffer`; the writer process's blocks), then flush. ``start`` must
+        be the number of steps written so far; a block that fails leaves none of its steps."""
+        with signals_deferred():
             try:
                 for path, dataset in self._datasets.items():
-                    block = np.stack([row[path] for row in self._buffer])
-                    _append_block(dataset, start, block)
+                    _append_block(dataset, start, blocks[path])
             except BaseException:
                 for dataset in self._datasets.values():  # keep every field at the same length
                     dataset.resize(start, axis=0)
-                self._steps = start
-                self._buffer.clear()
+                self._buffer.rewind(start)
                 raise
-            self._written = start + count
-            self._buffer.clear()
+            count = len(next(iter(blocks.values()))) if blocks else 0
+            self._buffer.steps = max(self._buffer.steps, start + count)
             self._file.flush()
 
     def close(self, status: str, message: str = "") -> None:
         """Write the end-of-run attributes, then ``status`` as the very last write, and close."""
         if self._closed:
             raise ValueError(f"result file {self.path} is already closed")
-        if status not in FINAL_STATUSES:
-            raise ValueError(f"unknown status `{status}`; valid: {', '.join(FINAL_STATUSES)}")
-        with _signals_deferred():   # a second Ctrl-C cannot leave the file half-closed
+        check_status(status)
+        with signals_deferred():   # a second Ctrl-C cannot leave the file half-closed
             try:
                 self._write_buffer()
                 root = self._file.attrs
                 root["ended"] = _utc_now()
                 root["message"] = message
-                root["steps"] = self._steps
+                root["steps"] = self.steps
                 self._file.flush()
                 root["status"] = status
                 self._file.flush()
             finally:
                 self._closed = True
                 self._file.close()
-        logger.info("closed %s: %s after %d steps", self.path, status, self._steps)
-
-    def __enter__(self) -> ResultWriter:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 traceback: TracebackType | None) -> None:
-        if self._closed:
-            return
-        if exc is None:
-            self.close("completed")
-        elif isinstance(exc, KeyboardInterrupt):
-            self.close("interrupted", str(exc) or "interrupted by the user")
-        elif isinstance(exc, ConvergenceError):
-            self.close("diverged", str(exc))
-        else:
-            self.close("failed", str(exc) or type(exc).__name__)
+        logger.info("closed %s: %s after %d steps", self.path, status, self.steps)
 
 
 # -- reading ----------------------------------------------------------------------------------

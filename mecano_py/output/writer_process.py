@@ -1,0 +1,374 @@
+"""The writer process: a ``mecano run`` process's result file, written by a second process.
+
+In a fresh process, importing h5py (~25-40 ms) and writing a small file cost more than a
+small model's solve. ``mecano run`` therefore forks a writer first: it imports numpy and
+h5py while the solver reads the deck, builds the model and solves, and writes the blocks
+of steps it is sent (HDF5's own work, compression included, is then off the solver's core
+for long runs too). The solver checks every step as the in-process writer does
+(:class:`~mecano_py.output.steps.StepBuffer`) and sends them in the same blocks, every
+``write_interval`` and at close: the file is the same, dataset for dataset.
+
+The fork comes before numpy is loaded, while the solving process is small: after a fork
+every page either process writes is copied (forked after numpy, the solver's imports, deck
+and model took ~5 ms longer on the bend). Used only where it is safe and pays (:func:`writer_process_wanted`):
+Linux, a process with one thread, h5py not imported yet, ``MECANO_WRITER`` not ``inline``.
+
+Protocol, one pipe each way, one pickle per message (both ends are this program):
+
+- solver -> writer: ``("open", path, attrs, model, fields)`` once, ``("block", start,
+  {field: block})`` per write, ``("close", status, message)`` last;
+- writer -> solver: ``("error", kind, text)`` when opening or writing failed (the writer
+  then reads on until the close, writing nothing), ``("closed", steps)`` once the status
+  is written and the file closed.
+
+When one side ends abruptly:
+
+- the solver killed or crashed: the writer reads the end of the pipe without a close,
+  and closes the file with every block it was sent, status ``failed`` and a message
+  saying so (a hard kill loses at most the last ``write_interval``, as in-process);
+- the writer killed: the solver's next write or its close raises
+  :class:`WriterProcessError` naming how the writer ended; the file keeps the blocks
+  written before, status ``running``;
+- Ctrl-C or SIGTERM (delivered to both: one process group): the writer ignores them and
+  ends with the solver's close, which carries status ``interrupted``.
+
+An output file that cannot be created (in use by another run, no permission) is reported
+by the writer at once, and raised in the solver at its next write or at close.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import os
+import pickle
+import select
+import signal
+import sys
+import time
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+from mecano_py.errors import OptionError
+from mecano_py.output.status import ClosesOnExit, check_status, signals_deferred
+
+if TYPE_CHECKING:
+    import numpy as np
+
+logger = logging.getLogger(__name__)
+
+ENV = "MECANO_WRITER"
+CHOICES = ("auto", "inline")
+
+_PROTOCOL = pickle.HIGHEST_PROTOCOL
+_ENDED_UNCLOSED = ("the solving process ended without closing the file (killed or crashed); "
+                   "the steps it had sent are kept")
+
+
+class WriterProcessError(OSError):
+    """The writer process ended before the file was closed."""
+
+
+def writer_process_wanted() -> bool:
+    """Whether this process should write its result file from a writer process: Linux (a
+    fork there is cheap and safe with numpy loaded), one thread (no lock can be held by a
+    thread the child would lack; the CLI gives numpy's BLAS one thread), h5py not imported
+    yet (else there is nothing to overlap), and ``MECANO_WRITER`` unset or ``auto``
+    (``inline``: always in-process)."""
+    choice = os.environ.get(ENV, "auto") or "auto"
+    if choice not in CHOICES:
+        raise OptionError(f"environment variable {ENV}={choice!r}: expected one of "
+                          f"{', '.join(CHOICES)}")
+    if choice == "inline" or not sys.platform.startswith("linux") or not hasattr(os, "fork"):
+        return False
+    if "h5py" in sys.modules:
+        return False
+    try:
+        threads = len(os.listdir("/proc/self/task"))
+    except OSError:
+        return False
+    return threads == 1
+
+
+class WriterProcess:
+    """The solver's end of a writer process (:meth:`start`); :meth:`open` gives the result
+    writer for the run, with :class:`~mecano_py.output.hdf5.ResultWriter`'s signature."""
+
+    def __init__(self, pid: int, requests: Any, replies: Any) -> None:
+        self.pid = pid
+        self._requests = requests    # buffered binary files over the two pipes
+        self._replies = replies
+        self._opened = False
+        self._error: BaseException | None = None
+        self._exit: int | None = None    # os.waitpid status once reaped
+
+    @classmethod
+    def start(cls) -> WriterProcess:
+        """Fork the writer; it imports h5py and waits for the run's ``open``."""
+        request_read, request_write = os.pipe()
+        reply_read, reply_write = os.pipe()
+        pid = os.fork()
+        if pid == 0:   # the writer: never returns into the solver's code
+            code = 0
+            try:
+                os.close(request_write)
+                os.close(reply_read)
+                _serve(request_read, reply_write)
+            except BaseException:
+                code = 70
+            finally:
+                os._exit(code)
+        os.close(request_read)
+        os.close(reply_write)
+        return cls(pid, open(request_write, "wb"), open(reply_read, "rb"))
+
+    # -- the run's writer ---------------------------------------------------------------------
+
+    def open(self, path: str | os.PathLike, *, attrs: Mapping[str, str | int | float],
+             model: Mapping[str, np.ndarray | list[str]],
+             fields: Mapping[str, tuple[tuple[int, ...], str]],
+             write_interval: float = 0.0) -> RemoteResultWriter:
+        """The result writer of the run (one per writer process)."""
+        if self._opened:
+            raise ValueError("a writer process writes one file")
+        self._opened = True
+        return RemoteResultWriter(self, path, attrs=attrs, model=model, fields=fields,
+                                  write_interval=write_interval)
+
+    @property
+    def failed(self) -> bool:
+        """Whether the writer reported an error or ended (raised once to the caller)."""
+        return self._error is not None
+
+    def send(self, message: tuple) -> None:
+        """Send one message; raises the writer's reported error, or WriterProcessError if it
+        has ended."""
+        if self._error is not None:
+            raise self._error
+        self._check_replies()
+        self._write(message)
+
+    def finish(self, status: str, message: str) -> None:
+        """Send the close and wait until the writer has closed the file. After an error
+        already raised to the caller, the writer (reading on to the close) still closes the
+        file with this status; only a new error is raised."""
+        if isinstance(self._error, WriterProcessError):   # ended: nothing to close
+            self._reap()
+            return
+        reported = self._error is not None
+        error = None
+        try:
+            self._write(("close", status, message))
+            while (reply := self._receive())[0] != "closed":
+                error = error or _as_exception(reply[1], reply[2])
+        except WriterProcessError:
+            if not reported:
+                raise
+        finally:
+            # the file is closed: the writer's exit (~3 ms: unmapping its memory) is not
+            # waited for if it is still under way; the solver's own exit ends it for good
+            self._reap(wait=False)
+        if error is not None and not reported:
+            raise self._fail(error)
+
+    def abandon(self) -> None:
+        """End the writer if the run did not close its file: before ``open`` it is killed
+        (no file was made); after, the end of the pipe makes it close the file (status
+        ``failed``, unless the close was sent) and it is waited for."""
+        if self._exit is not None:
+            return
+        if not self._opened:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self._reap()
+
+    # -- internals ----------------------------------------------------------------------------
+
+    def _check_replies(self) -> None:
+        """Raise an error the writer has reported, without waiting."""
+        if select.select([self._replies], [], [], 0)[0]:
+            reply = self._receive()
+            if reply[0] == "error":
+                raise self._fail(_as_exception(reply[1], reply[2]))
+
+    def _write(self, message: tuple) -> None:
+        try:
+            pickle.dump(message, self._requests, protocol=_PROTOCOL)
+            self._requests.flush()
+        except OSError as exc:   # EPIPE: the writer is gone
+            raise self._fail(self._ended()) from exc
+
+    def _receive(self) -> tuple:
+        try:
+            return pickle.load(self._replies)
+        except (EOFError, OSError, pickle.UnpicklingError) as exc:
+            raise self._fail(self._ended()) from exc
+
+    def _fail(self, error: BaseException) -> BaseException:
+        self._error = error
+        return error
+
+    def _ended(self) -> WriterProcessError:
+        self._reap()
+        status = self._exit or 0
+        how = (f"killed by signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status)
+               else f"exit code {os.WEXITSTATUS(status)}")
+        return WriterProcessError(f"the results writer process ended unexpectedly ({how}); "
+                                  "the file keeps the steps written before")
+
+    def _reap(self, wait: bool = True) -> None:
+        """Close the pipes and collect the writer's exit status (``wait`` False: only if
+        it has exited already; else it is left to end, and nothing more is done with it)."""
+        if self._exit is not None:
+            return
+        for file in (self._requests, self._replies):
+            try:
+                file.close()
+            except OSError:
+                pass   # a broken pipe: the unflushed bytes are of no use
+        try:
+            pid, status = os.waitpid(self.pid, 0 if wait else os.WNOHANG)
+        except ChildProcessError:
+            pid, status = self.pid, 0
+        self._exit = status if pid else 0
+
+
+class RemoteResultWriter(ClosesOnExit):
+    """:class:`~mecano_py.output.hdf5.ResultWriter`'s interface in the solving process:
+    every step checked and buffered here, the blocks written by the writer process."""
+
+    def __init__(self, process: WriterProcess, path: str | os.PathLike, *,
+                 attrs: Mapping[str, str | int | float],
+                 model: Mapping[str, np.ndarray | list[str]],
+                 fields: Mapping[str, tuple[tuple[int, ...], str]],
+                 write_interval: float = 0.0) -> None:
+        from mecano_py.output.steps import (  # numpy: loaded by now (not before the fork)
+            StepBuffer,
+            model_value,
+            validate_attrs,
+            validate_fields,
+        )
+
+        self.path = os.fspath(path)
+        self._process = process
+        self._write_interval = float(write_interval)
+        checked = validate_fields(fields)
+        validate_attrs(attrs)
+        model_arrays = {key: model_value(key, value) for key, value in model.items()}
+        self._buffer = StepBuffer(checked)
+        self._closed = False
+        specs = {p: (shape, dtype.str) for p, (shape, dtype) in checked.items()}
+        with signals_deferred():
+            process.send(("open", self.path, dict(attrs), model_arrays, specs))
+        self._last_write = time.monotonic()
+        logger.info("writing results to %s (%d fields, writer process %d)", self.path,
+                    len(checked), process.pid)
+
+    @property
+    def steps(self) -> int:
+        """Number of steps appended so far."""
+        return self._buffer.steps
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has run."""
+        return self._closed
+
+    def append(self, values: Mapping[str, np.ndarray | float | int | bool]) -> None:
+        """Append one step: every declared field, with its declared shape, all finite."""
+        if self._closed:
+            raise ValueError(f"result file {self.path} is already closed")
+        self._buffer.append(values)
+        now = time.monotonic()
+        if now - self._last_write >= self._write_interval:
+            self._send_buffer()
+            self._last_write = now
+
+    def _send_buffer(self) -> None:
+        taken = self._buffer.take()
+        if taken is not None:
+            with signals_deferred():    # a message cut short would end the writer
+                self._process.send(("block", *taken))
+
+    def close(self, status: str, message: str = "") -> None:
+        """Send the buffered steps and the close, and wait until the writer has closed the
+        file. After an error already raised by the writer, only ends it."""
+        if self._closed:
+            raise ValueError(f"result file {self.path} is already closed")
+        check_status(status)
+        with signals_deferred():   # a second Ctrl-C cannot leave the file half-closed
+            try:
+                try:
+                    if not self._process.failed:
+                        self._send_buffer()
+                except BaseException as exc:   # the writer's error, seen now: it says why
+                    self._process.finish("failed", str(exc) or type(exc).__name__)
+                    raise
+                self._process.finish(status, message)
+            finally:
+                self._closed = True
+                self._process.abandon()
+        logger.info("closed %s: %s after %d steps", self.path, status, self.steps)
+
+
+def _as_exception(kind: str, text: str) -> BaseException:
+    """The writer's error as the solver raises it: the in-process writer's class where it is
+    one of these (a file in use is an OptionError, exit code 2, as in-process)."""
+    known = {"OptionError": OptionError, "ValueError": ValueError, "OSError": OSError}
+    if kind in known:
+        return known[kind](text)
+    return WriterProcessError(f"the results writer failed: {kind}: {text}")
+
+
+def _serve(request_fd: int, reply_fd: int) -> None:
+    """The writer's loop (in the forked child)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # the solver's close says how the run ended
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    devnull = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1, 2):    # hold none of the caller's pipes open (nor print into them)
+        os.dup2(devnull, fd)
+    os.close(devnull)
+    requests, replies = open(request_fd, "rb"), open(reply_fd, "wb")
+
+    def reply(message: tuple) -> None:
+        pickle.dump(message, replies, protocol=_PROTOCOL)
+        replies.flush()
+
+    logging.disable(logging.CRITICAL)   # the solver logs the writer's events
+    from mecano_py.output.hdf5 import ResultWriter  # h5py: the import this process is for
+
+    gc.enable()   # the CLI paused it while starting; the writer may live as long as the run
+    writer = None
+    failed = False
+    while True:
+        try:
+            message = pickle.load(requests)
+        except (EOFError, OSError, pickle.UnpicklingError):
+            message = None
+        if message is None:    # the solver ended without a close
+            if writer is not None and not writer.closed:
+                writer.close("failed", _ENDED_UNCLOSED)
+            return
+        kind = message[0]
+        if kind == "close":
+            steps = 0
+            if writer is not None and not writer.closed:
+                writer.close(message[1], message[2])
+                steps = writer.steps
+            reply(("closed", steps))
+            return
+        if failed:
+            continue    # read on to the close: the solver must never block on a full pipe
+        try:
+            if kind == "open":
+                _, path, attrs, model, fields = message
+                writer = ResultWriter(path, attrs=attrs, model=model, fields=fields)
+            elif kind == "block":
+                writer.write_blocks(message[1], message[2])
+            else:
+                raise ValueError(f"unknown message `{kind}`")
+        except Exception as exc:
+            failed = True
+            reply(("error", type(exc).__name__, str(exc)))

@@ -1,0 +1,220 @@
+"""The writer process (mecano_py/output/writer_process.py): the file it writes is the
+in-process writer's, dataset for dataset, and nothing is lost when either process ends
+abruptly, or when the run is stopped by a signal to the whole process group.
+
+Every test runs fresh processes: the writer is forked only by a process that has not
+imported h5py (the CLI's solving process), never by this one.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+DRIVER = Path(__file__).with_name("writer_driver.py")
+TIMES = ("started", "ended")    # the only attributes that may differ between two writes
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
+                                reason="the writer process is used on Linux only")
+
+
+def _env(**extra: str) -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(
+        filter(None, [str(REPO), os.environ.get("PYTHONPATH")])), **extra)
+
+
+def _cli(*args: str, cwd: Path, **env: str) -> subprocess.CompletedProcess:
+    """`mecano` as a program (cli.entry: the writer process is allowed)."""
+    return subprocess.run([sys.executable, "-m", "mecano_py.cli", *args], cwd=cwd,
+                          env=_env(**env), capture_output=True, text=True, timeout=120)
+
+
+def _driver(*args: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(DRIVER), *args], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            **kwargs)
+
+
+def _contents(path: Path) -> tuple[dict, dict]:
+    """Every dataset (values, dtype, chunks, filters) and the root attributes but the times."""
+    datasets = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                datasets[name] = (obj[()], obj.dtype, obj.chunks, obj.compression,
+                                  obj.shuffle, obj.maxshape)
+        f.visititems(visit)
+        attrs = {k: v for k, v in f.attrs.items() if k not in TIMES}
+    return datasets, attrs
+
+
+def _assert_same_file(a: Path, b: Path) -> None:
+    da, aa = _contents(a)
+    db, ab = _contents(b)
+    assert sorted(da) == sorted(db)
+    for name in da:
+        (va, *meta_a), (vb, *meta_b) = da[name], db[name]
+        assert meta_a == meta_b, name
+        if va.dtype.kind == "O":
+            assert va.tolist() == vb.tolist(), name
+        else:
+            np.testing.assert_array_equal(va, vb, err_msg=name)
+    assert aa.keys() == ab.keys()
+    for key in aa:
+        assert str(aa[key]) == str(ab[key]), key
+
+
+def _wait_for_status(path: Path, wanted: str, timeout: float = 30.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            with h5py.File(path, "r", locking=False) as f:
+                if f.attrs.get("status") == wanted:
+                    return
+        except OSError:
+            pass    # being written
+        time.sleep(0.05)
+    pytest.fail(f"{path} did not reach status {wanted}")
+
+
+def test_cli_run_writes_the_inline_file_without_h5py_in_the_solver(tmp_path):
+    deck = REPO / "inputs" / "bend45.yaml"
+    probe = tmp_path / "probe.txt"
+    # the solving process says at exit whether it imported h5py (it must not: the writer did)
+    script = ("import atexit, sys\n"
+              f"atexit.register(lambda: open({str(probe)!r}, 'w').write("
+              "str('h5py' in sys.modules)))\n"
+              "from mecano_py.cli import entry\nentry()\n")
+    done = subprocess.run([sys.executable, "-c", script, "run", str(deck), "-q", "-o",
+                           str(tmp_path / "process.h5")], env=_env(), capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert probe.read_text() == "False"
+    inline = _cli("run", str(deck), "-q", "-o", str(tmp_path / "inline.h5"), cwd=tmp_path,
+                  MECANO_WRITER="inline")
+    assert inline.returncode == 0, inline.stderr
+    _assert_same_file(tmp_path / "process.h5", tmp_path / "inline.h5")
+    with h5py.File(tmp_path / "process.h5", "r") as f:
+        assert f.attrs["status"] == "completed" and f.attrs["steps"] == 7
+
+
+def test_blocks_over_many_writes_make_the_inline_file(tmp_path):
+    """300 steps of six fields (strings, bool, int, a zero-length axis, a compressed one)
+    through the protocol, against the in-process writer given the same steps."""
+    for mode in ("process", "inline"):
+        proc = _driver(mode, str(tmp_path / f"{mode}.h5"), "300")
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+    _assert_same_file(tmp_path / "process.h5", tmp_path / "inline.h5")
+
+
+def test_the_solving_process_does_not_import_h5py(tmp_path):
+    proc = _driver("process", str(tmp_path / "p.h5"), "3")
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "h5py in the solving process: False" in out
+
+
+def test_a_killed_solver_leaves_every_sent_step_and_status_failed(tmp_path):
+    out = tmp_path / "killed.h5"
+    proc = _driver("hang", str(out), "40")
+    line = proc.stdout.readline()
+    assert line.startswith("ready"), proc.communicate()
+    proc.kill()     # SIGKILL: no handler runs in the solving process
+    proc.communicate(timeout=30)
+    _wait_for_status(out, "failed")
+    with h5py.File(out, "r") as f:
+        assert f["steps/time"].shape == (40,) and f.attrs["steps"] == 40
+        np.testing.assert_array_equal(f["steps/time"][()], 0.01 * np.arange(40))
+        assert "ended without closing the file" in f.attrs["message"]
+
+
+def test_a_killed_writer_is_reported_by_the_solver(tmp_path):
+    out = tmp_path / "lost.h5"
+    proc = _driver("lose-writer", str(out), "25", stdin=subprocess.PIPE)
+    line = proc.stdout.readline()
+    assert line.startswith("ready"), proc.communicate()
+    os.kill(int(line.split()[1]), signal.SIGKILL)
+    time.sleep(0.2)
+    stdout, stderr = proc.communicate("go\n", timeout=30)
+    assert proc.returncode == 0, stderr
+    assert ("raised WriterProcessError: the results writer process ended unexpectedly "
+            "(killed by signal 9)") in stdout
+    assert "closed" in stdout
+    # the blocks written before the kill are in the file (status still `running`)
+    with h5py.File(out, "r", locking=False) as f:
+        assert f.attrs["status"] == "running"
+        assert f["steps/time"].shape == (25,)
+
+
+def test_a_signal_to_the_process_group_ends_the_run_interrupted(tmp_path):
+    text = (REPO / "inputs" / "heavy_top.yaml").read_text(encoding="utf-8")
+    deck = tmp_path / "top.yaml"
+    deck.write_text(text.replace("end: 5.0", "end: 500.0").replace(
+        "alpha: 0.05}", "alpha: 0.05, kernel: interpreted}"), encoding="utf-8")
+    out = tmp_path / "top.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "mecano_py.cli", "run", str(deck), "-q",
+                             "-o", str(out)], env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    end = time.monotonic() + 60
+    while time.monotonic() < end:   # a first block on disk (written 0.5 s into the run)
+        try:
+            with h5py.File(out, "r", locking=False) as f:
+                if f["steps/time"].shape[0] > 0:
+                    break
+        except (OSError, KeyError):
+            pass
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)   # Ctrl-C at a terminal: both processes get it
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "interrupted"
+        steps = f["steps/time"].shape[0]
+        assert steps == f.attrs["steps"] and steps > 1
+        assert np.all(np.diff(f["steps/time"][()]) > 0)
+
+
+def test_bad_deck_makes_no_file_and_leaves_no_writer(tmp_path):
+    deck = tmp_path / "bad.yaml"
+    deck.write_text((REPO / "inputs" / "bend45.yaml").read_text(encoding="utf-8").replace(
+        "nodes:", "nodez:", 1), encoding="utf-8")
+    probe = tmp_path / "children.txt"
+    # after the command, the solving process must have no child left (the writer was reaped)
+    script = ("import os, sys\nfrom mecano_py.cli import entry\n"
+              "try:\n    entry()\nexcept SystemExit as exc:\n"
+              "    try:\n        os.waitpid(-1, os.WNOHANG)\n        left = 'a child'\n"
+              "    except ChildProcessError:\n        left = 'none'\n"
+              f"    open({str(probe)!r}, 'w').write(left)\n    raise\n")
+    done = subprocess.run([sys.executable, "-c", script, "run", str(deck), "-o",
+                           str(tmp_path / "bad.h5")], env=_env(), capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert "bad.yaml" in done.stderr
+    assert probe.read_text() == "none"
+    assert not (tmp_path / "bad.h5").exists()
+
+
+def test_file_that_cannot_be_created_is_a_clear_error(tmp_path):
+    done = _cli("run", str(REPO / "inputs" / "bend45.yaml"), "-q", "-o",
+                "/proc/mecano_cannot_be_here.h5", cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert "cannot create output file /proc/mecano_cannot_be_here.h5" in done.stderr
+
+
+def test_unknown_writer_choice_is_a_clear_error(tmp_path):
+    done = _cli("run", str(REPO / "inputs" / "bend45.yaml"), "-q", "-o",
+                str(tmp_path / "x.h5"), cwd=tmp_path, MECANO_WRITER="threads")
+    assert done.returncode == 2
+    assert "MECANO_WRITER='threads': expected one of auto, inline" in done.stderr
+    assert not (tmp_path / "x.h5").exists()
