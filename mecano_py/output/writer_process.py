@@ -71,10 +71,10 @@ class WriterProcessError(OSError):
 
 def writer_process_wanted() -> bool:
     """Whether this process should write its result file from a writer process: Linux (a
-    fork there is cheap and safe with numpy loaded), one thread (no lock can be held by a
-    thread the child would lack; the CLI gives numpy's BLAS one thread), h5py not imported
-    yet (else there is nothing to overlap), and ``MECANO_WRITER`` unset or ``auto``
-    (``inline``: always in-process)."""
+    fork is cheap there; a spawned writer would pay a new interpreter), one thread (no lock
+    can be held by a thread the forked writer would lack), h5py not imported yet (else
+    there is nothing to overlap), and ``MECANO_WRITER`` unset or ``auto`` (``inline``:
+    always in-process)."""
     choice = os.environ.get(ENV, "auto") or "auto"
     if choice not in CHOICES:
         raise OptionError(f"environment variable {ENV}={choice!r}: expected one of "
