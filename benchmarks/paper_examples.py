@@ -181,7 +181,7 @@ def bend(repeats: int, exu: bool, python: str | None = None) -> None:
     exe = shutil.which("mecano") if python is None else None
     python = python or sys.executable
     run = ([exe] if exe else [python, "-c",
-                              "from mecano_py.cli import entry; entry()"])
+                              "from mecano_py.__main__ import main; main()"])
     m_cmd = run + ["run", str(ROOT / "inputs" / "bend45.yaml"), "-q", "-o", str(out)]
     x_cmd = [python, str(Path(__file__).with_name("exudyn_bend.py"))]
     bare_cmd = [python, "-c", "pass"]   # the interpreter's own start-up, site included

@@ -50,27 +50,6 @@ def single_threaded_blas() -> bool:
 
 
 _START_FROZEN = [False]   # gc.freeze() done (once per process)
-_PROGRAM = [False]        # mecano is this process's program (entry()), not called in-process
-
-
-def entry() -> None:
-    """The ``mecano`` console script (and ``python -m mecano_py.cli``): :func:`main` as the
-    process's program, so that ``run`` may write its file from a writer process."""
-    _PROGRAM[0] = True
-    main()
-
-
-def _start_writer_process(restart: Path | None):
-    """A writer process for the run's file (mecano_py/output/writer_process.py: h5py is
-    imported and the file written beside the solve), forked before the deck is read; None
-    where the file is written in this process: mecano called in-process (a caller's process
-    is not forked), a restart (it reads its file with h5py here anyway), or
-    ``writer_process_wanted()`` says no."""
-    if not _PROGRAM[0] or restart is not None:
-        return None
-    from mecano_py.output.writer_process import WriterProcess, writer_process_wanted
-
-    return WriterProcess.start() if writer_process_wanted() else None
 
 
 def _pause_collector() -> None:
@@ -99,6 +78,21 @@ def _resume_collector() -> None:
             _START_FROZEN[0] = True
             gc.freeze()
         gc.enable()
+
+
+def _writer_process(restart: Path | None):
+    """The run's writer process (mecano_py/output/writer_process.py: h5py imported and the
+    file written beside the solve), forked by the ``mecano`` program before click was
+    imported (mecano_py/__main__.py); None where the file is written in this process:
+    mecano called in-process (a caller's process is not forked), or a restart (it reads
+    its file with h5py here anyway: the writer is ended unused)."""
+    from mecano_py.output.writer_process import take_prestarted
+
+    writer_process = take_prestarted()
+    if writer_process is not None and restart is not None:
+        writer_process.abandon()
+        return None
+    return writer_process
 
 
 class CommandGroup(click.Group):
@@ -150,7 +144,7 @@ def run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...] 
     """Solve DECK and write the results to an HDF5 file."""
     _pause_collector()   # until the solve starts
     try:
-        writer_process = _start_writer_process(restart)
+        writer_process = _writer_process(restart)
     except MecanoError as exc:
         _fail(exc)
     try:
@@ -269,5 +263,7 @@ class DynamicProgress:
             click.echo("")
 
 
-if __name__ == "__main__":  # pragma: no cover
-    entry()
+if __name__ == "__main__":  # pragma: no cover - `python -m mecano_py.cli`: the program
+    from mecano_py.__main__ import main as program
+
+    program()

@@ -10,8 +10,10 @@ for long runs too). The solver checks every step as the in-process writer does
 
 The fork comes before numpy is loaded, while the solving process is small: after a fork
 every page either process writes is copied (forked after numpy, the solver's imports, deck
-and model took ~5 ms longer on the bend). Used only where it is safe and pays (:func:`writer_process_wanted`):
-Linux, a process with one thread, h5py not imported yet, ``MECANO_WRITER`` not ``inline``.
+and model took ~5 ms longer on the bend). The ``mecano`` program forks it before it even
+imports click (mecano_py/__main__.py: :func:`prestart`). Used only where it is safe and
+pays (:func:`writer_process_wanted`): Linux, a process with one thread, h5py not imported
+yet, ``MECANO_WRITER`` not ``inline``.
 
 Protocol, one pipe each way, one pickle per message (both ends are this program):
 
@@ -69,25 +71,56 @@ class WriterProcessError(OSError):
     """The writer process ended before the file was closed."""
 
 
+def _choice() -> str:
+    choice = os.environ.get(ENV, "auto") or "auto"
+    if choice not in CHOICES:
+        raise OptionError(f"environment variable {ENV}={choice!r}: expected one of "
+                          f"{', '.join(CHOICES)}")
+    return choice
+
+
 def writer_process_wanted() -> bool:
     """Whether this process should write its result file from a writer process: Linux (a
     fork is cheap there; a spawned writer would pay a new interpreter), one thread (no lock
     can be held by a thread the forked writer would lack), h5py not imported yet (else
     there is nothing to overlap), and ``MECANO_WRITER`` unset or ``auto`` (``inline``:
     always in-process)."""
-    choice = os.environ.get(ENV, "auto") or "auto"
-    if choice not in CHOICES:
-        raise OptionError(f"environment variable {ENV}={choice!r}: expected one of "
-                          f"{', '.join(CHOICES)}")
-    if choice == "inline" or not sys.platform.startswith("linux") or not hasattr(os, "fork"):
-        return False
-    if "h5py" in sys.modules:
+    if _choice() == "inline" or not sys.platform.startswith("linux") or \
+            not hasattr(os, "fork") or "h5py" in sys.modules:
         return False
     try:
         threads = len(os.listdir("/proc/self/task"))
     except OSError:
         return False
     return threads == 1
+
+
+_PRESTARTED: list[WriterProcess] = []   # forked by the program's entry (mecano_py.__main__)
+
+
+def prestart() -> None:
+    """Fork this process's writer now, if wanted, for :func:`take_prestarted` (the
+    ``mecano`` program, before it imports click and numpy). A bad ``MECANO_WRITER`` is
+    left for ``run`` to report."""
+    try:
+        wanted = writer_process_wanted()
+    except OptionError:
+        return
+    if wanted and not _PRESTARTED:
+        _PRESTARTED.append(WriterProcess.start())
+
+
+def discard_prestarted() -> None:
+    """End a prestarted writer that no ``run`` took (``mecano run --help``, a usage error)."""
+    while _PRESTARTED:
+        _PRESTARTED.pop().abandon()
+
+
+def take_prestarted() -> WriterProcess | None:
+    """The writer forked by :func:`prestart` (None if none was), checking ``MECANO_WRITER``
+    (OptionError if it is not a valid choice)."""
+    _choice()
+    return _PRESTARTED.pop() if _PRESTARTED else None
 
 
 class WriterProcess:
@@ -165,16 +198,16 @@ class WriterProcess:
             if not reported:
                 raise
         finally:
-            # the file is closed: the writer's exit (~3 ms: unmapping its memory) is not
-            # waited for if it is still under way; the solver's own exit ends it for good
+            # the file is closed: the writer's exit (~3 ms: unmapping its memory) is waited
+            # for at the end of the command (abandon), not here
             self._reap(wait=False)
         if error is not None and not reported:
             raise self._fail(error)
 
     def abandon(self) -> None:
-        """End the writer if the run did not close its file: before ``open`` it is killed
-        (no file was made); after, the end of the pipe makes it close the file (status
-        ``failed``, unless the close was sent) and it is waited for."""
+        """Wait for the writer's exit (the end of the command), ending it first if the run did
+        not close its file: before ``open`` it is killed (no file was made); after, the end
+        of the pipe makes it close the file (status ``failed``, unless the close was sent)."""
         if self._exit is not None:
             return
         if not self._opened:
@@ -219,8 +252,8 @@ class WriterProcess:
                                   "the file keeps the steps written before")
 
     def _reap(self, wait: bool = True) -> None:
-        """Close the pipes and collect the writer's exit status (``wait`` False: only if
-        it has exited already; else it is left to end, and nothing more is done with it)."""
+        """Close the pipes and collect the writer's exit status (``wait`` False: only if it
+        has exited already; :meth:`abandon` waits for it later)."""
         if self._exit is not None:
             return
         for file in (self._requests, self._replies):
@@ -232,7 +265,8 @@ class WriterProcess:
             pid, status = os.waitpid(self.pid, 0 if wait else os.WNOHANG)
         except ChildProcessError:
             pid, status = self.pid, 0
-        self._exit = status if pid else 0
+        if pid:
+            self._exit = status
 
 
 class RemoteResultWriter(ClosesOnExit):
@@ -337,9 +371,13 @@ def _serve(request_fd: int, reply_fd: int) -> None:
         replies.flush()
 
     logging.disable(logging.CRITICAL)   # the solver logs the writer's events
+    for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[variable] = "1"   # no linear algebra here: no BLAS threads spinning
+    gc.disable()   # the imports' objects live to the end: no collection finds any garbage
     from mecano_py.output.hdf5 import ResultWriter  # h5py: the import this process is for
 
-    gc.enable()   # the CLI paused it while starting; the writer may live as long as the run
+    gc.freeze()
+    gc.enable()   # the writer may live as long as the run
     writer = None
     failed = False
     while True:

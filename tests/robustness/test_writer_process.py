@@ -93,7 +93,7 @@ def test_cli_run_writes_the_inline_file_without_h5py_in_the_solver(tmp_path):
     script = ("import atexit, sys\n"
               f"atexit.register(lambda: open({str(probe)!r}, 'w').write("
               "str('h5py' in sys.modules)))\n"
-              "from mecano_py.cli import entry\nentry()\n")
+              "from mecano_py.__main__ import main\nmain()\n")
     done = subprocess.run([sys.executable, "-c", script, "run", str(deck), "-q", "-o",
                            str(tmp_path / "process.h5")], env=_env(), capture_output=True,
                           text=True, timeout=120)
@@ -185,24 +185,28 @@ def test_a_signal_to_the_process_group_ends_the_run_interrupted(tmp_path):
         assert np.all(np.diff(f["steps/time"][()]) > 0)
 
 
-def test_bad_deck_makes_no_file_and_leaves_no_writer(tmp_path):
+@pytest.mark.parametrize("case", ["bad deck", "--help", "no deck"])
+def test_a_run_that_stops_before_its_file_makes_none_and_leaves_no_writer(tmp_path, case):
     deck = tmp_path / "bad.yaml"
     deck.write_text((REPO / "inputs" / "bend45.yaml").read_text(encoding="utf-8").replace(
         "nodes:", "nodez:", 1), encoding="utf-8")
+    args = {"bad deck": [str(deck), "-o", str(tmp_path / "bad.h5")], "--help": ["--help"],
+            "no deck": []}[case]
     probe = tmp_path / "children.txt"
-    # after the command, the solving process must have no child left (the writer was reaped)
-    script = ("import os, sys\nfrom mecano_py.cli import entry\n"
-              "try:\n    entry()\nexcept SystemExit as exc:\n"
+    # after the command, the solving process must have no child left (the writer, forked
+    # before the arguments were parsed, was ended and reaped)
+    script = ("import os, sys\nfrom mecano_py.__main__ import main\n"
+              "try:\n    main()\nexcept SystemExit as exc:\n"
               "    try:\n        os.waitpid(-1, os.WNOHANG)\n        left = 'a child'\n"
               "    except ChildProcessError:\n        left = 'none'\n"
               f"    open({str(probe)!r}, 'w').write(left)\n    raise\n")
-    done = subprocess.run([sys.executable, "-c", script, "run", str(deck), "-o",
-                           str(tmp_path / "bad.h5")], env=_env(), capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 2, done.stderr
-    assert "bad.yaml" in done.stderr
+    done = subprocess.run([sys.executable, "-c", script, "run", *args], env=_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == (0 if case == "--help" else 2), done.stderr
     assert probe.read_text() == "none"
-    assert not (tmp_path / "bad.h5").exists()
+    if case == "bad deck":
+        assert "bad.yaml" in done.stderr
+        assert not (tmp_path / "bad.h5").exists()
 
 
 def test_file_that_cannot_be_created_is_a_clear_error(tmp_path):
