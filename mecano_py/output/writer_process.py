@@ -107,7 +107,10 @@ def prestart() -> None:
     except OptionError:
         return
     if wanted and not _PRESTARTED:
-        _PRESTARTED.append(WriterProcess.start())
+        try:
+            _PRESTARTED.append(WriterProcess.start())
+        except OSError as exc:   # no process or pipe to be had (ulimit -u, EMFILE): inline
+            logger.info("no writer process (%s): the file is written in this process", exc)
 
 
 def discard_prestarted() -> None:
@@ -138,9 +141,16 @@ class WriterProcess:
     @classmethod
     def start(cls) -> WriterProcess:
         """Fork the writer; it imports h5py and waits for the run's ``open``."""
-        request_read, request_write = os.pipe()
-        reply_read, reply_write = os.pipe()
-        pid = os.fork()
+        fds: list[int] = []
+        try:
+            fds += os.pipe()
+            fds += os.pipe()
+            pid = os.fork()
+        except OSError:
+            for fd in fds:
+                os.close(fd)
+            raise
+        request_read, request_write, reply_read, reply_write = fds
         if pid == 0:   # the writer: never returns into the solver's code
             code = 0
             try:

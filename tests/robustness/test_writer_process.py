@@ -222,3 +222,18 @@ def test_unknown_writer_choice_is_a_clear_error(tmp_path):
     assert done.returncode == 2
     assert "MECANO_WRITER='threads': expected one of auto, inline" in done.stderr
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_no_process_to_be_had_falls_back_to_the_inline_writer(tmp_path):
+    """A fork that fails (a process limit) leaves the run to the in-process writer."""
+    script = ("import os, sys\n"
+              "def no_fork():\n    raise BlockingIOError(11, 'Resource temporarily unavailable')\n"
+              "os.fork = no_fork\n"
+              "from mecano_py.__main__ import main\nmain()\n")
+    out = tmp_path / "inline.h5"
+    done = subprocess.run([sys.executable, "-c", script, "run",
+                           str(REPO / "inputs" / "bend45.yaml"), "-q", "-o", str(out)],
+                          env=_env(), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "completed" and f.attrs["steps"] == 7
