@@ -351,9 +351,11 @@ class RemoteResultWriter(ClosesOnExit):
                     self._process.finish("failed", str(exc) or type(exc).__name__)
                     raise
                 self._process.finish(status, message)
+            except BaseException:
+                self._process.abandon()   # now: an error may leave the writer waiting
+                raise
             finally:
-                self._closed = True
-                self._process.abandon()
+                self._closed = True   # the writer's exit is waited for by abandon() later
         logger.info("closed %s: %s after %d steps", self.path, status, self.steps)
 
 
