@@ -13,11 +13,15 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from mecano_py import __version__
 from mecano_py.errors import MecanoError
+
+if TYPE_CHECKING:
+    from mecano_py.output.writer_process import WriterProcess
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -80,7 +84,7 @@ def _resume_collector() -> None:
         gc.enable()
 
 
-def _writer_process(restart: Path | None):
+def _writer_process(restart: Path | None) -> WriterProcess | None:
     """The run's writer process (mecano_py/output/writer_process.py: h5py imported and the
     file written beside the solve), forked by the ``mecano`` program before click was
     imported (mecano_py/__main__.py); None where the file is written in this process:
@@ -155,7 +159,8 @@ def run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...] 
 
 
 def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...],
-         restart: Path | None, from_step: int | None, in_place: bool, writer_process) -> None:
+         restart: Path | None, from_step: int | None, in_place: bool,
+         writer_process: WriterProcess | None) -> None:
     from mecano_py import api
 
     def static_progress(record) -> None:

@@ -27,7 +27,7 @@ from mecano_py.errors import OptionError
 from mecano_py.output.status import (
     LAYOUT_VERSION,
     PROGRAM,
-    ClosesOnExit,
+    BufferedWriter,
     check_status,
     signals_deferred,
 )
@@ -151,7 +151,7 @@ def _as_model_array(key: str, value: np.ndarray | list[str]) -> np.ndarray:
     return array
 
 
-class ResultWriter(ClosesOnExit):
+class ResultWriter(BufferedWriter):
     """Write a result file step by step.
 
     ``fields`` maps a dataset path (``"nodes/position"``) to its per-step shape and dtype
@@ -252,27 +252,7 @@ class ResultWriter(ClosesOnExit):
 
     # -- writing ------------------------------------------------------------------------------
 
-    @property
-    def steps(self) -> int:
-        """Number of steps appended so far."""
-        return self._buffer.steps
-
-    @property
-    def closed(self) -> bool:
-        """Whether :meth:`close` has run."""
-        return self._closed
-
-    def append(self, values: Mapping[str, np.ndarray | float | int | bool]) -> None:
-        """Append one step: every declared field, with its declared shape, all finite."""
-        if self._closed:
-            raise ValueError(f"result file {self.path} is already closed")
-        self._buffer.append(values)
-        now = time.monotonic()
-        if now - self._last_write >= self._write_interval:
-            self._write_buffer()
-            self._last_write = now
-
-    def _write_buffer(self) -> None:
+    def _flush_buffer(self) -> None:
         """Write the buffered steps as one block per field, then flush."""
         taken = self._buffer.take()
         if taken is not None:
@@ -302,7 +282,7 @@ class ResultWriter(ClosesOnExit):
         check_status(status)
         with signals_deferred():   # a second Ctrl-C cannot leave the file half-closed
             try:
-                self._write_buffer()
+                self._flush_buffer()
                 root = self._file.attrs
                 root["ended"] = _utc_now()
                 root["message"] = message

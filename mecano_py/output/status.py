@@ -1,12 +1,15 @@
-"""How a result file ends: its final statuses, a writer's close when a ``with`` block
-ends, and signals held back while a write is under way. Imports neither numpy nor h5py (the
-writer process is forked before numpy is loaded)."""
+"""What the two result writers share (the in-process one, :mod:`output.hdf5`, and the
+writer process's end in the solver, :mod:`output.writer_process`): how a file ends (its
+final statuses, the close when a ``with`` block ends), steps appended and handed on in
+blocks, and signals held back while a write is under way. Imports neither numpy nor h5py
+(the writer process is forked before numpy is loaded)."""
 
 from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator
+import time
+from collections.abc import Iterator, Mapping
 from types import TracebackType
 from typing import Any
 
@@ -87,3 +90,39 @@ class ClosesOnExit:
             self.close(*final_status(exc))
 
 
+
+
+class BufferedWriter(ClosesOnExit):
+    """Steps appended to ``self._buffer`` (a :class:`~mecano_py.output.steps.StepBuffer`,
+    made by the subclass with ``path``, ``_write_interval`` and ``_last_write``), handed on
+    by ``_flush_buffer`` once ``_write_interval`` seconds of wall time have passed since the
+    last time, and by ``close``."""
+
+    path: str
+    _buffer: Any
+    _write_interval: float
+    _last_write: float
+    _closed: bool
+
+    @property
+    def steps(self) -> int:
+        """Number of steps appended so far."""
+        return self._buffer.steps
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has run."""
+        return self._closed
+
+    def append(self, values: Mapping[str, Any]) -> None:
+        """Append one step: every declared field, with its declared shape, all finite."""
+        if self._closed:
+            raise ValueError(f"result file {self.path} is already closed")
+        self._buffer.append(values)
+        now = time.monotonic()
+        if now - self._last_write >= self._write_interval:
+            self._flush_buffer()
+            self._last_write = now
+
+    def _flush_buffer(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError

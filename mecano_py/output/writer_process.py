@@ -52,7 +52,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from mecano_py.errors import OptionError
-from mecano_py.output.status import ClosesOnExit, check_status, signals_deferred
+from mecano_py.output.status import BufferedWriter, check_status, signals_deferred
 
 if TYPE_CHECKING:
     import numpy as np
@@ -279,7 +279,7 @@ class WriterProcess:
             self._exit = status
 
 
-class RemoteResultWriter(ClosesOnExit):
+class RemoteResultWriter(BufferedWriter):
     """:class:`~mecano_py.output.hdf5.ResultWriter`'s interface in the solving process:
     every step checked and buffered here, the blocks written by the writer process."""
 
@@ -310,27 +310,7 @@ class RemoteResultWriter(ClosesOnExit):
         logger.info("writing results to %s (%d fields, writer process %d)", self.path,
                     len(checked), process.pid)
 
-    @property
-    def steps(self) -> int:
-        """Number of steps appended so far."""
-        return self._buffer.steps
-
-    @property
-    def closed(self) -> bool:
-        """Whether :meth:`close` has run."""
-        return self._closed
-
-    def append(self, values: Mapping[str, np.ndarray | float | int | bool]) -> None:
-        """Append one step: every declared field, with its declared shape, all finite."""
-        if self._closed:
-            raise ValueError(f"result file {self.path} is already closed")
-        self._buffer.append(values)
-        now = time.monotonic()
-        if now - self._last_write >= self._write_interval:
-            self._send_buffer()
-            self._last_write = now
-
-    def _send_buffer(self) -> None:
+    def _flush_buffer(self) -> None:
         taken = self._buffer.take()
         if taken is not None:
             with signals_deferred():    # a message cut short would end the writer
@@ -346,7 +326,7 @@ class RemoteResultWriter(ClosesOnExit):
             try:
                 try:
                     if not self._process.failed:
-                        self._send_buffer()
+                        self._flush_buffer()
                 except BaseException as exc:   # the writer's error, seen now: it says why
                     self._process.finish("failed", str(exc) or type(exc).__name__)
                     raise

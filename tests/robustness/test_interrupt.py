@@ -221,7 +221,7 @@ def test_a_signal_during_a_write_waits_for_the_write_to_end(tmp_path, monkeypatc
 
     monkeypatch.setattr(hdf5, "_append_block", append_then_signal)
     with pytest.raises(KeyboardInterrupt):
-        writer._write_buffer()
+        writer._flush_buffer()
     monkeypatch.undo()
     writer.close("interrupted", "test")
     with h5py.File(out, "r") as f:
