@@ -86,6 +86,14 @@ def _wait_for_status(path: Path, wanted: str, timeout: float = 30.0) -> None:
     pytest.fail(f"{path} did not reach status {wanted}")
 
 
+def _state(pid: int) -> str:
+    """The process's state letter in /proc (Z: a zombie)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "gone"
+
+
 def test_cli_run_writes_the_inline_file_without_h5py_in_the_solver(tmp_path):
     deck = REPO / "inputs" / "bend45.yaml"
     probe = tmp_path / "probe.txt"
@@ -143,8 +151,11 @@ def test_a_killed_writer_is_reported_by_the_solver(tmp_path):
     proc = _driver("lose-writer", str(out), "25", stdin=subprocess.PIPE)
     line = proc.stdout.readline()
     assert line.startswith("ready"), proc.communicate()
-    os.kill(int(line.split()[1]), signal.SIGKILL)
-    time.sleep(0.2)
+    writer = int(line.split()[1])
+    os.kill(writer, signal.SIGKILL)
+    end = time.monotonic() + 30
+    while _state(writer) != "Z" and time.monotonic() < end:   # dead, not yet reaped
+        time.sleep(0.01)
     stdout, stderr = proc.communicate("go\n", timeout=30)
     assert proc.returncode == 0, stderr
     assert ("raised WriterProcessError: the results writer process ended unexpectedly "
