@@ -4,11 +4,35 @@ Before click, numpy and the rest are imported, a ``run`` command forks its write
 (mecano_py/output/writer_process.py), so that the writer's imports (numpy, h5py) overlap
 all of the solver's. Whether the run then uses it is decided by ``run`` itself (a restart
 does not): this look at the arguments only saves time, it decides nothing.
+
+A ``run`` that ends with an exit code (``sys.exit``: every normal end, a bad deck and a
+divergence included) then ends the process without the interpreter's teardown: after every
+atexit handler registered later has run and the standard streams are flushed,
+``os._exit`` skips the final garbage collection and the freeing of every module, numpy's
+included (~6 ms of a small run, nothing a finished run needs: its file is closed; the
+technique of Instagram's "Dismissing Python Garbage Collection at Instagram", 2017). An
+uncaught exception ends as Python ends it.
 """
 
 from __future__ import annotations
 
 import sys
+
+_EXIT_CODE: list[int] = []   # set when `run` ended with SystemExit: the code to end with
+
+
+def _exit_without_teardown() -> None:
+    """The last atexit handler (the first registered): end now with the run's exit code."""
+    if not _EXIT_CODE:
+        return
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed pipe or stream: nothing more to say there
+            pass
+    os._exit(_EXIT_CODE[0])
 
 
 def main() -> None:
@@ -18,6 +42,9 @@ def main() -> None:
 
         command()
         return
+    import atexit
+
+    atexit.register(_exit_without_teardown)
     from mecano_py.output import writer_process
 
     writer_process.prestart()
@@ -25,6 +52,10 @@ def main() -> None:
         from mecano_py.cli import main as command
 
         command()
+    except SystemExit as exc:
+        if exc.code is None or isinstance(exc.code, int):
+            _EXIT_CODE.append(exc.code or 0)
+        raise
     finally:   # click exits (SystemExit) before `run` for --help or a usage error
         writer_process.discard_prestarted()
 

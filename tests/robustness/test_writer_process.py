@@ -97,11 +97,10 @@ def _state(pid: int) -> str:
 def test_cli_run_writes_the_inline_file_without_h5py_in_the_solver(tmp_path):
     deck = REPO / "inputs" / "bend45.yaml"
     probe = tmp_path / "probe.txt"
-    # the solving process says at exit whether it imported h5py (it must not: the writer did)
-    script = ("import atexit, sys\n"
-              f"atexit.register(lambda: open({str(probe)!r}, 'w').write("
-              "str('h5py' in sys.modules)))\n"
-              "from mecano_py.__main__ import main\nmain()\n")
+    # the solving process says at its end whether it imported h5py (it must not: the
+    # writer did)
+    script = ("import sys\nfrom mecano_py.__main__ import main\ntry:\n    main()\n"
+              f"finally:\n    open({str(probe)!r}, 'w').write(str('h5py' in sys.modules))\n")
     done = subprocess.run([sys.executable, "-c", script, "run", str(deck), "-q", "-o",
                            str(tmp_path / "process.h5")], env=_env(), capture_output=True,
                           text=True, timeout=120)
@@ -248,3 +247,30 @@ def test_no_process_to_be_had_falls_back_to_the_inline_writer(tmp_path):
     assert done.returncode == 0, done.stderr
     with h5py.File(out, "r") as f:
         assert f.attrs["status"] == "completed" and f.attrs["steps"] == 7
+
+
+@pytest.mark.parametrize(("args", "code"), [
+    (["inputs/bend45.yaml", "-q"], 0), (["no_such_deck.yaml"], 2), ([], 2), (["--help"], 0)])
+def test_the_program_ends_with_the_commands_exit_code_and_its_output(tmp_path, args, code):
+    """`mecano run` ends without the interpreter's teardown (mecano_py/__main__.py): the
+    exit code, everything printed and the file are as they would be without it."""
+    out = tmp_path / "bend.h5"
+    extra = ["-o", str(out)] if args[:1] == ["inputs/bend45.yaml"] else []
+    done = subprocess.run([sys.executable, "-m", "mecano_py", "run", *args, *extra], cwd=REPO,
+                          env=_env(), capture_output=True, text=True, timeout=120)
+    assert done.returncode == code, done.stderr
+    if code == 0 and args[:1] == ["inputs/bend45.yaml"]:
+        with h5py.File(out, "r") as f:
+            assert f.attrs["status"] == "completed" and f.attrs["steps"] == 7
+    elif args == ["--help"]:
+        assert done.stdout.rstrip().endswith("Show this message and exit.")
+    else:
+        assert done.stderr.strip()
+    # printed to a pipe (block-buffered): the summary line must not be lost
+    if not args or args[0] != "inputs/bend45.yaml":
+        return
+    loud = subprocess.run([sys.executable, "-m", "mecano_py", "run", "inputs/bend45.yaml",
+                           "-o", str(out)], cwd=REPO, env=_env(), capture_output=True,
+                          text=True, timeout=120)
+    assert loud.returncode == 0 and loud.stdout.rstrip().splitlines()[-1].startswith(
+        "completed: 6 increments, 23 Newton iterations"), loud.stdout
