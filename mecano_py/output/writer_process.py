@@ -142,11 +142,16 @@ class WriterProcess:
     def start(cls) -> WriterProcess:
         """Fork the writer; it imports h5py and waits for the run's ``open``."""
         fds: list[int] = []
+        stopping = {signal.SIGINT, signal.SIGTERM}
+        # held back over the fork: the writer ignores them from its first instruction on
+        # (a Ctrl-C at that moment would end it, not the run), the solver gets them after
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, stopping)
         try:
             fds += os.pipe()
             fds += os.pipe()
             pid = os.fork()
         except OSError:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
             for fd in fds:
                 os.close(fd)
             raise
@@ -154,6 +159,9 @@ class WriterProcess:
         if pid == 0:   # the writer: never returns into the solver's code
             code = 0
             try:
+                for signum in stopping:   # the solver's close says how the run ended
+                    signal.signal(signum, signal.SIG_IGN)
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
                 os.close(request_write)
                 os.close(reply_read)
                 _serve(request_read, reply_write)
@@ -161,6 +169,7 @@ class WriterProcess:
                 code = 70
             finally:
                 os._exit(code)
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
         os.close(request_read)
         os.close(reply_write)
         return cls(pid, open(request_write, "wb"), open(reply_read, "rb"))
@@ -350,8 +359,6 @@ def _as_exception(kind: str, text: str) -> BaseException:
 
 def _serve(request_fd: int, reply_fd: int) -> None:
     """The writer's loop (in the forked child)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)    # the solver's close says how the run ended
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     devnull = os.open(os.devnull, os.O_RDWR)
     for fd in (0, 1, 2):    # hold none of the caller's pipes open (nor print into them)
         os.dup2(devnull, fd)

@@ -136,6 +136,14 @@ def test_a_killed_solver_leaves_every_sent_step_and_status_failed(tmp_path):
     proc = _driver("hang", str(out), "40")
     line = proc.stdout.readline()
     assert line.startswith("ready"), proc.communicate()
+    # the writer ignores Ctrl-C and SIGTERM (the solver's close says how a run ended) and
+    # blocks neither (it was forked with them held back)
+    status = dict(row.split(":\t", 1) for row in
+                  Path(f"/proc/{line.split()[1]}/status").read_text().splitlines()
+                  if ":\t" in row)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        bit = 1 << (signum - 1)
+        assert int(status["SigIgn"], 16) & bit and not int(status["SigBlk"], 16) & bit
     proc.kill()     # SIGKILL: no handler runs in the solving process
     proc.communicate(timeout=30)
     _wait_for_status(out, "failed")
