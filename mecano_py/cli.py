@@ -211,6 +211,11 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
                    "created), with status `interrupted`", err=True)
         sys.exit(EXIT_INTERRUPTED)
     except Exception as exc:  # a defect, not bad input: say so on one line, status `failed`
+        from mecano_py.output.writer_process import WriterProcessError
+
+        if isinstance(exc, WriterProcessError):   # the writer was killed: no status written
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(EXIT_FAILED)
         click.echo(f"error: internal failure ({type(exc).__name__}: {exc}); the output file "
                    "has status `failed`", err=True)
         sys.exit(EXIT_FAILED)

@@ -268,7 +268,7 @@ class WriterProcess:
         how = (f"killed by signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status)
                else f"exit code {os.WEXITSTATUS(status)}")
         return WriterProcessError(f"the results writer process ended unexpectedly ({how}); "
-                                  "the file keeps the steps written before")
+                                  "the file keeps the steps written before, status `running`")
 
     def _reap(self, wait: bool = True) -> None:
         """Close the pipes and collect the writer's exit status (``wait`` False: only if it

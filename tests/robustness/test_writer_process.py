@@ -94,6 +94,19 @@ def _state(pid: int) -> str:
         return "gone"
 
 
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc/*/stat)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue    # ended meanwhile
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
 def test_cli_run_writes_the_inline_file_without_h5py_in_the_solver(tmp_path):
     deck = REPO / "inputs" / "bend45.yaml"
     probe = tmp_path / "probe.txt"
@@ -282,3 +295,36 @@ def test_the_program_ends_with_the_commands_exit_code_and_its_output(tmp_path, a
                           text=True, timeout=120)
     assert loud.returncode == 0 and loud.stdout.rstrip().splitlines()[-1].startswith(
         "completed: 6 increments, 23 Newton iterations"), loud.stdout
+
+
+def test_a_killed_writer_ends_the_cli_run_with_a_clear_message(tmp_path):
+    text = (REPO / "inputs" / "heavy_top.yaml").read_text(encoding="utf-8")
+    deck = tmp_path / "top.yaml"
+    deck.write_text(text.replace("end: 5.0", "end: 500.0").replace(
+        "alpha: 0.05}", "alpha: 0.05, kernel: interpreted}"), encoding="utf-8")
+    out = tmp_path / "top.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "mecano_py", "run", str(deck), "-q", "-o",
+                             str(out)], env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 60
+    writer = None
+    while time.monotonic() < end:   # the writer, once the file has a first block
+        assert proc.poll() is None, proc.communicate()
+        pids = _children(proc.pid)
+        try:
+            with h5py.File(out, "r", locking=False) as f:
+                if pids and f["steps/time"].shape[0] > 0:
+                    writer = int(pids[0])
+                    break
+        except (OSError, KeyError):
+            pass
+        time.sleep(0.05)
+    assert writer is not None
+    os.kill(writer, signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 1, stderr
+    assert stderr.strip().splitlines()[-1] == (
+        "error: the results writer process ended unexpectedly (killed by signal 9); the file "
+        "keeps the steps written before, status `running`")
+    with h5py.File(out, "r", locking=False) as f:
+        assert f.attrs["status"] == "running" and f["steps/time"].shape[0] > 0
