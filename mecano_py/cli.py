@@ -35,6 +35,21 @@ def _fail(exc: MecanoError) -> None:
     sys.exit(exc.exit_code)
 
 
+def _say(text: str, nl: bool = True) -> None:
+    """A progress or summary line of `run` on stdout. A reader that has gone away
+    (`mecano run DECK | head`) does not stop the run: its lines then go to /dev/null, and
+    the run goes on to its file and its exit code (errors and warnings go to stderr)."""
+    try:
+        click.echo(text, nl=nl)
+    except BrokenPipeError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):  # pragma: no cover - a stdout without a descriptor
+            pass
+
+
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -167,8 +182,8 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         if record.index == 0:
             return
         cut = f"  (cut {record.cuts}x)" if record.cuts else ""
-        click.echo(f"  step {record.index:4d}  t = {record.time:10.6g}  "
-                   f"iterations {record.iterations:3d}  residual {record.residual:9.2e}{cut}")
+        _say(f"  step {record.index:4d}  t = {record.time:10.6g}  "
+             f"iterations {record.iterations:3d}  residual {record.residual:9.2e}{cut}")
 
     # SIGTERM (a batch system stopping the job) ends the run like Ctrl-C: the file is closed
     # with every converged step and status `interrupted`
@@ -189,8 +204,8 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
             target = api.output_path(d, output)
         if not quiet:
             s = model.summary()
-            click.echo(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
-                       f"{s['free dofs']} free dofs -> {target}")
+            _say(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
+                 f"{s['free dofs']} free dofs -> {target}")
         if writer_process is None:
             from mecano_py.output import hdf5  # noqa: F401 - h5py: imported still paused
         _resume_collector()
@@ -225,8 +240,8 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         sys.exit(EXIT_FAILED)
     if not quiet:
         what = "stored steps" if d.analysis.type == "dynamic" else "increments"
-        click.echo(f"completed: {result.steps - 1} {what}, {result.iterations} Newton "
-                   f"iterations, {result.wall_time:.3g} s -> {result.output}")
+        _say(f"completed: {result.steps - 1} {what}, {result.iterations} Newton "
+             f"iterations, {result.wall_time:.3g} s -> {result.output}")
 
 
 class DynamicProgress:
@@ -263,14 +278,14 @@ class DynamicProgress:
                 f"  {its:4.2f} iterations/step")
         if self.tty:
             bar = "#" * int(30 * frac)
-            click.echo(f"\r  [{bar:<30}] {text}", nl=False)
+            _say(f"\r  [{bar:<30}] {text}", nl=False)
         else:
-            click.echo(f"  {text}")
+            _say(f"  {text}")
 
     def finish(self) -> None:
         self._show(time.perf_counter())
         if self.tty:
-            click.echo("")
+            _say("")
 
 
 if __name__ == "__main__":  # pragma: no cover - `python -m mecano_py.cli`: the program

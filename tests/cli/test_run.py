@@ -167,3 +167,21 @@ def test_real_process(bend45, tmp_path):
     with h5py.File(tmp_path / "bend45.h5", "r") as f:
         assert f.attrs["status"] == "completed"
         assert f["nodes/position"].shape == (7, 9, 3)
+
+
+@pytest.mark.parametrize("deck", ["bend45.yaml", "heavy_top.yaml"])
+def test_a_reader_that_goes_away_does_not_stop_the_run(tmp_path, deck):
+    """`mecano run DECK | head`: the progress lines stop, the run and its file do not."""
+    out = tmp_path / "out.h5"
+    package_root = str(Path(mecano_py.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        filter(None, [package_root, os.environ.get("PYTHONPATH")])))
+    inputs = Path(__file__).resolve().parents[2] / "inputs"
+    proc = subprocess.Popen([*_entry_point(), "run", str(inputs / deck), "-o", str(out)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()   # the reader is gone before the first line
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    assert b"error" not in stderr
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "completed"
