@@ -19,9 +19,10 @@ Protocol, one pipe each way, one pickle per message (both ends are this program)
 
 - solver -> writer: ``("open", path, attrs, model, fields)`` once, ``("block", start,
   {field: block})`` per write, ``("close", status, message)`` last;
-- writer -> solver: ``("error", kind, text)`` when opening or writing failed (the writer
-  then reads on until the close, writing nothing), ``("closed", steps)`` once the status
-  is written and the file closed.
+- writer -> solver, one JSON line each (read without waiting when the solver looks for
+  them): ``["opened"]`` once the file is made, ``["error", kind, text]`` when opening or
+  writing failed (the writer then reads on until the close, writing nothing),
+  ``["closed", steps]`` once the status is written and the file closed.
 
 When one side ends abruptly:
 
@@ -34,13 +35,14 @@ When one side ends abruptly:
 - Ctrl-C or SIGTERM (delivered to both: one process group): the writer ignores them and
   ends with the solver's close, which carries status ``interrupted``.
 
-An output file that cannot be created (in use by another run, no permission) is reported
-by the writer at once, and raised in the solver at its next write or at close.
+An output file that cannot be created (in use by another run, no permission) is raised in
+the solver at its first step (the initial state), which waits for the ``opened``.
 """
 
 from __future__ import annotations
 
 import gc
+import json
 import logging
 import os
 import pickle
@@ -130,11 +132,13 @@ class WriterProcess:
     """The solver's end of a writer process (:meth:`start`); :meth:`open` gives the result
     writer for the run, with :class:`~mecano_py.output.hdf5.ResultWriter`'s signature."""
 
-    def __init__(self, pid: int, requests: Any, replies: Any) -> None:
+    def __init__(self, pid: int, requests: Any, reply_fd: int) -> None:
         self.pid = pid
-        self._requests = requests    # buffered binary files over the two pipes
-        self._replies = replies
-        self._opened = False
+        self._requests = requests    # a buffered binary file over the pipe to the writer
+        self._reply_fd = reply_fd
+        self._pending = b""          # reply bytes read, not yet a whole line
+        self._opened = False         # open() called
+        self._confirmed = False      # the writer said `opened`
         self._error: BaseException | None = None
         self._exit: int | None = None    # os.waitpid status once reaped
 
@@ -172,7 +176,7 @@ class WriterProcess:
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
         os.close(request_read)
         os.close(reply_write)
-        return cls(pid, open(request_write, "wb"), open(reply_read, "rb"))
+        return cls(pid, open(request_write, "wb"), reply_read)
 
     # -- the run's writer ---------------------------------------------------------------------
 
@@ -211,8 +215,9 @@ class WriterProcess:
         error = None
         try:
             self._write(("close", status, message))
-            while (reply := self._receive())[0] != "closed":
-                error = error or _as_exception(reply[1], reply[2])
+            while (reply := self._reply(wait=True))[0] != "closed":
+                if reply[0] == "error":
+                    error = error or _as_exception(reply[1], reply[2])
         except WriterProcessError:
             if not reported:
                 raise
@@ -238,24 +243,44 @@ class WriterProcess:
 
     # -- internals ----------------------------------------------------------------------------
 
+    def wait_opened(self) -> None:
+        """Wait until the writer has made the file; raise its error if it could not."""
+        if self._error is not None:
+            raise self._error
+        while not self._confirmed:
+            self._take(self._reply(wait=True))
+
     def _check_replies(self) -> None:
         """Raise an error the writer has reported, without waiting."""
-        if select.select([self._replies], [], [], 0)[0]:
-            reply = self._receive()
-            if reply[0] == "error":
-                raise self._fail(_as_exception(reply[1], reply[2]))
+        while (reply := self._reply(wait=False)) is not None:
+            self._take(reply)
+
+    def _take(self, reply: list) -> None:
+        if reply[0] == "opened":
+            self._confirmed = True
+        elif reply[0] == "error":
+            raise self._fail(_as_exception(reply[1], reply[2]))
+
+    def _reply(self, wait: bool) -> list | None:
+        """The writer's next reply (None if ``wait`` is False and none has come)."""
+        while b"\n" not in self._pending:
+            if not wait and not select.select([self._reply_fd], [], [], 0)[0]:
+                return None
+            try:
+                chunk = os.read(self._reply_fd, 65536)
+            except OSError:
+                chunk = b""
+            if not chunk:   # the writer has ended
+                raise self._fail(self._ended())
+            self._pending += chunk
+        line, _, self._pending = self._pending.partition(b"\n")
+        return json.loads(line)
 
     def _write(self, message: tuple) -> None:
         try:
             pickle.dump(message, self._requests, protocol=_PROTOCOL)
             self._requests.flush()
         except OSError as exc:   # EPIPE: the writer is gone
-            raise self._fail(self._ended()) from exc
-
-    def _receive(self) -> tuple:
-        try:
-            return pickle.load(self._replies)
-        except (EOFError, OSError, pickle.UnpicklingError) as exc:
             raise self._fail(self._ended()) from exc
 
     def _fail(self, error: BaseException) -> BaseException:
@@ -275,11 +300,13 @@ class WriterProcess:
         has exited already; :meth:`abandon` waits for it later)."""
         if self._exit is not None:
             return
-        for file in (self._requests, self._replies):
-            try:
-                file.close()
-            except OSError:
-                pass   # a broken pipe: the unflushed bytes are of no use
+        try:
+            self._requests.close()
+        except OSError:
+            pass   # a broken pipe: the unflushed bytes are of no use
+        if self._reply_fd >= 0:
+            os.close(self._reply_fd)
+            self._reply_fd = -1
         try:
             pid, status = os.waitpid(self.pid, 0 if wait else os.WNOHANG)
         except ChildProcessError:
@@ -318,6 +345,13 @@ class RemoteResultWriter(BufferedWriter):
         self._last_write = time.monotonic()
         logger.info("writing results to %s (%d fields, writer process %d)", self.path,
                     len(checked), process.pid)
+
+    def append(self, values: Mapping[str, np.ndarray | float | int | bool]) -> None:
+        """Append one step; the first waits until the writer has made the file (an output
+        file in use or not creatable stops the run there, not after its first step)."""
+        super().append(values)
+        if self._buffer.steps == 1:
+            self._process.wait_opened()
 
     def _flush_buffer(self) -> None:
         taken = self._buffer.take()
@@ -363,11 +397,12 @@ def _serve(request_fd: int, reply_fd: int) -> None:
     for fd in (0, 1, 2):    # hold none of the caller's pipes open (nor print into them)
         os.dup2(devnull, fd)
     os.close(devnull)
-    requests, replies = open(request_fd, "rb"), open(reply_fd, "wb")
+    requests = open(request_fd, "rb")
 
-    def reply(message: tuple) -> None:
-        pickle.dump(message, replies, protocol=_PROTOCOL)
-        replies.flush()
+    def reply(*message: object) -> None:
+        data = memoryview((json.dumps(message) + "\n").encode("utf-8"))
+        while data:
+            data = data[os.write(reply_fd, data):]
 
     logging.disable(logging.CRITICAL)   # the solver logs the writer's events
     for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -394,7 +429,7 @@ def _serve(request_fd: int, reply_fd: int) -> None:
             if writer is not None and not writer.closed:
                 writer.close(message[1], message[2])
                 steps = writer.steps
-            reply(("closed", steps))
+            reply("closed", steps)
             return
         if failed:
             continue    # read on to the close: the solver must never block on a full pipe
@@ -402,10 +437,11 @@ def _serve(request_fd: int, reply_fd: int) -> None:
             if kind == "open":
                 _, path, attrs, model, fields = message
                 writer = ResultWriter(path, attrs=attrs, model=model, fields=fields)
+                reply("opened")
             elif kind == "block":
                 writer.write_blocks(message[1], message[2])
             else:
                 raise ValueError(f"unknown message `{kind}`")
         except Exception as exc:
             failed = True
-            reply(("error", type(exc).__name__, str(exc)))
+            reply("error", type(exc).__name__, str(exc))
