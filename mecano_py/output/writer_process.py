@@ -15,10 +15,10 @@ imports click (mecano_py/__main__.py: :func:`prestart`). Used only where it is s
 pays (:func:`writer_process_wanted`): Linux, a process with one thread, h5py not imported
 yet, ``MECANO_WRITER`` not ``inline``.
 
-Protocol, one pipe each way, one pickle per message (both ends are this program):
+Protocol, one pipe each way (both ends are this program):
 
-- solver -> writer: ``("open", path, attrs, model, fields)`` once, ``("block", start,
-  {field: block})`` per write, ``("close", status, message)`` last;
+- solver -> writer, one pickle each: ``("open", path, attrs, model, fields)`` once,
+  ``("block", start, {field: block})`` per write, ``("close", status, message)`` last;
 - writer -> solver, one JSON line each (read without waiting when the solver looks for
   them): ``["opened"]`` once the file is made, ``["error", kind, text]`` when opening or
   writing failed (the writer then reads on until the close, writing nothing),
@@ -427,7 +427,10 @@ def _serve(request_fd: int, reply_fd: int) -> None:
         if kind == "close":
             steps = 0
             if writer is not None and not writer.closed:
-                writer.close(message[1], message[2])
+                try:
+                    writer.close(message[1], message[2])
+                except Exception as exc:   # the status could not be written: say why
+                    reply("error", type(exc).__name__, str(exc))
                 steps = writer.steps
             reply("closed", steps)
             return

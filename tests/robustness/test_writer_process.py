@@ -341,3 +341,21 @@ def test_a_file_in_use_stops_the_run_before_its_first_increment(tmp_path):
     assert "step" not in done.stdout
     with h5py.File(out, "r") as f:
         assert dict(f.attrs) == {"mine": 1}
+
+
+def test_a_write_that_fails_in_the_writer_stops_the_solver_and_keeps_the_rest(tmp_path):
+    out = tmp_path / "full.h5"
+    proc = _driver("disk-full", str(out), "40")
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    # reported at one of the next steps (the solver looks for replies without waiting)
+    line = next(row for row in stdout.splitlines() if row.startswith("raised at step"))
+    k = int(line.split()[3].rstrip(":"))
+    assert 10 <= k < 40 and line.endswith("OSError: [Errno 28] No space left on device")
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "failed"
+        assert f.attrs["message"] == "[Errno 28] No space left on device"
+        # every field at the same length: the steps before the failing block
+        assert f["steps/time"].shape == (10,) and f["nodes/position"].shape == (10, 4, 3)
+        assert f.attrs["steps"] == 10
+        np.testing.assert_array_equal(f["steps/time"][()], 0.01 * np.arange(10))

@@ -5,7 +5,8 @@ MODE: ``process`` / ``inline`` write STEPS steps of :func:`step` and close ``com
 ``hang`` (process) writes STEPS steps one block each, prints ``ready <writer pid>`` and
 sleeps (to be killed); ``lose-writer`` (process) writes STEPS steps, prints ``ready <writer
 pid>``, waits for a line on stdin (the writer killed meanwhile), appends once more and
-prints the error raised, then closes.
+prints the error raised, then closes; ``disk-full`` (process) has the writer fail from
+its 11th block on, prints the error the solver gets and closes with status ``failed``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,20 @@ def step(k: int) -> dict:
 
 def main() -> None:
     mode, out, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    if mode == "disk-full":
+        # the writer, forked from this process, inherits a writer that fails at its 11th
+        # block: what a full disk does to HDF5 (OSError from the write)
+        from mecano_py.output import hdf5
+
+        real, calls = hdf5._append_block, []
+
+        def failing(dataset, start, block):
+            calls.append(start)
+            if start >= 10:
+                raise OSError(28, "No space left on device")
+            real(dataset, start, block)
+
+        hdf5._append_block = failing
     if mode == "inline":
         from mecano_py.output.hdf5 import ResultWriter
 
@@ -42,11 +57,17 @@ def main() -> None:
         from mecano_py.output.writer_process import WriterProcess
 
         process = WriterProcess.start()
-        interval = 0.0 if mode in ("hang", "lose-writer") else 0.5
+        interval = 0.0 if mode in ("hang", "lose-writer", "disk-full") else 0.5
         writer = process.open(out, attrs=ATTRS, model=MODEL, fields=FIELDS,
                               write_interval=interval)
     for k in range(steps):
-        writer.append(step(k))
+        try:
+            writer.append(step(k))
+        except OSError as exc:
+            print(f"raised at step {k}: {type(exc).__name__}: {exc}", flush=True)
+            writer.close("failed", str(exc))
+            process.abandon()
+            return
     if mode == "hang":
         time.sleep(0.5)   # the writer has written the blocks: every step is on disk
         print("ready", process.pid, flush=True)
