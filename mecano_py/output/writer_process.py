@@ -36,7 +36,8 @@ When one side ends abruptly:
   ends with the solver's close, which carries status ``interrupted``.
 
 An output file that cannot be created (in use by another run, no permission) is raised in
-the solver at its first step (the initial state), which waits for the ``opened``.
+the solver at its first write (the close, for a short run) or, for a large model (a stored
+step of 64 kB or more), at its first step: the initial state waits for the ``opened``.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from __future__ import annotations
 import gc
 import json
 import logging
+import math
 import os
 import pickle
 import select
@@ -65,6 +67,9 @@ ENV = "MECANO_WRITER"
 CHOICES = ("auto", "inline")
 
 _PROTOCOL = pickle.HIGHEST_PROTOCOL
+#: bytes per stored step from which the first step waits for the writer's ``opened``
+#: (~400 nodes in statics: a model whose increments take ~10 ms or more)
+WAIT_OPENED_STEP_BYTES = 64 * 1024
 _ENDED_UNCLOSED = ("the solving process ended without closing the file (killed or crashed); "
                    "the steps it had sent are kept")
 
@@ -340,6 +345,8 @@ class RemoteResultWriter(BufferedWriter):
         self._buffer = StepBuffer(checked)
         self._closed = False
         specs = {p: (shape, dtype.str) for p, (shape, dtype) in checked.items()}
+        self._step_bytes = sum(dtype.itemsize * math.prod(shape)
+                               for shape, dtype in checked.values())
         with signals_deferred():
             process.send(("open", self.path, dict(attrs), model_arrays, specs))
         self._last_write = time.monotonic()
@@ -347,10 +354,13 @@ class RemoteResultWriter(BufferedWriter):
                     len(checked), process.pid)
 
     def append(self, values: Mapping[str, np.ndarray | float | int | bool]) -> None:
-        """Append one step; the first waits until the writer has made the file (an output
-        file in use or not creatable stops the run there, not after its first step)."""
+        """Append one step. For a large model the first step waits until the writer has
+        made the file: an output file in use or not creatable then stops the run before its
+        first increment, which may take minutes. A small model's steps take milliseconds:
+        it learns it at its first write (at most ``write_interval`` later) instead of
+        waiting ~2-10 ms for the file to be made."""
         super().append(values)
-        if self._buffer.steps == 1:
+        if self._buffer.steps == 1 and self._step_bytes >= WAIT_OPENED_STEP_BYTES:
             self._process.wait_opened()
 
     def _flush_buffer(self) -> None:

@@ -330,15 +330,20 @@ def test_a_killed_writer_ends_the_cli_run_with_a_clear_message(tmp_path):
         assert f.attrs["status"] == "running" and f["steps/time"].shape[0] > 0
 
 
-def test_a_file_in_use_stops_the_run_before_its_first_increment(tmp_path):
+@pytest.mark.parametrize("elements", [8, 600])
+def test_a_file_in_use_is_refused_a_large_model_before_its_first_increment(tmp_path,
+                                                                           elements):
     out = tmp_path / "busy.h5"
     with h5py.File(out, "w") as held:   # another program holds the file (HDF5's lock)
         held.attrs["mine"] = 1
-        done = _cli("run", str(REPO / "inputs" / "bend45.yaml"), "-o", str(out), cwd=tmp_path)
+        done = _cli("run", str(REPO / "inputs" / "bend45.yaml"), "-o", str(out),
+                    "--set", f"beams.bend.elements={elements}", cwd=tmp_path)
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip() == f"error: output file {out} is in use by another run"
-    # the writer's `opened` is waited for at the initial state: nothing was solved
-    assert "step" not in done.stdout
+    if elements == 600:   # 91 kB a step: waits for the writer's `opened`, nothing solved
+        assert "step" not in done.stdout
+    else:                 # a small one learns it at its first write: here, the close
+        assert "step    6" in done.stdout
     with h5py.File(out, "r") as f:
         assert dict(f.attrs) == {"mine": 1}
 
