@@ -54,7 +54,7 @@ NODE_FIELDS = ("position", "rotation", "velocity", "angular_velocity", "angular_
 COMPONENTS = {"x": 0, "y": 1, "z": 2}
 QUAT_COMPONENTS = {"w": 0, "x": 1, "y": 2, "z": 3}
 #: modules the forkserver imports once, so that each worker starts in milliseconds
-PRELOAD = ["mecano_py.batch", "mecano_py.api", "mecano_py.assembly", "mecano_py.output",
+PRELOAD = ["mecano_py.batch", "mecano_py.api", "mecano_py.assembly", "mecano_py.output.hdf5",
            "mecano_py.recording", "mecano_py.state", "mecano_py.solvers.static",
            "mecano_py.solvers.dynamic", "h5py"]
 

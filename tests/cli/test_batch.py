@@ -231,9 +231,17 @@ def test_sigterm_stops_the_batch_and_indexes_what_ran(tmp_path: Path, repo_root:
                             stderr=subprocess.PIPE, text=True)
     out = tmp_path / "long.h5"
     deadline = time.monotonic() + 60
-    while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
+
+    def stored() -> int:   # steps on disk (0 while the file is not there or being written)
+        try:
+            with h5py.File(out, "r", locking=False) as f:
+                return len(f["steps/time"])
+        except (OSError, KeyError):
+            return 0
+
+    # a first block of steps on disk (0.5 s into the run; later on a loaded machine)
+    while stored() < 1 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    time.sleep(0.5)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
