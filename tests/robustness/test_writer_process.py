@@ -187,12 +187,18 @@ def test_a_killed_writer_is_reported_by_the_solver(tmp_path):
         assert f["steps/time"].shape == (25,)
 
 
-def test_a_signal_to_the_process_group_ends_the_run_interrupted(tmp_path):
+def _long_top(tmp_path: Path) -> tuple[Path, Path]:
+    """inputs/heavy_top.yaml to t = 500 (a run stopped long before its end), interpreted
+    steps (the compiled ones would write blocks of many steps at once); its output file."""
     text = (REPO / "inputs" / "heavy_top.yaml").read_text(encoding="utf-8")
     deck = tmp_path / "top.yaml"
     deck.write_text(text.replace("end: 5.0", "end: 500.0").replace(
         "alpha: 0.05}", "alpha: 0.05, kernel: interpreted}"), encoding="utf-8")
-    out = tmp_path / "top.h5"
+    return deck, tmp_path / "top.h5"
+
+
+def test_a_signal_to_the_process_group_ends_the_run_interrupted(tmp_path):
+    deck, out = _long_top(tmp_path)
     proc = subprocess.Popen([sys.executable, "-m", "mecano_py.cli", "run", str(deck), "-q",
                              "-o", str(out)], env=_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -298,11 +304,7 @@ def test_the_program_ends_with_the_commands_exit_code_and_its_output(tmp_path, a
 
 
 def test_a_killed_writer_ends_the_cli_run_with_a_clear_message(tmp_path):
-    text = (REPO / "inputs" / "heavy_top.yaml").read_text(encoding="utf-8")
-    deck = tmp_path / "top.yaml"
-    deck.write_text(text.replace("end: 5.0", "end: 500.0").replace(
-        "alpha: 0.05}", "alpha: 0.05, kernel: interpreted}"), encoding="utf-8")
-    out = tmp_path / "top.h5"
+    deck, out = _long_top(tmp_path)
     proc = subprocess.Popen([sys.executable, "-m", "mecano_py", "run", str(deck), "-q", "-o",
                              str(out)], env=_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
