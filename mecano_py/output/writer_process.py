@@ -22,7 +22,7 @@ Protocol, one pipe each way (both ends are this program):
 - writer -> solver, one JSON line each (read without waiting when the solver looks for
   them): ``["opened"]`` once the file is made, ``["error", kind, text]`` when opening or
   writing failed (the writer then reads on until the close, writing nothing),
-  ``["closed", steps]`` once the status is written and the file closed.
+  ``["closed"]`` once the status is written and the file closed.
 
 When one side ends abruptly:
 
@@ -175,7 +175,7 @@ class WriterProcess:
                 os.close(reply_read)
                 _serve(request_read, reply_write)
             except BaseException:
-                code = 70
+                code = os.EX_SOFTWARE   # the writer's own defect: seen by the solver
             finally:
                 os._exit(code)
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
@@ -435,14 +435,12 @@ def _serve(request_fd: int, reply_fd: int) -> None:
             return
         kind = message[0]
         if kind == "close":
-            steps = 0
             if writer is not None and not writer.closed:
                 try:
                     writer.close(message[1], message[2])
                 except Exception as exc:   # the status could not be written: say why
                     reply("error", type(exc).__name__, str(exc))
-                steps = writer.steps
-            reply("closed", steps)
+            reply("closed")
             return
         if failed:
             continue    # read on to the close: the solver must never block on a full pipe
