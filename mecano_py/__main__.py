@@ -1,9 +1,12 @@
 """The ``mecano`` program (the console script, ``python -m mecano_py``).
 
-Before click, numpy and the rest are imported, a ``run`` command forks its writer process
+Before numpy and the rest are imported, a ``run`` command forks its writer process
 (mecano_py/output/writer_process.py), so that the writer's imports (numpy, h5py) overlap
 all of the solver's. Whether the run then uses it is decided by ``run`` itself (a restart
-does not): this look at the arguments only saves time, it decides nothing.
+does not): this look at the arguments only saves time, it decides nothing. The usual
+``run`` arguments (a deck, ``-q``, ``-o PATH``, ``--set``) are then read without click
+(:func:`mecano_py.run_command.plain_arguments`: ~15-20 ms less); any other, and every
+other command, go to click (mecano_py/cli.py).
 
 A ``run`` that ends with an exit code (``sys.exit``: every normal end, a bad deck and a
 divergence included) then ends the process without the interpreter's teardown: after every
@@ -35,6 +38,21 @@ def _exit_without_teardown() -> None:
     os._exit(_EXIT_CODE[0])
 
 
+def _run(args: list[str]) -> None:
+    """``mecano run ARGS``: the usual arguments read here, the rest by click."""
+    from mecano_py import run_command
+
+    arguments = run_command.plain_arguments(args)
+    if arguments is None:
+        from mecano_py.cli import main as command
+
+        command()
+        return
+    run_command.single_threaded_blas()   # what the click group does first
+    run_command.run_deck(**arguments)
+    sys.exit(run_command.EXIT_OK)        # as click ends a command that returned
+
+
 def main() -> None:
     """Run the ``mecano`` command line as this process's program."""
     if sys.argv[1:2] != ["run"]:
@@ -49,9 +67,7 @@ def main() -> None:
 
     writer_process.prestart()
     try:
-        from mecano_py.cli import main as command
-
-        command()
+        _run(sys.argv[2:])
     except SystemExit as exc:
         if exc.code is None or isinstance(exc.code, int):
             _EXIT_CODE.append(exc.code or 0)

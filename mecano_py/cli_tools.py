@@ -13,8 +13,8 @@ from pathlib import Path
 
 import click
 
-from mecano_py.cli import _fail, _terminate
 from mecano_py.errors import MecanoError, OptionError
+from mecano_py.run_command import exit_with_error, terminate_like_interrupt
 
 
 @click.command()
@@ -45,7 +45,7 @@ def check(deck: Path, advise: bool = False, advise_rtol: float | None = None,
 
             raise OptionError("--study and --advise-rtol go with --advise")
     except MecanoError as exc:
-        _fail(exc)
+        exit_with_error(exc)
     s = model.summary()
     click.echo(f"{deck}: valid")
     click.echo(f"  title      {d.title}")
@@ -117,7 +117,7 @@ def inspect(result: Path, nodes: tuple[str, ...], joints: tuple[str, ...],
             click.echo(summarize(result, nodes, joints, beams, tables=True, every=every,
                                  deck=not chosen if deck is None else deck))
     except MecanoError as exc:
-        _fail(exc)
+        exit_with_error(exc)
 
 
 @click.command()
@@ -200,7 +200,7 @@ def plot(result: Path, quantities: tuple[str, ...], output: Path | None, shape: 
             figure = pictures.plot_histories(result, quantities, overlay=overlay, title=title)
         click.echo(f"wrote {pictures.save(figure, target)}")
     except MecanoError as exc:
-        _fail(exc)
+        exit_with_error(exc)
 
 
 @click.command()
@@ -220,7 +220,7 @@ def export(result: Path, xdmf: bool, output: Path | None, every: int, strains: b
     try:
         done = export_xdmf(result, output, every=every, strains=strains)
     except MecanoError as exc:
-        _fail(exc)
+        exit_with_error(exc)
     click.echo(f"wrote {done.xdmf} ({len(done.steps)} steps, {done.nodes} nodes, "
                f"{done.cells} cells) and {done.derived}")
 
@@ -274,7 +274,7 @@ def study(deck: Path, steps: str | None, elements: tuple[str, ...], tolerance: s
         if plot is not None:
             st.plot(result, plot)
     except MecanoError as exc:
-        _fail(exc)
+        exit_with_error(exc)
 
 
 def _cluster_options(command):
@@ -300,12 +300,12 @@ def _cluster_options(command):
 def _batch_exit(cases_of, **kw) -> None:
     from mecano_py import batch
 
-    signal.signal(signal.SIGTERM, _terminate)     # like Ctrl-C: stop, index what ran
+    signal.signal(signal.SIGTERM, terminate_like_interrupt)     # like Ctrl-C: stop, index what ran
     try:
         cases, create = cases_of()
         code = batch.command(cases, echo=click.echo, create=create, **kw)
     except MecanoError as exc:
-        _fail(exc)
+        exit_with_error(exc)
     sys.exit(code)
 
 

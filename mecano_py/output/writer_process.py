@@ -11,7 +11,7 @@ for long runs too). The solver checks every step as the in-process writer does
 The fork comes before numpy is loaded, while the solving process is small: after a fork
 every page either process writes is copied (forked after numpy, the solver's imports, deck
 and model took ~5 ms longer on the bend). The ``mecano`` program forks it before it even
-imports click (mecano_py/__main__.py: :func:`prestart`). Used only where it is safe and
+reads its arguments (mecano_py/__main__.py: :func:`prestart`). Used only where it is safe and
 pays (:func:`writer_process_wanted`): Linux, a process with one thread, h5py not imported
 yet, ``MECANO_WRITER`` not ``inline``.
 
@@ -107,7 +107,7 @@ _PRESTARTED: list[WriterProcess] = []   # forked by the program's entry (mecano_
 
 def prestart() -> None:
     """Fork this process's writer now, if wanted, for :func:`take_prestarted` (the
-    ``mecano`` program, before it imports click and numpy). A bad ``MECANO_WRITER`` is
+    ``mecano`` program, before it imports numpy). A bad ``MECANO_WRITER`` is
     left for ``run`` to report."""
     try:
         wanted = writer_process_wanted()

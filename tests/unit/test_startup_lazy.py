@@ -101,7 +101,7 @@ def test_the_cli_runs_with_one_blas_thread_unless_the_environment_chose(tmp_path
 
 
 def test_the_collector_is_paused_for_the_start_up_only(tmp_path):
-    # cli._pause_collector / _resume_collector: off while the run starts, on for the solve
+    # run_command._StartupCollectorPause: off while the run starts, on for the solve
     # and after the command (an error before the solve too); the start-up objects frozen once
     out = tmp_path / "bend.h5"
     probe = (
