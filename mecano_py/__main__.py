@@ -32,7 +32,8 @@ def _exit_without_teardown() -> None:
 
     for stream in (sys.stdout, sys.stderr):
         try:
-            stream.flush()
+            if stream is not None:      # None: the descriptor was closed when Python started
+                stream.flush()
         except (OSError, ValueError):   # a closed pipe or stream: nothing more to say there
             pass
     os._exit(_EXIT_CODE[0])

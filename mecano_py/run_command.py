@@ -231,7 +231,8 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         from mecano_py.deck.overrides import parse_assignments
 
         d = api.load_deck(deck, overrides=parse_assignments(settings))
-        progress = (DynamicProgress(d.analysis.end, sys.stdout.isatty())
+        tty = sys.stdout is not None and sys.stdout.isatty()   # None: stdout closed
+        progress = (DynamicProgress(d.analysis.end, tty)
                     if d.analysis.type == "dynamic" else static_progress)
         model = api.build_model(d)
         if restart is None and (from_step is not None or in_place):

@@ -156,8 +156,8 @@ class WriterProcess:
         # (a Ctrl-C at that moment would end it, not the run), the solver gets them after
         held = signal.pthread_sigmask(signal.SIG_BLOCK, stopping)
         try:
-            fds += os.pipe()
-            fds += os.pipe()
+            for _ in range(2):
+                fds += (_above_standard_streams(fd) for fd in os.pipe())
             pid = os.fork()
         except OSError:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
@@ -399,6 +399,20 @@ def _as_exception(kind: str, text: str) -> BaseException:
     if kind in known:
         return known[kind](text)
     return WriterProcessError(f"the results writer failed: {kind}: {text}")
+
+
+def _above_standard_streams(fd: int) -> int:
+    """``fd``, moved to a number above 2 if it had the number of a standard stream closed
+    when the program started (``mecano run DECK >&-``): the writer points 0, 1 and 2 at
+    /dev/null."""
+    if fd > 2:
+        return fd
+    import fcntl
+
+    try:
+        return fcntl.fcntl(fd, fcntl.F_DUPFD_CLOEXEC, 3)
+    finally:
+        os.close(fd)
 
 
 def _serve(request_fd: int, reply_fd: int) -> None:

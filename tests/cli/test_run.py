@@ -185,3 +185,23 @@ def test_a_reader_that_goes_away_does_not_stop_the_run(tmp_path, deck):
     assert b"error" not in stderr
     with h5py.File(out, "r") as f:
         assert f.attrs["status"] == "completed"
+
+
+@pytest.mark.parametrize("closed", ["stdin", "stdout", "stderr"])
+def test_a_run_with_a_closed_standard_stream_completes(tmp_path, closed):
+    """`mecano run DECK >&-` (a job started without stdout): Python then has sys.stdout =
+    None, and the writer process's pipes may get the closed stream's number (the writer
+    points 0-2 at /dev/null); the lines are dropped, the dynamic run completes with code 0.
+    Before the fix: AttributeError on sys.stdout, and a writer that lost its pipe."""
+    out = tmp_path / "top.h5"
+    package_root = str(Path(mecano_py.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        filter(None, [package_root, os.environ.get("PYTHONPATH")])))
+    deck = Path(__file__).resolve().parents[2] / "inputs" / "heavy_top.yaml"
+    fd = {"stdin": 0, "stdout": 1, "stderr": 2}[closed]
+    done = subprocess.run(["sh", "-c", f'exec "$@" {fd}>&-', "sh", *_entry_point(), "run",
+                           str(deck), "-o", str(out)], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, (done.stdout, done.stderr)
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "completed"
