@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, field
@@ -60,6 +61,23 @@ class RunResult:
         return self.status == "completed"
 
 
+def _path_text(path: str | Path) -> str:
+    """``path`` as text an HDF5 attribute (UTF-8) can hold: its bytes read as UTF-8, any that
+    are not as ``\\xNN`` (a Latin-1 name, or any non-ASCII name under an ASCII locale, is
+    given by Python with lone surrogates, which UTF-8 cannot encode)."""
+    return os.fsencode(path).decode("utf-8", "backslashreplace")
+
+
+def _same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether ``a`` and ``b`` are one file: by device and inode, so a symlink, a hard link
+    or another spelling of the deck is caught, and no working folder is needed (Path.resolve
+    fails when it was deleted); False if either is not there."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 def output_path(deck: Deck, override: str | Path | None = None) -> Path:
     """``override``, else ``output.file`` relative to the deck folder, else DECK.h5 beside it.
 
@@ -74,7 +92,7 @@ def output_path(deck: Deck, override: str | Path | None = None) -> Path:
     else:
         stem = Path(deck.path).stem if deck.path else "mecano"
         target = folder / f"{stem}.h5"
-    if deck.path and target.resolve() == Path(deck.path).resolve():
+    if deck.path and _same_file(target, deck.path):
         raise OptionError(f"output file {target} is the deck itself; choose another name")
     if not target.parent.exists():
         raise OptionError(f"output folder {target.parent} does not exist")
@@ -194,12 +212,12 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         out = Path(output)
         if not out.parent.exists():
             raise OptionError(f"output folder {out.parent} does not exist")
-        attrs = {"title": deck.title, "deck": deck.text, "deck_file": str(deck.path or ""),
+        attrs = {"title": deck.title, "deck": deck.text, "deck_file": _path_text(deck.path or ""),
                  "analysis": json.dumps(asdict(deck.analysis)),
                  "overrides": json.dumps(deck.overrides),
                  "redundant_constraints": "; ".join(system.redundant)}
         if point is not None:
-            attrs |= {"restart_of": str(point.source), "restart_step": point.step}
+            attrs |= {"restart_of": _path_text(point.source), "restart_step": point.step}
         # buffer the steps of half a second of wall time per write (HDF5 costs ~0.3 ms per
         # dataset and step otherwise, more than a small model's step; statics too: the
         # 45-degree bend's 7 stored steps cost more to write one by one than to solve)

@@ -83,6 +83,9 @@ INTEGRATOR_KEYS = {        # the keys each time-integration scheme takes (beside
 _STR_TAG = "tag:yaml.org,2002:str"
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 _FLOAT_RE = re.compile(r"[-+]?(?:\d[\d_]*\.?[\d_]*|\.\d[\d_]*)(?:[eE][-+]?\d+)?\Z")
+#: a UTF-16 surrogate (from an escape such as "\ud800"): half of a character, which no
+#: result file (UTF-8) can hold
+_SURROGATE_RE = re.compile("[\ud800-\udfff]")
 
 # libyaml (yaml.CSafeLoader) composes a deck ~10x faster than the pure-Python loader, with the
 # same node tree, tags and line numbers (plain scalars have style '' instead of None, block
@@ -92,6 +95,12 @@ _FLOAT_RE = re.compile(r"[-+]?(?:\d[\d_]*\.?[\d_]*|\.\d[\d_]*)(?:[eE][-+]?\d+)?\
 # Any YAML error is re-raised by the pure-Python loader, which words the messages and marks
 # the lines the tests expect.
 _FAST_MAX_CHARS = 500_000
+#: the longest deck file read (characters)
+MAX_DECK_CHARS = 200_000_000
+#: the most load increments (statics, a dynamic run's pre-load): each is stored and listed
+MAX_INCREMENTS = 10_000_000
+#: the most time steps of a dynamic run (~3 years at 10^4 steps/s)
+MAX_TIME_STEPS = 10**12
 _FAST_MAX_BRACKETS = 500
 _NOT_COMPOSED = object()
 
@@ -126,11 +135,18 @@ def load_deck(path: str | Path, *, overrides: Mapping[str, str] | None = None) -
     :mod:`mecano_py.deck.overrides`: dotted key -> YAML flow text)."""
     source = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        # at most MAX_DECK_CHARS: `/dev/zero`, or a pipe that never ends, is no deck (read
+        # whole, it filled the memory); as Path.read_text reads it otherwise
+        with open(path, encoding="utf-8") as file:
+            text = file.read(MAX_DECK_CHARS + 1)
     except FileNotFoundError:
         raise DeckError("deck file not found", file=source) from None
     except (OSError, UnicodeDecodeError) as err:
         raise DeckError(f"cannot read the deck: {err}", file=source) from None
+    if len(text) > MAX_DECK_CHARS:
+        raise DeckError(f"the file is larger than {MAX_DECK_CHARS // 1_000_000} million "
+                        "characters: not a deck (a deck of a million nodes is ~30 million)",
+                        file=source)
     deck = loads_deck(text, source=source, overrides=overrides)
     deck.path = source
     return deck
@@ -309,6 +325,15 @@ class _Reader:
 
     # -- scalars --
     def scalar(self, node: Node, path: str) -> Any:
+        value = self._scalar(node, path)
+        if isinstance(value, str) and not value.isascii() and \
+                (bad := _SURROGATE_RE.search(value)) is not None:
+            raise self.error(f"`\\u{ord(bad.group()):04x}` is half of a UTF-16 pair (a lone "
+                             "surrogate), not a character: write the character itself",
+                             node, path)
+        return value
+
+    def _scalar(self, node: Node, path: str) -> Any:
         if not isinstance(node, ScalarNode):
             kind = "a list" if isinstance(node, SequenceNode) else "a mapping"
             raise self.error(f"expected a single value, got {kind}", node, path)
@@ -369,6 +394,11 @@ class _Reader:
         if value < ge:
             raise self.error(f"must be >= {ge}, got {value}", node, path)
         return value
+
+    def at_most(self, value: int, most: int, node: Node, path: str) -> None:
+        """A count of increments that fits in memory (each is stored, its level listed)."""
+        if value > most:
+            raise self.error(f"at most {most} increments, got {value}", node, path)
 
     def boolean(self, node: Node, path: str) -> bool:
         value = self.scalar(node, path)
@@ -1517,6 +1547,7 @@ class _Reader:
         p = "analysis"
         if (n := m.get("steps")) is not None:
             kw["steps"] = self.integer(n, _join(p, "steps"), ge=1)
+            self.at_most(kw["steps"], MAX_INCREMENTS, n, _join(p, "steps"))
         if (n := m.get("end")) is not None:
             kw["end"] = self.bounded(n, _join(p, "end"), gt=0)
         if (n := m.get("times")) is not None:
@@ -1560,6 +1591,9 @@ class _Reader:
             raise self.error(f"the step {step:g} does not divide `end: {end:g}` (end / step = "
                              f"{end / step:.10g}); use step {' or '.join(options)}", snode,
                              _join(p, "step"))
+        if n > MAX_TIME_STEPS:   # no run ends (and step counters overflow in compiled code)
+            raise self.error(f"end / step = {end / step:.3g} time steps: at most "
+                             f"{MAX_TIME_STEPS:.0e}", snode, _join(p, "step"))
         kw.update(end=end, step=step, steps=n)
         if (inode := m.get("integrator")) is not None:
             kw["integrator"] = self.read_integrator(inode, _join(p, "integrator"))
@@ -1569,6 +1603,7 @@ class _Reader:
             kw["output_every"] = self.integer(n_, _join(p, "output_every"), ge=1)
         if (n_ := m.get("preload_steps")) is not None:
             kw["preload_steps"] = self.integer(n_, _join(p, "preload_steps"), ge=0)
+            self.at_most(kw["preload_steps"], MAX_INCREMENTS, n_, _join(p, "preload_steps"))
         if (n_ := m.get("accuracy")) is not None:
             kw["accuracy"] = self.read_accuracy(n_, _join(p, "accuracy"), kw)
 
