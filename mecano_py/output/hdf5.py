@@ -9,10 +9,12 @@ each time so that a crash keeps every appended step.  The root attribute ``statu
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import math
 import os
+import stat
 import time
 from collections.abc import Iterable, Mapping
 from datetime import datetime, timezone
@@ -44,6 +46,12 @@ _COMPRESS_MIN_BYTES = 4 * 1024
 _COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 
 _WRITE_LOCKING = "best-effort"  # lock where the file system supports it, do not fail elsewhere
+
+#: room kept free for the close (the end-of-run attributes, the status): a file is never
+#: left without room for its status (:meth:`ResultWriter._check_room`)
+_CLOSE_ROOM = 64 * 1024
+#: what the file may not be able to grow by: a full disk, a file size limit, a quota
+_NO_ROOM = frozenset({errno.ENOSPC, errno.EFBIG, getattr(errno, "EDQUOT", errno.ENOSPC)})
 
 PathLike = str | os.PathLike
 
@@ -127,6 +135,18 @@ def _append_block(dataset: h5py.Dataset, start: int, block: np.ndarray) -> None:
     dsid.write(h5py.h5s.create_simple(block.shape), space, block)
 
 
+def _block_room(dataset: h5py.Dataset, start: int, count: int) -> int:
+    """Bytes the file may grow by when rows ``start`` ... ``start + count`` are written: every
+    chunk they touch, whole and uncompressed (a compressed chunk is written anew, elsewhere in
+    the file), and 1 kB of index per chunk."""
+    chunks = dataset.chunks
+    if not count or chunks is None:
+        return 0
+    rows = (start + count - 1) // chunks[0] - start // chunks[0] + 1
+    across = math.prod(-(-n // c) for n, c in zip(dataset.shape[1:], chunks[1:], strict=True))
+    return rows * across * (math.prod(chunks) * dataset.dtype.itemsize + 1024)
+
+
 def _chunk_shape(step_shape: tuple[int, ...], itemsize: int) -> tuple[int, ...]:
     """Chunk of a (steps, *step_shape) dataset: whole steps of ~64 kB, split if a step > 1 MB."""
     dims = [max(1, d) for d in step_shape]
@@ -179,9 +199,14 @@ class ResultWriter(BufferedWriter):
         self._closed = False
         self._file = self._create_file()
         try:
+            self._check_room(sum(a.nbytes for a in model_arrays.values()) + 4096 * (
+                len(model_arrays) + len(self._fields)))
             self._write_header(attrs, model_arrays)
-        except BaseException:
+        except BaseException as exc:
             self._file.close()
+            if isinstance(exc, OSError) and exc.errno in _NO_ROOM:   # a stub: no header
+                os.unlink(self.path)
+                raise OptionError(f"cannot create output file {self.path}: {exc}") from exc
             raise
         # the header (written and flushed) is the last write: the first block of steps goes
         # out `write_interval` later or at close, not at the first append (a small static
@@ -203,10 +228,13 @@ class ResultWriter(BufferedWriter):
             except OSError as exc:
                 if _is_in_use_error(exc):
                     raise in_use from exc
+        # a file that is not there is created exclusively: another run that makes it meanwhile
+        # (two runs started together) is refused, not truncated (a dangling link: "w")
+        mode = "w" if os.path.lexists(self.path) else "x"
         try:
-            return _open_h5(self.path, "w", _WRITE_LOCKING)
+            return _open_h5(self.path, mode, _WRITE_LOCKING)
         except OSError as exc:
-            if _is_in_use_error(exc):
+            if _is_in_use_error(exc) or (mode == "x" and exc.errno == errno.EEXIST):
                 raise in_use from exc
             raise OptionError(f"cannot create output file {self.path}: {exc}") from exc
 
@@ -250,6 +278,32 @@ class ResultWriter(BufferedWriter):
                 _chunk_shape(shape, dtype.itemsize), compressed=bool(options))
         self._file.flush()
 
+    def _check_room(self, need: int) -> None:
+        """Raise OSError (ENOSPC, EFBIG, EDQUOT) if the file cannot grow by ``need`` bytes
+        and :data:`_CLOSE_ROOM` more, before HDF5 writes anything: a write that fails for a
+        full disk or a file size limit (``ulimit -f``) leaves HDF5's file inconsistent
+        (unreadable: "truncated file"), and without room for its status. The room is
+        reserved (posix_fallocate) and given back at once; elsewhere (no descriptor, a file
+        system without it) HDF5 reports what it meets."""
+        try:
+            fd = self._file.id.get_vfd_handle()
+            info = os.fstat(fd)
+            end = max(info.st_size, self._file.id.get_filesize())
+        except Exception:   # noqa: BLE001 - not a POSIX file (another driver): no check
+            return
+        if not stat.S_ISREG(info.st_mode) or not hasattr(os, "posix_fallocate"):  # macOS
+            return
+        try:
+            os.posix_fallocate(fd, end, need + _CLOSE_ROOM)
+        except OSError as exc:
+            if exc.errno in _NO_ROOM:
+                raise OSError(exc.errno, f"{os.strerror(exc.errno)}: no room for "
+                              f"{(need + _CLOSE_ROOM) // 1024} kB more in {self.path}") from None
+            return   # EINVAL, EOPNOTSUPP ...: cannot tell
+        finally:
+            if os.fstat(fd).st_size != info.st_size:
+                os.ftruncate(fd, info.st_size)
+
     # -- writing ------------------------------------------------------------------------------
 
     def _flush_buffer(self) -> None:
@@ -263,17 +317,19 @@ class ResultWriter(BufferedWriter):
         (:class:`steps.StepBuffer`; the writer process's blocks), then flush. ``start`` must
         be the number of steps written so far; a block that fails leaves none of its steps."""
         with signals_deferred():
+            count = len(next(iter(blocks.values()))) if blocks else 0
             try:
+                self._check_room(sum(_block_room(dataset, start, count)
+                                     for dataset in self._datasets.values()))
                 for path, dataset in self._datasets.items():
                     _append_block(dataset, start, blocks[path])
+                self._file.flush()   # where HDF5 writes the chunks: a full disk fails here
             except BaseException:
                 for dataset in self._datasets.values():  # keep every field at the same length
                     dataset.resize(start, axis=0)
                 self._buffer.rewind(start)
                 raise
-            count = len(next(iter(blocks.values()))) if blocks else 0
             self._buffer.steps = max(self._buffer.steps, start + count)
-            self._file.flush()
 
     def close(self, status: str, message: str = "") -> None:
         """Write the end-of-run attributes, then ``status`` as the very last write, and close."""
@@ -281,8 +337,13 @@ class ResultWriter(BufferedWriter):
             raise ValueError(f"result file {self.path} is already closed")
         check_status(status)
         with signals_deferred():   # a second Ctrl-C cannot leave the file half-closed
+            error = None
             try:
-                self._flush_buffer()
+                try:
+                    self._flush_buffer()
+                except Exception as exc:   # the last block did not fit (a full disk): the
+                    error = exc            # file keeps the steps before it, status `failed`
+                    status, message = "failed", str(exc) or type(exc).__name__
                 root = self._file.attrs
                 root["ended"] = _utc_now()
                 root["message"] = message
@@ -292,8 +353,13 @@ class ResultWriter(BufferedWriter):
                 self._file.flush()
             finally:
                 self._closed = True
+                # the datasets first: after a failed write, HDF5 crashed (SIGSEGV) closing a
+                # dataset left open past its file's close
+                self._datasets = {}
                 self._file.close()
         logger.info("closed %s: %s after %d steps", self.path, status, self.steps)
+        if error is not None:
+            raise error
 
 
 # -- reading ----------------------------------------------------------------------------------

@@ -24,12 +24,13 @@ RESERVED_ATTRS = frozenset(
 
 @contextlib.contextmanager
 def signals_deferred() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back while a block of steps or the status is written, so that
-    Ctrl-C or a batch system's SIGTERM never cuts a write short and loses the buffered
-    steps: their Python handlers are swapped for one that only notes the signal, and the
-    original handlers are run (KeyboardInterrupt raised, ...) right after the block. Python
-    runs signal handlers in the main thread only, whatever thread the OS delivers to (BLAS
-    threads included); in other threads this is a no-op."""
+    """Hold SIGINT, SIGTERM and SIGHUP back while a block of steps or the status is written,
+    so that Ctrl-C, a batch system's SIGTERM or a closed terminal never cuts a write short and
+    loses the buffered steps: their Python handlers are swapped for one that only notes the
+    signal, and the original handlers are run (KeyboardInterrupt raised, ...) right after the
+    block (an ignored one stays ignored). Python runs signal handlers in the main thread
+    only, whatever thread the OS delivers to (BLAS threads included); in other threads this
+    is a no-op."""
     import signal
     import threading
 
@@ -38,7 +39,8 @@ def signals_deferred() -> Iterator[None]:
         return
     caught: list[tuple[int, Any]] = []
     previous = {}
-    for signum in (signal.SIGINT, getattr(signal, "SIGTERM", None)):
+    for signum in (signal.SIGINT, getattr(signal, "SIGTERM", None),
+                   getattr(signal, "SIGHUP", None)):   # SIGHUP: the terminal closed
         if signum is not None and signal.getsignal(signum) is not None:
             previous[signum] = signal.signal(signum, lambda n, f: caught.append((n, f)))
     try:

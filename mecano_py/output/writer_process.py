@@ -32,7 +32,7 @@ When one side ends abruptly:
 - the writer killed: the solver's next write or its close raises
   :class:`WriterProcessError` naming how the writer ended; the file keeps the blocks
   written before, status ``running``;
-- Ctrl-C or SIGTERM (delivered to both: one process group): the writer ignores them and
+- Ctrl-C, SIGTERM or SIGHUP (delivered to both: one process group): the writer ignores them and
   ends with the solver's close, which carries status ``interrupted``.
 
 An output file that cannot be created (in use by another run, no permission) is raised in
@@ -151,7 +151,7 @@ class WriterProcess:
     def start(cls) -> WriterProcess:
         """Fork the writer; it imports h5py and waits for the run's ``open``."""
         fds: list[int] = []
-        stopping = {signal.SIGINT, signal.SIGTERM}
+        stopping = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}   # HUP: terminal closed
         # held back over the fork: the writer ignores them from its first instruction on
         # (a Ctrl-C at that moment would end it, not the run), the solver gets them after
         held = signal.pthread_sigmask(signal.SIG_BLOCK, stopping)
@@ -437,7 +437,7 @@ def _serve(request_fd: int, reply_fd: int) -> None:
     gc.freeze()
     gc.enable()   # the writer may live as long as the run
     writer = None
-    failed = False
+    failed = ""    # the error of a failed open or write (then nothing more is written)
     while True:
         try:
             message = pickle.load(requests)
@@ -450,8 +450,8 @@ def _serve(request_fd: int, reply_fd: int) -> None:
         kind = message[0]
         if kind == "close":
             if writer is not None and not writer.closed:
-                try:
-                    writer.close(message[1], message[2])
+                try:   # after a failed write the file lacks steps: never `completed`
+                    writer.close(*(("failed", failed) if failed else message[1:3]))
                 except Exception as exc:   # the status could not be written: say why
                     reply("error", type(exc).__name__, str(exc))
             reply("closed")
@@ -468,5 +468,5 @@ def _serve(request_fd: int, reply_fd: int) -> None:
             else:
                 raise ValueError(f"unknown message `{kind}`")
         except Exception as exc:
-            failed = True
+            failed = str(exc) or type(exc).__name__
             reply("error", type(exc).__name__, str(exc))
