@@ -64,17 +64,35 @@ def main() -> None:
     import atexit
 
     atexit.register(_exit_without_teardown)
-    from mecano_py.output import writer_process
-
-    writer_process.prestart()
     try:
-        _run(sys.argv[2:])
-    except SystemExit as exc:
-        if exc.code is None or isinstance(exc.code, int):
-            _EXIT_CODE.append(exc.code or 0)
-        raise
-    finally:   # click exits (SystemExit) before `run` for --help or a usage error
-        writer_process.discard_prestarted()
+        from mecano_py.output import writer_process
+
+        writer_process.prestart()
+        try:
+            _run(sys.argv[2:])
+        except SystemExit as exc:
+            if exc.code is None or isinstance(exc.code, int):
+                _EXIT_CODE.append(exc.code or 0)
+            raise
+        finally:   # click exits (SystemExit) before `run` for --help or a usage error
+            writer_process.discard_prestarted()
+    except KeyboardInterrupt:   # Ctrl-C before `run` handles it (imports) or after: no traceback
+        _interrupted()
+
+
+def _interrupted() -> None:
+    """End a ``run`` stopped by Ctrl-C outside of its own handling: one line, exit code 130."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C: the same end
+    try:
+        sys.stderr.write("interrupted: every converged step is in the output file (if it "
+                         "was created), with status `interrupted`\n")
+        sys.stderr.flush()
+    except (AttributeError, OSError, ValueError):  # no stderr, or one that fails
+        pass
+    _EXIT_CODE[:] = [130]
+    sys.exit(130)
 
 
 if __name__ == "__main__":

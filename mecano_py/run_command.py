@@ -9,7 +9,7 @@ run's ~170 (benchmarks/README.md).
 
 Exit codes: 0 success; 2 bad input (deck, options, unreadable file); 1 a run that did not
 complete (divergence: every converged step is in the file, status ``diverged``);
-130 interrupted by Ctrl-C or SIGTERM (status ``interrupted``).
+130 interrupted by Ctrl-C, SIGTERM or SIGHUP (status ``interrupted``).
 """
 
 from __future__ import annotations
@@ -39,22 +39,42 @@ def terminate_like_interrupt(signum, frame) -> None:
 
 def echo(text: str, err: bool = False, nl: bool = True) -> None:
     """Write a line to stdout (or stderr) at once, as click.echo does; nothing where the
-    stream is missing (pythonw)."""
+    stream is missing (pythonw). A stream that fails (a reader gone: EPIPE; a terminal
+    closed: EIO; a full disk) is pointed at /dev/null: the run goes on to its file and its
+    exit code, the lines are lost where nobody can read them."""
     stream = sys.stderr if err else sys.stdout
     if stream is None:
         return
     if nl:
         text += "\n"
     try:
-        stream.write(text)
-    except UnicodeEncodeError:   # a deck title the terminal's encoding cannot show
-        stream.write(text.encode("ascii", "backslashreplace").decode("ascii"))
-    stream.flush()
+        try:
+            stream.write(text)
+        except UnicodeEncodeError:   # a deck title the terminal's encoding cannot show
+            try:   # a file name's undecodable bytes (lone surrogates) as the bytes they are
+                text = text.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+            except UnicodeError:
+                pass
+            stream.write(text.encode("ascii", "backslashreplace").decode("ascii"))
+        stream.flush()
+    except OSError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):  # pragma: no cover - a stream without a descriptor
+            pass
+
+
+def one_line(text: object) -> str:
+    """``text`` on one line: HDF5's and YAML's messages carry newlines (a ctime() inside,
+    a position line), and every error of the command is one line."""
+    return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
 def exit_with_error(exc: MecanoError) -> None:
     """Report ``exc`` on stderr (``error: ...``) and exit with its code (2: bad input)."""
-    echo(f"error: {exc}", err=True)
+    echo(f"error: {one_line(exc)}", err=True)
     sys.exit(exc.exit_code)
 
 
@@ -62,15 +82,7 @@ def say(text: str, nl: bool = True) -> None:
     """A progress or summary line of `run` on stdout. A reader that has gone away
     (`mecano run DECK | head`) does not stop the run: its lines then go to /dev/null, and
     the run goes on to its file and its exit code (errors and warnings go to stderr)."""
-    try:
-        echo(text, nl=nl)
-    except BrokenPipeError:
-        try:
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            os.close(devnull)
-        except (OSError, ValueError):  # pragma: no cover - a stdout without a descriptor
-            pass
+    echo(text, nl=nl)
 
 
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -224,8 +236,11 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
             f"iterations {record.iterations:3d}  residual {record.residual:9.2e}{cut}")
 
     # SIGTERM (a batch system stopping the job) ends the run like Ctrl-C: the file is closed
-    # with every converged step and status `interrupted`
+    # with every converged step and status `interrupted`; so does SIGHUP (the terminal
+    # closed, an ssh session lost), unless ignored when the run started (`nohup`)
     signal.signal(signal.SIGTERM, terminate_like_interrupt)
+    if hasattr(signal, "SIGHUP") and signal.getsignal(signal.SIGHUP) == signal.SIG_DFL:
+        signal.signal(signal.SIGHUP, terminate_like_interrupt)
     try:
         from mecano_py import api
         from mecano_py.deck.overrides import parse_assignments
@@ -270,13 +285,21 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         from mecano_py.output.writer_process import WriterProcessError
 
         if isinstance(exc, WriterProcessError):   # the writer was killed: no status written
-            echo(f"error: {exc}", err=True)
+            echo(f"error: {one_line(exc)}", err=True)
             sys.exit(EXIT_FAILED)
-        echo(f"error: internal failure ({type(exc).__name__}: {exc}); the output file "
-             "has status `failed`", err=True)
+        detail = f"{type(exc).__name__}: {one_line(exc)}" if str(exc) else type(exc).__name__
+        what = f"out of memory ({detail})" if isinstance(exc, MemoryError) else \
+            f"internal failure ({detail})"
+        echo(f"error: {what}; the output file (if it was created) has status `failed`",
+             err=True)
+        sys.exit(EXIT_FAILED)
+    if result.output is not None and not os.path.exists(result.output):
+        # its folder removed while the run wrote it: the file was written, then lost
+        echo(f"error: the output file {result.output} was removed during the run (with its "
+             "folder?): its steps are lost", err=True)
         sys.exit(EXIT_FAILED)
     if result.status != "completed":
-        echo(f"{result.status}: {result.message}", err=True)
+        echo(f"{result.status}: {one_line(result.message)}", err=True)
         echo(f"{result.steps} steps stored in {result.output}", err=True)
         sys.exit(EXIT_FAILED)
     if not quiet:

@@ -197,21 +197,27 @@ def _long_top(tmp_path: Path) -> tuple[Path, Path]:
     return deck, tmp_path / "top.h5"
 
 
+def _wait_for_steps(proc: subprocess.Popen, out: Path, timeout: float = 20.0) -> None:
+    """Until the file being written holds a first block of steps."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert proc.poll() is None, "the run ended early"
+        try:
+            with h5py.File(out, "r", locking=False) as f:
+                if f["steps/time"].shape[0] > 0:
+                    return
+        except (OSError, KeyError):
+            pass
+        time.sleep(0.05)
+    pytest.fail(f"{out} got no steps")
+
+
 def test_a_signal_to_the_process_group_ends_the_run_interrupted(tmp_path):
     deck, out = _long_top(tmp_path)
     proc = subprocess.Popen([sys.executable, "-m", "mecano_py.cli", "run", str(deck), "-q",
                              "-o", str(out)], env=_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    end = time.monotonic() + 60
-    while time.monotonic() < end:   # a first block on disk (written 0.5 s into the run)
-        try:
-            with h5py.File(out, "r", locking=False) as f:
-                if f["steps/time"].shape[0] > 0:
-                    break
-        except (OSError, KeyError):
-            pass
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.05)
+    _wait_for_steps(proc, out, timeout=60)   # a first block (written 0.5 s into the run)
     os.killpg(proc.pid, signal.SIGINT)   # Ctrl-C at a terminal: both processes get it
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
