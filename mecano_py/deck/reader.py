@@ -35,12 +35,15 @@ from typing import Any
 
 __all__ = ["MAX_CHARS", "Mark", "MappingNode", "Node", "ScalarNode", "SequenceNode", "compose"]
 
-#: longer texts go to PyYAML (libyaml). Measured (tests/unit/test_deck_reader.py
-#: --crossover): this reader composes as fast as libyaml's compose up to 300k characters
-#: (~0.25 us a character, both), and the deck is then read faster (no SafeConstructor calls)
-#: and ``import yaml`` (10-20 ms) is saved, so there is no crossover in deck sizes; the
-#: limit only keeps generated giants on the C parser
-MAX_CHARS = 100_000
+#: longer texts go to PyYAML: as long as the longest deck file read (parse.MAX_DECK_CHARS).
+#: Measured (tests/unit/test_deck_reader.py --crossover): this reader composes as fast as
+#: libyaml's compose up to 300k characters (~0.25 us a character, both) and faster beyond
+#: (a deck of 40 000 nodes, 1.26 M characters: 0.65 s against 1.59 s), the deck is then read
+#: faster (no SafeConstructor calls) and ``import yaml`` (10-20 ms) is saved: there is no
+#: crossover in deck sizes. (A limit of 100k characters sent large decks to libyaml, which
+#: parse.py keeps to texts that cannot nest deeply: most went to the pure-Python loader,
+#: ~125 us a node.)
+MAX_CHARS = 200_000_000
 
 STR_TAG = "tag:yaml.org,2002:str"
 NULL_TAG = "tag:yaml.org,2002:null"

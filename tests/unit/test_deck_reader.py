@@ -18,7 +18,7 @@ Size threshold (reader.MAX_CHARS, ``python tests/unit/test_deck_reader.py --cros
 decks of n bend45 bends): the reader composes as fast as libyaml (0.13 ms each at 1k
 characters, 17 vs 19 ms at 75k), loads_deck is then faster (no SafeConstructor; 0.7 vs
 1.3 ms for bend45.yaml) and ``import yaml`` (13-20 ms cold) is saved: no crossover in deck
-sizes, so only texts over 100k characters go to libyaml.
+sizes, so only texts over 200 M characters (longer than any deck file read) go to PyYAML.
 """
 
 from __future__ import annotations
@@ -349,9 +349,26 @@ def test_reader_nodes_pass_the_kind_checks_of_both_trees():
     assert not isinstance(r, nodes.MappingNode) and not isinstance(None, reader.Node)
 
 
-def test_a_long_text_goes_to_pyyaml():
+def test_a_long_text_goes_to_pyyaml(monkeypatch):
+    monkeypatch.setattr(reader, "MAX_CHARS", 1000)   # the real one: 200 M characters
     text = "mecano: 1\ntitle: " + "x" * reader.MAX_CHARS + "\n"
     assert reader._compose(text) is not None and reader.compose(text) is None
+
+
+def test_a_deck_of_many_nodes_is_read_here(tmp_path):
+    """A generated deck of 5000 nodes (~160k characters, a flow sequence each): read by this
+    reader, as PyYAML reads it. Before, texts over 100k characters went to libyaml, which
+    parse.py keeps to texts with few brackets: this one went to the pure-Python loader."""
+    lines = ["mecano: 1", "materials: {steel: {E: 2.1e11, nu: 0.3}}",
+             "sections: {s: {material: steel, circle: {diameter: 0.02}}}", "nodes:"]
+    lines += [f"  n{i}: [{i * 0.001:.6f}, 0.0, {(i % 7) * 0.5}]" for i in range(5000)]
+    lines += ["beams:", "  b: {section: s, from: n0, to: n4999, elements: 4, "
+              "orientation: [0, 0, 1]}", "supports: {n0: clamp}",
+              "analysis: {type: static, steps: 1}"]
+    text = "\n".join(lines) + "\n"
+    assert len(text) > 100_000
+    assert reader.compose(text) is not None
+    assert check_text(text)     # the same tree as PyYAML's SafeLoader
 
 
 def test_deck_errors_are_the_same_on_both_paths():
