@@ -400,8 +400,9 @@ def advise(deck, model, *, rtol: float = DEFAULT_RTOL, study: dict | None = None
                   findings=findings)
 
 
-def load_study(path: str | Path) -> dict:
-    """The JSON file ``mecano study -o study.json`` wrote; OptionError if it is not one."""
+def load_study(path: str | Path, deck=None) -> dict:
+    """The JSON file ``mecano study -o study.json`` wrote; OptionError if it is not one, or,
+    given the ``deck`` to advise, if it is not an element ladder of that deck's beams."""
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -410,6 +411,19 @@ def load_study(path: str | Path) -> dict:
         raise OptionError(f"--study {path}: not a study JSON file ({exc})") from None
     if not isinstance(data, dict) or "levels" not in data or "richardson" not in data:
         raise OptionError(f"--study {path}: not a study JSON file (no levels)")
+    if deck is not None:
+        named = {".".join(key.split(".")[1:-1])
+                 for lv in data["levels"] if isinstance(lv, dict)
+                 for key in (lv.get("overrides") or {})
+                 if key.startswith("beams.") and key.endswith(".elements")}
+        if not named:
+            raise OptionError(f"--study {path}: a `{data.get('ladder', '?')}` ladder of "
+                              f"{data.get('deck', '?')}; --advise needs an element ladder "
+                              "(mecano study DECK --elements N1,N2,... -o FILE.json)")
+        missing = sorted(named - set(deck.beams))
+        if missing:
+            raise OptionError(f"--study {path}: a study of {data.get('deck', '?')}, whose "
+                              f"beam(s) {', '.join(missing)} this deck does not have")
     return data
 
 

@@ -140,6 +140,8 @@ def read_table(path: str | Path) -> list[dict[str, str]]:
             rows = list(csv.reader(fh))
     except OSError as err:
         raise OptionError(f"cannot read the sweep table {path}: {err}") from None
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise OptionError(f"sweep table {path}: not a UTF-8 CSV file ({err})") from None
     rows = [r for r in rows if any(c.strip() for c in r)
             and not r[0].lstrip().startswith("#")]
     if len(rows) < 2:
@@ -218,15 +220,16 @@ def sweep_cases(deck: str | Path, sets: Mapping[str, Sequence[str]], *,
             for c, n in zip(combos, names, strict=True)]
 
 
-def validate_cases(cases: Sequence[Case], *, create: str | Path | None = None
-                   ) -> dict[int, CaseResult]:
+def validate_cases(cases: Sequence[Case], *, create: str | Path | None = None,
+                   reserved: Sequence[str | Path] = ()) -> dict[int, CaseResult]:
     """Read every case's deck with its overrides before anything runs.
 
     An override error (:class:`~mecano_py.deck.OverrideError`: unknown key, bad value) and two
     cases with the same output file raise (nothing is run or written); a case whose deck is
     broken for other reasons is returned as a ``failed`` result (index -> result), to be
     listed. The folder ``create`` (a sweep's ``--output-dir``) is made once the overrides
-    are known to be valid.
+    are known to be valid. No case may write one of the files ``reserved`` (the index), nor
+    may those be a deck.
     """
     from mecano_py import api
     from mecano_py.deck import OverrideError
@@ -267,6 +270,19 @@ def validate_cases(cases: Sequence[Case], *, create: str | Path | None = None
             raise OptionError(f"cases `{other.name}` and `{case.name}` would both write "
                               f"{target}; give them different output files")
         outputs[key] = i
+    decks_at = {os.path.realpath(c.deck): c for c in cases}
+    for key, i in outputs.items():
+        if key in decks_at and decks_at[key] is not cases[i]:  # itself: `run` says so
+            raise OptionError(f"case `{cases[i].name}` would write its results onto the deck "
+                              f"{decks_at[key].deck} of case `{decks_at[key].name}`")
+    for path in reserved:
+        key = os.path.realpath(path)
+        if key in outputs:
+            raise OptionError(f"the index file {path} would overwrite the results of case "
+                              f"`{cases[outputs[key]].name}`; choose another --index")
+        if key in decks_at:
+            raise OptionError(f"the index file {path} would overwrite the deck "
+                              f"{decks_at[key].deck}; choose another --index")
     return failed
 
 
@@ -485,6 +501,8 @@ def _exit_reason(code: int | None) -> str:
 #: one reads the status, the other reads EOF and stores 255 ("exit code 255" for a worker
 #: killed by SIGKILL). With the spawn method the loser of the race gets ECHILD from waitpid.
 _STATUS_LOCK = threading.Lock()
+#: the live processes of _run_isolated, for _stop_isolated when the batch is stopped
+_ISOLATED: set = set()
 
 
 def _run_isolated(ctx, runner: Runner, case: Case, quantities: Sequence[Quantity]
@@ -497,6 +515,7 @@ def _run_isolated(ctx, runner: Runner, case: Case, quantities: Sequence[Quantity
     process = ctx.Process(target=_isolated_entry, args=(sender, runner, case, quantities))
     with _STATUS_LOCK:
         process.start()
+        _ISOLATED.add(process)
     sender.close()
     try:
         result = receiver.recv()
@@ -508,9 +527,32 @@ def _run_isolated(ctx, runner: Runner, case: Case, quantities: Sequence[Quantity
     with _STATUS_LOCK:               # one reader at a time (see _STATUS_LOCK)
         process.join()
         code = process.exitcode
+        _ISOLATED.discard(process)
     if result is None:
         return _failed(case, _exit_reason(code), wall_time=time.perf_counter() - start)
     return result
+
+
+def _stop_isolated(grace: float = 5.0) -> None:
+    """Stop the processes of _run_isolated on Ctrl-C / SIGTERM: SIGTERM (a run then closes
+    its file as ``interrupted`` and reports so), SIGKILL after ``grace`` seconds."""
+    with _STATUS_LOCK:
+        processes = list(_ISOLATED)
+    for p in processes:
+        if p.pid is not None:
+            try:
+                os.kill(p.pid, signal.SIGTERM)
+            except OSError:
+                pass
+    from multiprocessing.connection import wait as wait_ready
+
+    deadline = time.monotonic() + grace
+    for p in processes:          # the sentinel, not join(): its thread reads the status
+        if not wait_ready([p.sentinel], max(0.0, deadline - time.monotonic())):
+            try:
+                os.kill(p.pid, signal.SIGKILL)
+            except OSError:
+                pass
 
 
 def _outcome(case: Case, fut) -> CaseResult:
@@ -605,11 +647,42 @@ def _run_local(cases: Sequence[Case], todo: Sequence[int], quantities: Sequence[
     unresolved = [i for i in todo if i not in finished]
     # run what did not finish one case per process, so that a crash is pinned on the case
     # that causes it and the others complete
-    with ThreadPoolExecutor(max_workers=max(1, min(jobs, len(unresolved)))) as threads:
-        futures = {threads.submit(_run_isolated, ctx, runner, cases[i], quantities): i
-                   for i in sorted(unresolved)}
+    threads = ThreadPoolExecutor(max_workers=max(1, min(jobs, len(unresolved))))
+    futures = {threads.submit(_run_isolated, ctx, runner, cases[i], quantities): i
+               for i in sorted(unresolved)}
+    try:
         for fut in as_completed(futures):
+            finished.add(futures[fut])
             done(futures[fut], fut.result())
+    except BaseException:      # Ctrl-C / SIGTERM: stop the runs, list what they closed as
+        threads.shutdown(wait=False, cancel_futures=True)
+        _stop_isolated()
+        threads.shutdown(wait=True)
+        for fut, i in futures.items():
+            if i not in finished and fut.done() and not fut.cancelled() \
+                    and fut.exception() is None:
+                done(i, fut.result())
+        raise
+    threads.shutdown(wait=True)
+
+
+def _check_scheduler_file(path: str | Path) -> None:
+    """OptionError unless ``path`` is a dask scheduler file: JSON with an ``address``."""
+    where = f"--scheduler-file {path}"
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise OptionError(f"{where}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise OptionError(f"{where}: cannot read it: {exc}") from None
+    try:
+        info = json.loads(text)
+    except ValueError:
+        raise OptionError(f"{where}: not JSON (a dask scheduler file holds "
+                          '{"address": "tcp://HOST:PORT", ...})') from None
+    address = info.get("address") if isinstance(info, dict) else None
+    if not isinstance(address, str) or "://" not in address:
+        raise OptionError(f'{where}: no "address": "tcp://HOST:PORT" entry')
 
 
 def _run_dask(cases: Sequence[Case], todo: Sequence[int], quantities: Sequence[Quantity],
@@ -621,6 +694,8 @@ def _run_dask(cases: Sequence[Case], todo: Sequence[int], quantities: Sequence[Q
     except ImportError:
         raise OptionError("--scheduler needs dask.distributed: pip install "
                           "'mecano_py[cluster]'") from None
+    if scheduler_file is not None:
+        _check_scheduler_file(scheduler_file)    # dask waits forever for a missing file
     try:
         if scheduler_file is not None:
             client = Client(scheduler_file=str(scheduler_file), timeout="20s")
@@ -728,7 +803,11 @@ def index_paths(index: str | Path | None, *, check: bool = True) -> tuple[Path, 
             base = p.with_suffix("") if p.suffix in (".csv", ".h5") else p
     if check and not base.parent.exists():
         raise OptionError(f"index folder {base.parent} does not exist")
-    return base.with_name(base.name + ".csv"), base.with_name(base.name + ".h5")
+    paths = base.with_name(base.name + ".csv"), base.with_name(base.name + ".h5")
+    for path in paths:
+        if path.is_dir():
+            raise OptionError(f"index file {path} is a folder; choose another --index")
+    return paths
 
 
 def _columns(results: Sequence[CaseResult], quantities: Sequence[Quantity]
@@ -776,16 +855,16 @@ def write_index(results: Sequence[CaseResult], quantities: Sequence[Quantity],
     for q in quantities:
         header += [q.text] if sizes[q.text] == 1 else [f"{q.text}[{j}]"
                                                        for j in range(sizes[q.text])]
-    tmp = csv_path.with_name(f".{csv_path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+    from mecano_py.output.files import replaced_atomically
+
+    with replaced_atomically(csv_path) as tmp, \
+            open(tmp, "w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=header)
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, csv_path)
 
-    tmp = h5_path.with_name(f".{h5_path.name}.{os.getpid()}.tmp")
     text = h5py.string_dtype()
-    with h5py.File(tmp, "w") as f:
+    with replaced_atomically(h5_path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["program"] = "mecano_py"
         f.attrs["kind"] = "batch index"
         f.attrs["cases"] = len(results)
@@ -816,7 +895,6 @@ def write_index(results: Sequence[CaseResult], quantities: Sequence[Quantity],
                 data[i, :len(v)] = v
             d = qg.create_dataset(q.text.replace("/", "|"), data=data[:, 0] if n == 1 else data)
             d.attrs["quantity"] = q.text
-    os.replace(tmp, h5_path)
     return csv_path, h5_path
 
 
@@ -852,7 +930,7 @@ def command(cases: Sequence[Case], *, jobs: int | None, index: str | Path | None
     csv_path, _ = index_paths(index, check=False)     # a bad --index fails before anything
     if create is None or csv_path.parent.resolve() != Path(create).resolve():   # runs, unless
         index_paths(index)                             # it goes to the new --output-dir
-    skip = validate_cases(cases, create=create)
+    skip = validate_cases(cases, create=create, reserved=index_paths(index, check=False))
     where = (f"the dask cluster {scheduler or scheduler_file}"
              if scheduler or scheduler_file else f"{jobs or os.cpu_count() or 1} processes")
     echo(f"{len(cases)} cases on {where}")

@@ -37,7 +37,7 @@ def check(deck: Path, advise: bool = False, advise_rtol: float | None = None,
         if advise:
             from mecano_py import advise as adv
 
-            data = None if study_file is None else adv.load_study(study_file)
+            data = None if study_file is None else adv.load_study(study_file, d)
             advice = adv.advise(d, model, study=data,
                                 rtol=adv.DEFAULT_RTOL if advise_rtol is None else advise_rtol)
         elif study_file is not None or advise_rtol is not None:
@@ -116,8 +116,11 @@ def inspect(result: Path, nodes: tuple[str, ...], joints: tuple[str, ...],
             chosen = bool(nodes or joints or beams)
             click.echo(summarize(result, nodes, joints, beams, tables=True, every=every,
                                  deck=not chosen if deck is None else deck))
+        _note_incomplete(result, status_too=False)
     except MecanoError as exc:
         exit_with_error(exc)
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        _damaged(result, exc)
 
 
 @click.command()
@@ -188,7 +191,7 @@ def plot(result: Path, quantities: tuple[str, ...], output: Path | None, shape: 
             if quantities:
                 raise OptionError(f"--shape draws the structure; drop {' '.join(quantities)}")
             target = output or result.with_name(result.stem + "_shape.png")
-            pictures.check_output(target)
+            pictures.check_output(target, source=result)
             figure = pictures.plot_shape(result, times=_numbers(times, float, "--times"),
                                          steps=_numbers(step_list, int, "--steps"),
                                          views=views or ("iso",), grid=grid, title=title)
@@ -196,11 +199,45 @@ def plot(result: Path, quantities: tuple[str, ...], output: Path | None, shape: 
             if times or step_list or views or grid:
                 raise OptionError("--times, --steps, --view and --grid go with --shape")
             target = output or result.with_suffix(".png")
-            pictures.check_output(target)
+            pictures.check_output(target, source=result)
             figure = pictures.plot_histories(result, quantities, overlay=overlay, title=title)
         click.echo(f"wrote {pictures.save(figure, target)}")
+        _note_incomplete(result)
     except MecanoError as exc:
         exit_with_error(exc)
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        _damaged(result, exc)
+
+
+def _damaged(result: Path, exc: BaseException) -> None:
+    """A read of ``result`` that failed inside h5py (a damaged file: bad signatures, heaps,
+    B-trees): one line and exit code 2; an exception from anywhere else is re-raised."""
+    tb, last = exc.__traceback__, None
+    while tb is not None:
+        last, tb = tb, tb.tb_next
+    if last is None or "h5py" not in last.tb_frame.f_code.co_filename:
+        raise exc
+    why = str(exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
+    exit_with_error(OptionError(f"cannot read {result}: the file is damaged ({why})"))
+
+
+def _note_incomplete(result: Path, status_too: bool = True) -> None:
+    """One line on stderr when ``result`` is not a completed run (still running, diverged,
+    interrupted, failed): what was written holds only the steps stored so far; one when it
+    has a newer layout than this program's."""
+    from mecano_py.output import LAYOUT_VERSION
+    from mecano_py.output.hdf5 import open_result
+
+    with open_result(result) as res:
+        status, message = res.status, res.message
+        layout = res.attrs.get("layout_version")
+    if isinstance(layout, int) and layout > LAYOUT_VERSION:
+        click.echo(f"note: {result} has result layout {layout}, newer than this program's "
+                   f"({LAYOUT_VERSION}): what that layout added is not read", err=True)
+    if status_too and status != "completed":
+        why = f": {message}" if message else ""
+        click.echo(f"note: {result} is not a completed run (status {status}{why}); only the "
+                   "steps stored so far were used", err=True)
 
 
 @click.command()
@@ -219,10 +256,13 @@ def export(result: Path, xdmf: bool, output: Path | None, every: int, strains: b
 
     try:
         done = export_xdmf(result, output, every=every, strains=strains)
+        click.echo(f"wrote {done.xdmf} ({len(done.steps)} steps, {done.nodes} nodes, "
+                   f"{done.cells} cells) and {done.derived}")
+        _note_incomplete(result)
     except MecanoError as exc:
         exit_with_error(exc)
-    click.echo(f"wrote {done.xdmf} ({len(done.steps)} steps, {done.nodes} nodes, "
-               f"{done.cells} cells) and {done.derived}")
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        _damaged(result, exc)
 
 
 @click.command()
@@ -251,16 +291,20 @@ def study(deck: Path, steps: str | None, elements: tuple[str, ...], tolerance: s
     from mecano_py import study as st
     from mecano_py.deck.overrides import parse_assignments
 
+    ran = []
+
     def progress(level) -> None:
+        ran.append(level)
         if not quiet:
             click.echo(f"  {level.label}: {level.status}, {level.steps} steps, "
                        f"{level.iterations} iterations, {level.wall_time:.3g} s", err=True)
 
+    signal.signal(signal.SIGTERM, terminate_like_interrupt)     # like Ctrl-C
     try:
         for out in outputs:
-            st.check_output(out)
+            st.check_output(out, protect=(deck,))
         if plot is not None:
-            st.check_output(plot, plot=True)
+            st.check_output(plot, plot=True, protect=(deck,))
         result = st.run_study(
             deck, steps=None if steps is None else st.parse_list(steps, float, "--steps"),
             elements=list(elements),
@@ -275,6 +319,11 @@ def study(deck: Path, steps: str | None, elements: tuple[str, ...], tolerance: s
             st.plot(result, plot)
     except MecanoError as exc:
         exit_with_error(exc)
+    except KeyboardInterrupt:     # Ctrl-C, SIGTERM: no traceback, no "Aborted!", code 130
+        levels = ", ".join(f"{lv.label} {lv.status}" for lv in ran) or "none"
+        click.echo(f"error: study of {deck} interrupted (levels that ran: {levels}); "
+                   "no study file written", err=True)
+        sys.exit(130)
 
 
 def _cluster_options(command):
@@ -282,7 +331,7 @@ def _cluster_options(command):
     for option in reversed([
         click.option("-j", "--jobs", type=int, default=None,
                      help="Worker processes on this machine (default: the number of CPUs)."),
-        click.option("--index", type=click.Path(path_type=Path), default=None,
+        click.option("--index", type=click.Path(), default=None,     # str: keeps a final /
                      help="Index files PATH.csv and PATH.h5, or a folder for index.csv/.h5 "
                      "(default: index.csv, index.h5 in the current folder)."),
         click.option("--quantity", "quantities", multiple=True, metavar="Q",

@@ -42,12 +42,16 @@ def _matplotlib() -> Any:
     return new_figure
 
 
-def check_output(output: PathLike) -> Path:
-    """The picture's path; its suffix chooses the format (.png, .svg or .pdf)."""
+def check_output(output: PathLike, source: PathLike | None = None) -> Path:
+    """The picture's path; its suffix chooses the format (.png, .svg or .pdf). OptionError
+    if it is (a link to) the result file ``source``, which saving would destroy."""
     path = Path(output)
     if path.suffix.lower() not in FORMATS:
         raise OptionError(f"picture {path}: unknown format `{path.suffix or '(no suffix)'}`; "
                           f"use one of {', '.join(FORMATS)}")
+    if source is not None and os.path.exists(path) and os.path.exists(source) \
+            and os.path.samefile(path, source):
+        raise OptionError(f"picture {path} would overwrite the result file {source}")
     return path
 
 
@@ -56,7 +60,13 @@ def save(figure: Any, output: PathLike, dpi: int = 150) -> Path:
     path = check_output(output)
     if path.parent and not path.parent.exists():
         raise OptionError(f"picture {path}: folder {path.parent} does not exist")
-    figure.savefig(os.fspath(path), dpi=dpi, format=path.suffix.lower()[1:])
+    from mecano_py.output.files import replaced_atomically
+
+    try:
+        with replaced_atomically(path) as tmp:
+            figure.savefig(os.fspath(tmp), dpi=dpi, format=path.suffix.lower()[1:])
+    except OSError as exc:
+        raise OptionError(f"picture {path}: cannot write it: {exc.strerror or exc}") from None
     return path
 
 
@@ -91,6 +101,8 @@ def plot_histories(path: PathLike, specs: Sequence[str], *, overlay: bool = Fals
     new_figure = _matplotlib()
     with open_result(path) as result:
         times = result.times
+        if len(times) == 0:
+            raise OptionError(f"{result.path}: no steps stored, nothing to draw")
         groups = [(spec, resolve_series(result, spec)) for spec in specs]
         xlabel = _axis_name(result)
         heading = result.title if title is None else title
@@ -220,8 +232,13 @@ def select_steps(result: Result, times: Sequence[float] | None = None,
     if times is not None:
         if len(times) == 0:
             raise OptionError("--times: give at least one time")
+        bad = [t for t in times if not np.isfinite(float(t))]
+        if bad:
+            raise OptionError(f"--times: `{bad[0]}` is not a finite time")
         return [int(np.argmin(np.abs(stored - float(t)))) for t in times]
     if steps is not None:
+        if len(steps) == 0:
+            raise OptionError("--steps: give at least one step")
         picked = []
         for k in steps:
             if not -n <= int(k) < n:

@@ -517,23 +517,52 @@ def write_hdf5(result: StudyResult, path: str | Path) -> None:
                                              for x in result.levels])
 
 
-def check_output(path: str | Path, plot: bool = False) -> None:
-    """OptionError unless ``path`` can take a study (.json, .h5) or a diagram (any image)."""
+def check_output(path: str | Path, plot: bool = False,
+                 protect: Sequence[str | Path] = ()) -> None:
+    """OptionError unless ``path`` can take a study (.json, .h5) or a diagram (any image),
+    and is not (a link to) one of the files ``protect`` (the deck)."""
+    import os
+
     p = Path(path)
+    option = "--plot" if plot else "--output"
     if not p.parent.exists():
-        raise OptionError(f"{'--plot' if plot else '--output'} {path}: folder {p.parent} "
-                          "does not exist")
+        raise OptionError(f"{option} {path}: folder {p.parent} does not exist")
     if not plot and p.suffix.lower() not in (".json", ".h5", ".hdf5"):
         raise OptionError(f"--output {path}: use a .json or .h5 file name")
+    if plot:
+        try:
+            from matplotlib.backend_bases import FigureCanvasBase
+        except ImportError:
+            pass       # plot() says that matplotlib is missing
+        else:
+            kinds = FigureCanvasBase.get_supported_filetypes()
+            if p.suffix.lower()[1:] not in kinds:
+                raise OptionError(f"--plot {path}: unknown picture format "
+                                  f"`{p.suffix or '(no suffix)'}`; use .png, .svg or .pdf")
+    for other in protect:
+        if p.exists() and Path(other).exists() and os.path.samefile(p, other):
+            raise OptionError(f"{option} {path} would overwrite {other}")
+
+
+def _atomic(path: str | Path, write: Callable[[Path], None]) -> None:
+    """``write(tmp)`` into a temporary file beside ``path``, then rename it to ``path``: a
+    failure leaves no half-written file, and a link at ``path`` is replaced, not followed."""
+    from mecano_py.output.files import replaced_atomically
+
+    try:
+        with replaced_atomically(path) as tmp:
+            write(tmp)
+    except OSError as exc:
+        raise OptionError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
 def write_output(result: StudyResult, path: str | Path) -> None:
     """JSON for ``.json``, HDF5 for ``.h5``/``.hdf5``; OptionError otherwise."""
     check_output(path)
     if Path(path).suffix.lower() == ".json":
-        write_json(result, path)
+        _atomic(path, lambda tmp: write_json(result, tmp))
     else:
-        write_hdf5(result, path)
+        _atomic(path, lambda tmp: write_hdf5(result, tmp))
 
 
 def plot(result: StudyResult, path: str | Path) -> None:
@@ -567,5 +596,8 @@ def plot(result: StudyResult, path: str | Path) -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        _atomic(path, lambda tmp: fig.savefig(tmp, dpi=100,
+                                              format=Path(path).suffix.lower()[1:] or None))
+    finally:
+        plt.close(fig)

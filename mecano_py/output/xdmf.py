@@ -23,6 +23,7 @@ import h5py
 import numpy as np
 
 from mecano_py.errors import OptionError
+from mecano_py.output.files import replaced_atomically
 from mecano_py.output.hdf5 import PathLike, Result, open_result
 
 DERIVED_SUFFIX = ".xdmf.h5"
@@ -113,11 +114,10 @@ def _steps_to_export(result: Result, every: int) -> list[int]:
 
 def _write_derived(result: Result, path: Path, steps: list[int]) -> None:
     """``/displacement``, ``/frame/e1``, ``/frame/e2``, ``/frame/e3``, each (k, n, 3) over the
-    k exported steps, global frame; written to a temporary name, then renamed."""
+    k exported steps, global frame; written whole or not at all."""
     x0 = np.asarray(result["model/nodes/x0"], dtype=float)
     n = x0.shape[0]
-    tmp = path.with_name(path.name + ".tmp")
-    with h5py.File(tmp, "w") as out:
+    with replaced_atomically(path) as tmp, h5py.File(tmp, "w") as out:
         out.attrs["program"] = "mecano_py"
         out.attrs["source"] = os.path.basename(result.path)
         out.attrs["steps"] = np.asarray(steps, dtype=np.int64)
@@ -138,7 +138,6 @@ def _write_derived(result: Result, path: Path, steps: list[int]) -> None:
             else:
                 for k in range(3):
                     frames[k][lo:lo + len(chunk)] = np.eye(3)[k]
-    os.replace(tmp, path)
 
 
 def export_xdmf(result_path: PathLike, output: PathLike | None = None, *, every: int = 1,
@@ -153,6 +152,8 @@ def export_xdmf(result_path: PathLike, output: PathLike | None = None, *, every:
     derived = xdmf.with_name(xdmf.stem + DERIVED_SUFFIX)
     if xdmf.resolve() == source.resolve() or derived.resolve() == source.resolve():
         raise OptionError(f"XDMF file {xdmf} would overwrite the result file {source}")
+    if not xdmf.parent.is_dir():
+        raise OptionError(f"XDMF file {xdmf}: folder {xdmf.parent} does not exist")
     with open_result(source) as result:
         steps = _steps_to_export(result, every)
         if not steps:
@@ -164,13 +165,11 @@ def export_xdmf(result_path: PathLike, output: PathLike | None = None, *, every:
         root, cells = _document(result, source, xdmf, derived, steps, strains)
         n = len(result.node_names) or int(result._dataset("model/nodes/x0").shape[0])
     ET.indent(root, space=" ")
-    tmp = xdmf.with_name(xdmf.name + ".tmp")
-    with open(tmp, "wb") as handle:
+    with replaced_atomically(xdmf) as tmp, open(tmp, "wb") as handle:
         handle.write(b'<?xml version="1.0" encoding="utf-8"?>\n')
         handle.write(b'<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n')
         ET.ElementTree(root).write(handle, encoding="utf-8", xml_declaration=False)
         handle.write(b"\n")
-    os.replace(tmp, xdmf)
     return XdmfExport(xdmf=xdmf, derived=derived, steps=steps, nodes=n, cells=cells)
 
 
