@@ -225,14 +225,20 @@ def test_index_would_overwrite_a_deck(mecano, tmp_path: Path,
 
 # module level, so that the workers can unpickle it (by reference to this module)
 def kill_or_wait(case: Case, quantities) -> CaseResult:
-    """`kill` dies by SIGKILL; any other case notes its start in `<folder>/started` and waits
-    (at most 8 s) for SIGTERM, then reports `interrupted`."""
+    """`kill` dies by SIGKILL; any other case notes its start in `<folder>/started` (as a
+    rerun: called from batch._isolated_entry, or in the pool) and waits (at most 8 s) for
+    SIGTERM, then reports `interrupted`."""
     if case.name == "kill":
         os.kill(os.getpid(), signal.SIGKILL)
     stop: list[int] = []
     signal.signal(signal.SIGTERM, lambda n, f: stop.append(n))
+    frame, where = sys._getframe(), "pool"
+    while frame is not None:
+        if frame.f_code.co_name == "_isolated_entry":
+            where = "rerun"
+        frame = frame.f_back
     with open(Path(case.output).parent / "started", "a") as f:
-        f.write(f"{case.name}\n")
+        f.write(f"{case.name} {where}\n")
     start = time.monotonic()
     while not stop and time.monotonic() - start < 8:
         time.sleep(0.02)
@@ -249,13 +255,13 @@ def test_stop_while_crashed_cases_are_rerun(tmp_path: Path) -> None:
              for n in ("kill", "wait")]
     started = tmp_path / "started"
 
-    def interrupt_when_rerun() -> None:   # the second start of `wait` is its rerun
+    def interrupt_when_rerun() -> None:   # `wait` may or may not start in the pool first
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
-            if started.exists() and started.read_text().count("wait") >= 2:
-                break
+            if started.exists() and "wait rerun" in started.read_text():
+                os.kill(os.getpid(), signal.SIGINT)
+                return
             time.sleep(0.02)
-        os.kill(os.getpid(), signal.SIGINT)
 
     watcher = threading.Thread(target=interrupt_when_rerun, daemon=True)
     begin = time.monotonic()
