@@ -200,13 +200,18 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     point = in_place = None
     copied = 0
     if restart is not None:
-        from mecano_py.restart import InPlace, copy_rows, load_restart, restore_recorder
+        from mecano_py.restart import InPlace, copy_rows, load_restart, restore_recorder, same_file
 
+        if output is not None and deck.path and _same_file(output, deck.path):
+            raise OptionError(f"output file {output} is the deck itself; choose another name")
         point = load_restart(restart[0], restart[1], deck, model, system, fields)
         state = point.state
         restore_recorder(recorder, system, point)
-        if output is not None and Path(output).resolve() == point.source.resolve():
-            in_place = InPlace(point.source)
+        if output is not None and same_file(output, point.source):
+            # the restart file (through a link), or another name of it (a hard link: that
+            # name gets the continuation, the restart file keeps its steps)
+            in_place = InPlace(point.source if Path(output).resolve() == point.source.resolve()
+                               else output)
             final_output, output = output, in_place.temporary
     if output is not None:
         out = Path(output)
@@ -230,11 +235,17 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
                                   write_interval=WRITE_INTERVAL)
             if point is not None:
                 copied = copy_rows(writer, point)
-        except BaseException:
-            if in_place is not None:
-                if writer is not None:
+        except BaseException as exc:
+            try:
+                if in_place is not None and writer is not None:
                     writer.close("failed", "the restart could not copy the stored steps")
-                in_place.abandon()
+                elif writer is not None and not getattr(writer, "closed", False):   # Ctrl-C
+                    from mecano_py.output.status import final_status
+
+                    writer.close(*final_status(exc))
+            finally:
+                if in_place is not None:
+                    in_place.abandon()
             raise
     elif point is not None:
         copied = point.step + 1
@@ -327,10 +338,14 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     store.block = store_block     # taken by the compiled step (solvers/compiled.py)
 
     def close(status: str, message: str) -> None:
-        if writer is not None:
-            writer.close(status, message)
-        if in_place is not None:
-            in_place.finish()
+        closed = False
+        try:
+            if writer is not None:
+                writer.close(status, message)
+            closed = True
+        finally:   # a file that could not be closed (a full disk) replaces no longer one
+            if in_place is not None:
+                in_place.finish(status if closed else "failed")
 
     status, message = "completed", ""
     try:

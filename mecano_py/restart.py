@@ -190,7 +190,56 @@ def _open(source: Path):
     if f.attrs.get("program") != PROGRAM:
         f.close()
         raise OptionError(f"restart file {source} is not a {PROGRAM} result")
+    from mecano_py.output.status import LAYOUT_VERSION
+
+    layout = f.attrs.get("layout_version")
+    if isinstance(layout, int | np.integer) and layout > LAYOUT_VERSION:
+        f.close()   # its /state may mean what this program cannot tell: not continued
+        raise OptionError(f"restart file {source} has result layout {layout}, newer than "
+                          f"this program's ({LAYOUT_VERSION}); continue it with the "
+                          f"{PROGRAM} version that wrote it")
     return f
+
+
+def _written_steps(f, fields: dict) -> int:
+    """How many leading steps of the open file ``f`` every field holds, written.
+
+    A run killed (SIGKILL, power loss) while it wrote a block of steps can leave fields of
+    unequal lengths, or every field grown over rows whose chunks never reached the disk
+    (HDF5's fill value: zeros). The common length, less a tail of rows that cannot be a
+    step (time not increasing, a quaternion not of unit length)."""
+    count = min(int(f[p].shape[0]) for p in fields)
+    if count == 0:
+        return 0
+    time = np.asarray(f["steps/time"][:count], dtype=float)
+    rotation = f["nodes/rotation"] if "nodes/rotation" in fields else None
+
+    def written(i: int) -> bool:
+        if not math.isfinite(time[i]) or (i > 0 and time[i] <= time[i - 1]):
+            return False
+        if rotation is not None and rotation.shape[1]:
+            norm = np.linalg.norm(np.asarray(rotation[i], dtype=float), axis=-1)
+            return bool(np.all(np.abs(norm - 1.0) < 1e-6))
+        return True
+
+    while count > 0 and not written(count - 1):
+        count -= 1
+    return count
+
+
+def _check_end(times: np.ndarray, deck, source: Path) -> None:
+    """OptionError when the last of ``times`` (steps 0..K) lies past the end of ``deck``'s
+    run: an earlier stored step already reached it, so step K is not one of that run's."""
+    from mecano_py.solvers.static import load_levels
+
+    a = deck.analysis
+    end = a.end if a.type == "dynamic" else max(load_levels(a.steps, a.end, a.times))
+    reached = np.flatnonzero(times[:-1] >= end - 1e-12 * max(1.0, abs(end)))
+    if reached.size:
+        k = times.shape[0] - 1
+        raise OptionError(f"restart: step {k} of {source} (t = {times[-1]:.6g}) is past the "
+                          f"deck's analysis end {end:g}; continue from a step up to "
+                          f"{int(reached[0])} (--from-step) or raise analysis.end")
 
 
 def load_restart(source: str | os.PathLike, step: int | None, deck, model, system,
@@ -221,19 +270,19 @@ def load_restart(source: str | os.PathLike, step: int | None, deck, model, syste
                     else "other output fields")
             raise OptionError(f"restart file {source} has {what}: missing "
                               f"{', '.join('/' + p for p in missing[:4])}")
-        count = int(f["steps/time"].shape[0])
-        if any(int(f[p].shape[0]) != count for p in fields):
-            raise OptionError(f"restart file {source}: its datasets have unequal lengths")
+        for p, (shape, _) in fields.items():
+            if tuple(f[p].shape[1:]) != tuple(shape):
+                raise OptionError(f"restart file {source}: /{p} has per-step shape "
+                                  f"{tuple(f[p].shape[1:])}, the model gives {tuple(shape)}")
+        # a run killed while it wrote a block: fields of unequal lengths, rows never written
+        count = _written_steps(f, fields)
         if count == 0:
             raise OptionError(f"restart file {source} holds no step")
         k = count - 1 if step is None or step == -1 else int(step)
         if not 0 <= k < count:
             raise OptionError(f"restart: --from-step {step} is out of range; {source} holds "
                               f"steps 0 .. {count - 1}")
-        for p, (shape, _) in fields.items():
-            if tuple(f[p].shape[1:]) != tuple(shape):
-                raise OptionError(f"restart file {source}: /{p} has per-step shape "
-                                  f"{tuple(f[p].shape[1:])}, the model gives {tuple(shape)}")
+        _check_end(f["steps/time"][:k + 1], deck, source)
         rows = {p: f[p][:k + 1] for p in fields}
 
     def at(path: str, i: int = k) -> np.ndarray:
@@ -292,13 +341,24 @@ def copy_rows(writer, point: RestartPoint) -> int:
     return count
 
 
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """Whether paths ``a`` and ``b`` name one file: the same path once links are followed,
+    or another name of it (a hard link, a bind mount), which writing ``a`` would overwrite."""
+    if Path(a).resolve() == Path(b).resolve():
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:     # one of them does not exist (yet): not the same file
+        return False
+
+
 def restart_output(source: str | os.PathLike, output: str | os.PathLike | None,
                    in_place: bool) -> Path:
     """Where a restart of ``source`` writes: ``output``; with ``in_place`` the restart file
     itself (replaced when the run ends); by default ``OUT.restart.h5`` beside ``OUT.h5``."""
     source = Path(source)
     if in_place:
-        if output is not None and Path(output).resolve() != source.resolve():
+        if output is not None and not same_file(output, source):
             raise OptionError(f"--in-place writes {source} itself; do not also give -o {output}")
         return source
     if output is not None:
@@ -322,7 +382,8 @@ class InPlace:
     def __init__(self, source: str | os.PathLike) -> None:
         from mecano_py.output.hdf5 import _WRITE_LOCKING, _is_in_use_error, _open_h5
 
-        self.source = Path(source)
+        # a symbolic link: the file it names is replaced, the link stays a link
+        self.source = Path(os.path.realpath(source))
         self.temporary = self.source.with_name(f".{self.source.name}.restart-{os.getpid()}.h5")
         try:
             self._guard = _open_h5(self.source, "r+", _WRITE_LOCKING)
@@ -332,13 +393,30 @@ class InPlace:
                                   ) from None
             raise OptionError(f"cannot open {self.source} for writing: {exc}") from None
 
-    def finish(self) -> None:
-        """Rename the continuation over the original and release the lock."""
+    def finish(self, status: str = "completed") -> None:
+        """Rename the continuation over the original and release the lock. A run that did
+        not complete (Ctrl-C, divergence, a failure) and stored no more steps than the
+        original keeps the original: its steps are the continuation's and more."""
         try:
             if self.temporary.exists():
-                os.replace(self.temporary, self.source)
+                if status != "completed" and self._stored(None) >= self._stored(self.temporary):
+                    self.temporary.unlink()
+                else:
+                    os.replace(self.temporary, self.source)
         finally:
             self._guard.close()
+
+    def _stored(self, path: Path | None) -> int:
+        """Steps stored in ``path`` (None: the original), -1 where it cannot be read."""
+        import h5py
+
+        try:
+            if path is None:
+                return int(self._guard["steps/time"].shape[0])
+            with h5py.File(path, "r", locking=False) as f:
+                return int(f["steps/time"].shape[0])
+        except (OSError, KeyError):
+            return -1
 
     def abandon(self) -> None:
         """Keep the original (the continuation could not even start)."""
