@@ -39,9 +39,9 @@ def terminate_like_interrupt(signum, frame) -> None:
 
 def echo(text: str, err: bool = False, nl: bool = True) -> None:
     """Write a line to stdout (or stderr) at once, as click.echo does; nothing where the
-    stream is missing (pythonw). A stream that fails (a reader gone: EPIPE; a terminal
-    closed: EIO; a full disk) is pointed at /dev/null: the run goes on to its file and its
-    exit code, the lines are lost where nobody can read them."""
+    stream is missing (pythonw). A stream that fails (a reader gone, `mecano run DECK |
+    head`: EPIPE; a terminal closed: EIO; a full disk) is pointed at /dev/null: the run
+    goes on to its file and its exit code, the lines are lost where nobody can read them."""
     stream = sys.stderr if err else sys.stdout
     if stream is None:
         return
@@ -76,13 +76,6 @@ def exit_with_error(exc: MecanoError) -> None:
     """Report ``exc`` on stderr (``error: ...``) and exit with its code (2: bad input)."""
     echo(f"error: {one_line(exc)}", err=True)
     sys.exit(exc.exit_code)
-
-
-def say(text: str, nl: bool = True) -> None:
-    """A progress or summary line of `run` on stdout. A reader that has gone away
-    (`mecano run DECK | head`) does not stop the run: its lines then go to /dev/null, and
-    the run goes on to its file and its exit code (errors and warnings go to stderr)."""
-    echo(text, nl=nl)
 
 
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -232,7 +225,7 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         if record.index == 0:
             return
         cut = f"  (cut {record.cuts}x)" if record.cuts else ""
-        say(f"  step {record.index:4d}  t = {record.time:10.6g}  "
+        echo(f"  step {record.index:4d}  t = {record.time:10.6g}  "
             f"iterations {record.iterations:3d}  residual {record.residual:9.2e}{cut}")
 
     # SIGTERM (a batch system stopping the job) ends the run like Ctrl-C: the file is closed
@@ -260,7 +253,7 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
             target = api.output_path(d, output)
         if not quiet:
             s = model.summary()
-            say(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
+            echo(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
                 f"{s['free dofs']} free dofs -> {target}")
         if writer_process is None:
             from mecano_py.output import hdf5  # noqa: F401 - h5py: imported still paused
@@ -304,7 +297,7 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         sys.exit(EXIT_FAILED)
     if not quiet:
         what = "stored steps" if d.analysis.type == "dynamic" else "increments"
-        say(f"completed: {result.steps - 1} {what}, {result.iterations} Newton "
+        echo(f"completed: {result.steps - 1} {what}, {result.iterations} Newton "
             f"iterations, {result.wall_time:.3g} s -> {result.output}")
 
 
@@ -342,11 +335,11 @@ class DynamicProgress:
                 f"  {its:4.2f} iterations/step")
         if self.tty:
             bar = "#" * int(30 * frac)
-            say(f"\r  [{bar:<30}] {text}", nl=False)
+            echo(f"\r  [{bar:<30}] {text}", nl=False)
         else:
-            say(f"  {text}")
+            echo(f"  {text}")
 
     def finish(self) -> None:
         self._show(time.perf_counter())
         if self.tty:
-            say("")
+            echo("")
