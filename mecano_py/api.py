@@ -375,6 +375,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     except KeyboardInterrupt as exc:
         status, message = "interrupted", str(exc) or "interrupted by the user"
         close(status, message)
+        if in_place is not None and in_place.kept is not None:
+            exc.add_note(in_place.kept[0])    # what the command line then says
         raise
     except BaseException as exc:
         close("failed", f"{type(exc).__name__}: {exc}")
@@ -397,12 +399,15 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         message = f"{message}; before that, {warnings[0]}"
     # a completed run has no message of its own: its warnings go there, for readers of the file
     close(status, message or "; ".join(f"warning: {w}" for w in warnings))
+    stored = copied + len(records)
     if in_place is not None:
         output = final_output
+        if in_place.kept is not None:   # the original holds more: it is the run's result
+            message = f"{message}; {in_place.kept[0]}"
+            stored = in_place.kept[1]
     return RunResult(status=status, message=message,
                      output=None if output is None else Path(output),
-                     steps=copied + len(records),
-                     iterations=iterations, wall_time=time.perf_counter() - start,
+                     steps=stored, iterations=iterations, wall_time=time.perf_counter() - start,
                      model=model, state=final, records=records, redundant=system.redundant,
                      warnings=warnings)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import operator
 import os
 from pathlib import Path
 
@@ -278,7 +279,9 @@ def load_restart(source: str | os.PathLike, step: int | None, deck, model, syste
         count = _written_steps(f, fields)
         if count == 0:
             raise OptionError(f"restart file {source} holds no step")
-        k = count - 1 if step is None or step == -1 else int(step)
+        if step is not None and (isinstance(step, bool) or not hasattr(step, "__index__")):
+            raise OptionError(f"restart: --from-step must be a whole step number, not {step!r}")
+        k = count - 1 if step is None or step == -1 else operator.index(step)
         if not 0 <= k < count:
             raise OptionError(f"restart: --from-step {step} is out of range; {source} holds "
                               f"steps 0 .. {count - 1}")
@@ -385,6 +388,8 @@ class InPlace:
         # a symbolic link: the file it names is replaced, the link stays a link
         self.source = Path(os.path.realpath(source))
         self.temporary = self.source.with_name(f".{self.source.name}.restart-{os.getpid()}.h5")
+        # set by finish() when the original is kept: (what to tell the user, its steps)
+        self.kept: tuple[str, int] | None = None
         try:
             self._guard = _open_h5(self.source, "r+", _WRITE_LOCKING)
         except OSError as exc:
@@ -399,8 +404,11 @@ class InPlace:
         original keeps the original: its steps are the continuation's and more."""
         try:
             if self.temporary.exists():
-                if status != "completed" and self._stored(None) >= self._stored(self.temporary):
+                stored = self._stored(None)
+                if status != "completed" and stored >= self._stored(self.temporary):
                     self.temporary.unlink()
+                    self.kept = (f"{self.source} was left as it was: the continuation stored "
+                                 f"no more steps than its {stored}", stored)
                 else:
                     os.replace(self.temporary, self.source)
         finally:

@@ -270,9 +270,10 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
             echo(f"warning: {text}", err=True)
     except MecanoError as exc:
         exit_with_error(exc)
-    except KeyboardInterrupt:
-        echo("interrupted: every converged step is in the output file (if it was "
-             "created), with status `interrupted`", err=True)
+    except KeyboardInterrupt as exc:
+        notes = getattr(exc, "__notes__", None)   # an in-place restart that kept its file
+        echo(f"interrupted: {notes[0]}" if notes else "interrupted: every converged step is in "
+             "the output file (if it was created), with status `interrupted`", err=True)
         sys.exit(EXIT_INTERRUPTED)
     except Exception as exc:  # a defect, not bad input: say so on one line, status `failed`
         from mecano_py.output.writer_process import WriterProcessError

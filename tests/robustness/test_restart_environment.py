@@ -119,9 +119,11 @@ def test_interrupted_in_place_restart_keeps_the_longer_original(tmp_path):
         if record.index >= 6:
             raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt) as stopped:
         api.run(deck, restart=full.output, from_step=2, in_place=True, progress=stop)
     assert full.output.read_bytes() == before
+    # and the user is told the file was kept, not that it now ends `interrupted`
+    assert "was left as it was" in " ".join(getattr(stopped.value, "__notes__", []))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5", "top.yaml"]
     # a continuation that goes further than the file does replace it, interrupted or not
     longer = _top(tmp_path, 2.0, "top")
@@ -274,3 +276,15 @@ def test_a_restart_onto_its_own_deck_is_refused(tmp_path):
     with pytest.raises(OptionError, match="is the deck itself"):
         api.run(deck, restart=full.output, output=deck)
     assert deck.read_bytes() == text
+
+
+def test_a_from_step_that_is_not_a_whole_number_is_refused(tmp_path):
+    """`from_step=2.7` through the API named step 2 (int() truncated it): refused now, as
+    are a bool and a string; a NumPy integer is a step number."""
+    deck = _top(tmp_path, 0.2, "top")
+    full = api.run(deck)
+    for bad in (2.7, 2.0, True, "2"):
+        with pytest.raises(OptionError, match="whole step number"):
+            api.run(deck, restart=full.output, from_step=bad, write=False)
+    result = api.run(deck, restart=full.output, from_step=np.int64(2), write=False)
+    assert result.status == "completed"
