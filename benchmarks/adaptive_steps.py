@@ -245,6 +245,8 @@ def main() -> None:
     ap.add_argument("--max-step", type=float, default=None, help="max_step (s) of every run")
     ap.add_argument("--stretch", type=float, default=None,
                     help="how much longer than proposed the steps before the end may be")
+    ap.add_argument("--rho-inf", type=float, default=None,
+                    help="rho_inf of the spin-up's generalized-alpha (the deck's: 0.9)")
     args = ap.parse_args()
     options = {"estimate": args.estimate}
     if args.stretch is not None:
@@ -291,9 +293,12 @@ def main() -> None:
         end, n_ref = (30.0, 30000) if args.long else (3.0, 6000)
         if not args.long:
             text = re.sub(r"end: 30\n", "end: 3\n", text)
+        if args.rho_inf is not None:
+            text = text.replace("rho_inf: 0.9}", f"rho_inf: {args.rho_inf}}}")
         deck = api.loads_deck(text)
         model = api.build_model(deck)
-        ref = GridReference(*_cached(args.cache, f"spin_up_{end:g}",
+        rho = "" if args.rho_inf is None else f"_rho{args.rho_inf:g}"
+        ref = GridReference(*_cached(args.cache, f"spin_up_{end:g}{rho}",
                                      lambda: richardson(model, deck, n_ref, end)))
         study(f"spin-up, 10 elements, t = {end:g}", model, deck, end, ref, rtols, **options)
 

@@ -391,6 +391,16 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     warnings = monitor.warnings() if monitor is not None else []
     if branches is not None:
         warnings += branches.warnings()
+    if dynamic and deck.analysis.accuracy is not None:
+        from mecano_py.solvers.adaptive import rejection_warnings
+
+        def accepted(s) -> int:     # steps accepted up to state s (its controller carry)
+            return int(s.carry["controller"][3]) if "controller" in s.carry else 0
+
+        scheme = deck.analysis.integrator
+        warnings += rejection_warnings(
+            settings, accepted(final) - (0 if point is None else accepted(point.state)),
+            scheme.rho_inf if scheme.scheme == "generalized-alpha" else None)
     for text in warnings:
         log.warning("%s", text)
     if status == "diverged" and monitor is not None and warnings:

@@ -550,10 +550,39 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     return state
 
 
+#: a run whose attempts are rejected this often (and at least REJECTIONS_NOTED times) is told
+#: why that may be; a smooth motion has a few, at its start and where a drive has a kink
+REJECTED_SHARE, REJECTIONS_NOTED = 0.05, 20
+
+
+def rejection_warnings(settings: AdaptiveSettings, accepted: int,
+                       rho_inf: float | None = None) -> list[str]:
+    """One message if the last run of ``settings``, which accepted ``accepted`` steps, had
+    many of its attempts rejected.
+
+    Measured on the spin-up deck (rho_inf 0.9, rtol 1e-3, to t = 12): 37 of 356 attempts
+    (one more was a Newton failure) rejected from t = 10, where the steps reach ~0.03 s and
+    the weakly damped bending modes start ringing (E jumps 0.3 ... 1.2 from step to step);
+    with rho_inf 0.7, 3 of 161."""
+    errors = [r for r in settings.rejected if r[3] == "error"]
+    attempts = accepted + len(settings.rejected)
+    if len(errors) < REJECTIONS_NOTED or len(errors) < REJECTED_SHARE * attempts:
+        return []
+    scheme = "" if rho_inf is None else f"; this run's: {rho_inf:g}"
+    # where they gather (a start-up rejection or two is not the story)
+    t = errors[len(errors) // 10][0]
+    return [f"{len(errors)} of {attempts} error-controlled attempts were rejected "
+            f"({100 * len(errors) / attempts:.0f} %, 90 % of them from t = {t:.6g}): the error "
+            "estimate jumps from step to step, as when fast modes that the scheme damps little "
+            f"ring; try more numerical damping (`rho_inf` <= 0.7{scheme}) or a smaller "
+            "`accuracy.max_step`"]
+
+
 __all__ = ["CONTROLLER_SCALARS", "AdaptiveSettings", "accelerations_at", "controller_shapes",
            "error_coefficient", "error_horizon",
            "error_weights", "integrate", "local_error", "propagation_time",
-           "propagation_weight", "scheme_order", "solve_dynamic_adaptive", "starting_step"]
+           "propagation_weight", "rejection_warnings", "scheme_order", "solve_dynamic_adaptive",
+           "starting_step"]
 
 
 def integrate(system, state, settings,
