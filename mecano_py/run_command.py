@@ -297,8 +297,10 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         echo(f"{result.steps} steps stored in {result.output}", err=True)
         sys.exit(EXIT_FAILED)
     if not quiet:
-        what = "stored steps" if d.analysis.type == "dynamic" else "increments"
-        echo(f"completed: {result.steps - 1} {what}, {result.iterations} Newton "
+        # the stored steps count the initial state, as the file's `steps` and `inspect` do
+        what = (f"{result.steps} stored steps (t = 0 included)" if d.analysis.type == "dynamic"
+                else f"{result.steps - 1} increments")
+        echo(f"completed: {what}, {result.iterations} Newton "
             f"iterations, {result.wall_time:.3g} s -> {result.output}")
 
 

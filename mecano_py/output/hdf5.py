@@ -386,8 +386,9 @@ def _suggest(name: str, known: list[str], what: str) -> str:
     """``unknown node `x`; did you mean `y`? known: a, b, c, ...``."""
     import difflib  # only for a message: not at start-up
 
-    close = difflib.get_close_matches(name, known, n=1)
-    hint = f"; did you mean `{close[0]}`?" if close else ""
+    close = ([k for k in known if k.lower() == name.lower()]
+             or difflib.get_close_matches(name, known, n=1))
+    hint = f"; did you mean `{close[0]}`?" if close else ";"
     shown = ", ".join(known[:8]) + (f", ... ({len(known)} in all)" if len(known) > 8 else "")
     return f"unknown {what} `{name}`{hint} known: {shown or '(none)'}"
 

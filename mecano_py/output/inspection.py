@@ -136,8 +136,10 @@ def _short(value: Any, limit: int = 6) -> str:
 
 
 def settings_lines(settings: dict[str, Any], width: int = 96) -> list[str]:
-    """The analysis settings as ``key = value`` lines, long lists shortened."""
-    return [f"  {key} = {_short(value)}"[:width] for key, value in settings.items()]
+    """The analysis settings as ``key = value`` lines, long lists shortened; a line cut at
+    ``width`` ends with `...` (``--json`` has them whole)."""
+    lines = [f"  {key} = {_short(value)}" for key, value in settings.items()]
+    return [line if len(line) <= width else line[:width - 3] + "..." for line in lines]
 
 
 def _format_vector(values: np.ndarray) -> str:

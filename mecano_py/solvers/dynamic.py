@@ -374,8 +374,12 @@ def _consistent_velocity(system, state, v0: np.ndarray) -> np.ndarray:
     out[free] = sol[:free.size]
     out = out.reshape(-1, 6)
     _attached_motion(model, state, out)
+    change = np.abs(out - v0)
+    node, dof = np.unravel_index(int(np.argmax(change)), change.shape)
     log.warning("initial velocities made consistent with the joints and motions: largest "
-                "change %.3g", float(np.abs(out - v0).max()))
+                "change %.3g, of the %s of node `%s` (consistent `initial:` values avoid it)",
+                float(change[node, dof]), "velocity" if dof < 3 else "angular velocity",
+                model.node_names[node])
     return out
 
 
