@@ -7,7 +7,10 @@ which is the global frame at t = 0), in that order.
 
 from __future__ import annotations
 
+import gc
+from contextlib import nullcontext
 from dataclasses import field
+from itertools import chain
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -195,76 +198,210 @@ def build_model(deck: Deck) -> Model:
     Raises ModelError, prefixed with the deck's file, for a deck that parses but cannot
     make a model (an orientation parallel to an arc element, no support, a loose node).
     """
+    # a large deck's build makes ~2 tracked objects per beam (BeamInfo, its node tuple) and
+    # no cycles: a full collection over the deck's objects would cost more than the build
+    collecting = gc.isenabled()
+    gc.disable()
     try:
         return _build(deck)
     except ModelError as exc:
         raise ModelError(f"{deck.path or '<deck>'}: {exc}") from None
+    finally:
+        if collecting:
+            gc.enable()
+
+
+@dataclass(frozen=True)
+class _Elements:
+    """The beams' elements as arrays (element order: beam by beam, from `from` to `to`)."""
+
+    names: list[str]            # generated node names `beam.j`, in node order
+    x_inner: np.ndarray         # (g, 3) their reference positions
+    nodes: np.ndarray           # (m, 2) int64
+    beam: np.ndarray            # (m,) int64 index into the deck's beams
+    length: np.ndarray          # (m,)
+    frames: np.ndarray          # (m, 3, 3) section triads, columns e1 (axis), e2, e3
+    stiffness: np.ndarray       # (m, 6)
+    formulation: np.ndarray     # (m,) int64 index into FORMULATIONS
+    section: np.ndarray         # (m,) int64 index into ``sections``
+    sections: list[str]         # names of the sections the beams use
+    infos: list[BeamInfo]
+
+
+def _beam_elements(deck: Deck, x: np.ndarray, index: dict[str, int], size: float) -> _Elements:
+    """Elements of all beams at once: straight beams as arrays, arcs one by one.
+
+    The arithmetic is that of the per-beam construction (``_beam_points``, ``_frames`` on
+    each beam's elements), operation for operation, so the arrays are the same to the bit:
+    points j (1 / k) along b - a with the last at s = 1, the projection of the orientation
+    by one (k, 3) @ (3,) product per beam (made as a stack of them, beams grouped by k).
+    Raises ModelError for the first beam (deck order) with a zero-length element or an
+    orientation parallel to an element.
+    """
+    defs = list(deck.beams.values())
+    bnames = list(deck.beams)
+    nb = len(defs)
+    if nb == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return _Elements(names=[], x_inner=np.zeros((0, 3)), nodes=np.zeros((0, 2), np.int64),
+                         beam=z, length=np.zeros(0), frames=np.zeros((0, 3, 3)),
+                         stiffness=np.zeros((0, 6)), formulation=z, section=z, sections=[],
+                         infos=[])
+    sec_index: dict[str, int] = {}
+    orient_index: dict[tuple, int] = {}
+    # one list per column (no tuple per beam: fewer objects for the garbage collector)
+    a_l = [index[d.start] for d in defs]
+    b_l = [index[d.end] for d in defs]
+    k_l = [d.elements for d in defs]
+    b_a = np.array(a_l, dtype=np.int64)
+    b_b = np.array(b_l, dtype=np.int64)
+    counts = np.array(k_l, dtype=np.int64)
+    b_sec = np.array([sec_index.setdefault(d.section, len(sec_index)) for d in defs],
+                     dtype=np.int64)
+    b_orient = np.array([orient_index.setdefault(tuple(d.orientation), len(orient_index))
+                         for d in defs], dtype=np.int64)
+    b_form = np.array([FORMULATIONS.index(d.formulation) for d in defs], dtype=np.int64)
+    arcs = [i for i, d in enumerate(defs) if d.arc_center is not None]
+    m = int(counts.sum())
+    first = np.cumsum(counts) - counts                       # first element of each beam
+    n_decl = x.shape[0]
+    inner_first = np.cumsum(counts - 1) - (counts - 1)       # first generated node, from 0
+    beam = np.repeat(np.arange(nb, dtype=np.int64), counts)
+    j = np.arange(m, dtype=np.int64) - first[beam]           # element number in its beam
+    k_e = counts[beam]
+    last = j == k_e - 1
+    xa_e = x[b_a[beam]]
+
+    # nodes: `from`, then generated nodes n_decl + inner_first + 0 .. k - 2, then `to`
+    g0 = n_decl + inner_first[beam] + j                      # node after element j
+    e_nodes = np.empty((m, 2), dtype=np.int64)
+    e_nodes[:, 0] = np.where(j == 0, b_a[beam], g0 - 1)
+    e_nodes[:, 1] = np.where(last, b_b[beam], g0)
+
+    # straight beams: s_j = j (1 / k) (np.linspace), the last point s = 1, p = a + s (b - a)
+    d = (x[b_b] - x[b_a])[beam]
+    step = 1.0 / k_e
+    s0 = j * step
+    s1 = np.where(last, 1.0, (j + 1) * step)
+    p0 = xa_e + s0[:, None] * d
+    chord = (xa_e + s1[:, None] * d) - p0
+    n_inner = int((counts - 1).sum())
+    x_inner = np.empty((n_inner, 3))
+    inner = j > 0                                            # element starts at a generated node
+    x_inner[(inner_first[beam] + j - 1)[inner]] = p0[inner]
+    for bi in arcs:                                          # arcs: their own points
+        k = int(counts[bi])
+        pts = _beam_points(x[b_a[bi]], x[b_b[bi]], k,
+                           np.array(defs[bi].arc_center, dtype=float))
+        x_inner[inner_first[bi]:inner_first[bi] + k - 1] = pts[1:-1]
+        chord[first[bi]:first[bi] + k] = np.diff(pts, axis=0)
+
+    length = np.linalg.norm(chord, axis=1)
+    short = length <= 1e-12 * size
+    # each beam's own orientation (keys equal as numbers may differ in the sign of a zero)
+    orient = np.fromiter(chain.from_iterable(d.orientation for d in defs), dtype=float,
+                         count=3 * nb).reshape(nb, 3)
+    onorm = np.array([np.linalg.norm(np.array(o, dtype=float)) for o in orient_index])
+    # zero-length elements (an error below) would warn of 0 / 0 in their frames
+    quiet = np.errstate(divide="ignore", invalid="ignore") if short.any() else nullcontext()
+    with quiet:
+        frames, parallel = _frames_grouped(chord, orient[beam], onorm[b_orient][beam],
+                                           counts, first)
+    bad_short = np.flatnonzero(short)
+    bad_par = np.flatnonzero(parallel)
+    if bad_short.size or bad_par.size:
+        bs = int(beam[bad_short[0]]) if bad_short.size else nb
+        bp = int(beam[bad_par[0]]) if bad_par.size else nb
+        if bs <= bp:
+            raise ModelError(f"beam `{bnames[bs]}`: element {int(j[bad_short[0]]) + 1} has zero "
+                             "length")
+        raise ModelError(f"beam `{bnames[bp]}`: orientation {list(defs[bp].orientation)} is "
+                         f"parallel to element {int(j[bad_par[0]]) + 1}; choose a vector "
+                         "normal to the beam")
+
+    names: list[str] = []
+    infos: list[BeamInfo] = []
+    for bname, a, b, k, f, g in zip(bnames, a_l, b_l, k_l, first.tolist(),
+                                    (n_decl + inner_first).tolist(), strict=True):
+        if k == 1:
+            infos.append(BeamInfo(bname, f, 1, (a, b)))
+            continue
+        names.extend(map((bname + ".").__add__, map(str, range(1, k))))
+        infos.append(BeamInfo(bname, f, k, (a, *range(g, g + k - 1), b)))
+    secs = list(sec_index)
+    stiff = np.array([deck.sections[s].stiffness for s in secs], dtype=float).reshape(-1, 6)
+    return _Elements(names=names, x_inner=x_inner, nodes=e_nodes, beam=beam, length=length,
+                     frames=frames, stiffness=stiff[b_sec[beam]], formulation=b_form[beam],
+                     section=b_sec[beam], sections=secs, infos=infos)
+
+
+def _frames_grouped(axes: np.ndarray, orientation: np.ndarray, onorm: np.ndarray,
+                    counts: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_frames`` of every beam's elements at once, each element with its beam's orientation.
+
+    ``orientation`` (m, 3) and ``onorm`` (m,) per element, ``counts`` and ``first`` per beam.
+    The projection e1 . o is the per-beam (k, 3) @ (3,) product of ``_frames``, made as one
+    stacked (b, k, 3) @ (b, 3, 1) product for the b beams of k elements (numpy runs the same
+    kernel for each of them: the same bits); the rest is elementwise. Returns the triads and
+    a (m,) bool mask of the elements the orientation is parallel to.
+    """
+    e1 = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    if counts.size and counts.min() == counts.max():        # one stack (e.g. a truss)
+        k = int(counts[0])
+        o_b = orientation[first]
+        proj = (e1.reshape(-1, k, 3) @ o_b[:, :, None]).ravel()
+    else:
+        proj = np.empty(axes.shape[0])
+        order = np.argsort(counts, kind="stable")
+        bounds = np.flatnonzero(np.diff(counts[order])) + 1
+        for grp in np.split(order, bounds) if order.size else ():
+            k = int(counts[grp[0]])
+            el = (first[grp][:, None] + np.arange(k)).ravel()
+            o_b = orientation[first[grp]]                       # (b, 3) one per beam
+            proj[el] = (e1[el].reshape(-1, k, 3) @ o_b[:, :, None]).ravel()
+    o = orientation - proj[:, None] * e1
+    no = np.linalg.norm(o, axis=1)
+    parallel = no <= 1e-6 * onorm
+    e2 = o / np.where(parallel, 1.0, no)[:, None]
+    return np.stack([e1, e2, cross(e1, e2)], axis=-1), parallel
 
 
 def _build(deck: Deck) -> Model:
     names = list(deck.nodes)
-    declared = [np.array(deck.nodes[k].x, dtype=float) for k in names]
     index = {k: i for i, k in enumerate(names)}
-    size = _model_size(declared)
-    coords: list[np.ndarray] = [np.array(declared, dtype=float).reshape(-1, 3)]
+    x_decl = np.fromiter(chain.from_iterable(nd.x for nd in deck.nodes.values()), dtype=float,
+                         count=3 * len(names)).reshape(-1, 3)
+    size = _model_size(x_decl)
 
-    # per beam, arrays of its elements (generated nodes numbered from `from` to `to`)
-    e_nodes_l, e_beam_l, frames_l, e_len_l, e_stiff_l, e_form_l = [], [], [], [], [], []
-    beams: list[BeamInfo] = []
-    first = 0
-    for b_i, (bname, bdef) in enumerate(deck.beams.items()):
-        a, b = index[bdef.start], index[bdef.end]
-        k = bdef.elements
-        center = None if bdef.arc_center is None else np.array(bdef.arc_center, dtype=float)
-        pts = _beam_points(declared[a], declared[b], k, center)
-        start = len(names)
-        inner = [f"{bname}.{j}" for j in range(1, k)]
-        names.extend(inner)
-        index.update(zip(inner, range(start, start + k - 1), strict=True))
-        coords.append(pts[1:-1])
-        chain = np.concatenate([[a], np.arange(start, start + k - 1), [b]]).astype(np.int64)
-        chord = np.diff(pts, axis=0)
-        length = np.linalg.norm(chord, axis=1)
-        short = np.flatnonzero(length <= 1e-12 * size)
-        if short.size:
-            raise ModelError(f"beam `{bname}`: element {short[0] + 1} has zero length")
-        frames, parallel = _frames(chord, np.array(bdef.orientation, dtype=float))
-        if parallel.size:
-            raise ModelError(f"beam `{bname}`: orientation {list(bdef.orientation)} is "
-                             f"parallel to element {parallel[0] + 1}; choose a vector normal "
-                             "to the beam")
-        e_nodes_l.append(np.column_stack([chain[:-1], chain[1:]]))
-        e_beam_l.append(np.full(k, b_i, dtype=np.int64))
-        frames_l.append(frames)
-        e_len_l.append(length)
-        e_stiff_l.append(np.tile(deck.sections[bdef.section].stiffness, (k, 1)))
-        e_form_l.append(np.full(k, bdef.formulation))
-        beams.append(BeamInfo(bname, first, k, tuple(chain.tolist())))
-        first += k
-
-    def stacked(parts: list[np.ndarray], shape: tuple[int, ...], dtype=float) -> np.ndarray:
-        return np.concatenate(parts) if parts else np.zeros(shape, dtype=dtype)
+    el = _beam_elements(deck, x_decl, index, size)
+    start = len(names)
+    names.extend(el.names)
+    index.update(zip(el.names, range(start, start + len(el.names)), strict=True))
+    beams = el.infos
 
     n = len(names)
-    x0 = np.concatenate(coords).reshape(n, 3)
-    e_nodes = stacked(e_nodes_l, (0, 2), np.int64)
-    e_len = stacked(e_len_l, (0,))
-    e_stiff = stacked(e_stiff_l, (0, 6))
-    frames = stacked(frames_l, (0, 3, 3))
+    x0 = np.concatenate([x_decl, el.x_inner]).reshape(n, 3)
+    e_nodes = el.nodes
+    e_len = el.length
+    e_stiff = el.stiffness
+    frames = el.frames
     offsets = np.repeat(frames[:, None], 2, axis=1)     # node body frame = global at t = 0
-    forms = stacked(e_form_l, (0,), str)
     groups = []
-    for form in FORMULATIONS:
-        sel = np.flatnonzero(forms == form)
+    for f_i, form in enumerate(FORMULATIONS):
+        sel = np.flatnonzero(el.formulation == f_i)
         if sel.size:
             groups.append((BeamGroup(e_nodes[sel], e_len[sel], offsets[sel], e_stiff[sel],
                                      np.zeros((sel.size, 6)), form), sel))
+
+    def stacked(parts: list[np.ndarray], shape: tuple[int, ...], dtype=float) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros(shape, dtype=dtype)
 
     fixed = np.zeros((n, 6), dtype=bool)
     for sname, sdef in deck.supports.items():
         for dof in sdef.dofs:
             fixed[index[sname], DOF_NAMES.index(dof)] = True
 
+    beam_index = {b.name: i for i, b in enumerate(beams)}
     # function 0: f = t (loads naming none), 1: f = 1 (gravity naming none)
     functions: list[TimeFunction] = [DEFAULT_RAMP, ConstantFunction(1.0, name="unit")]
     fn_index = {name: len(functions) + i for i, name in enumerate(deck.functions)}
@@ -279,8 +416,8 @@ def _build(deck: Deck) -> Model:
             continue
         if isinstance(load, DistributedLoad):
             f = 0 if load.function is None else fn_index[load.function]
-            per_length = {bi: np.array(load.vector, dtype=float)
-                          for bi, b in enumerate(beams) if b.name == load.beam}
+            bi = beam_index.get(load.beam)
+            per_length = {} if bi is None else {bi: np.array(load.vector, dtype=float)}
         else:   # gravity acts through the masses (below), not as loads
             continue
         for bi, q in per_length.items():
@@ -296,7 +433,7 @@ def _build(deck: Deck) -> Model:
         is_follower=np.repeat([p[3] for p in parts], count).astype(bool),
         function=np.repeat([p[4] for p in parts], count).astype(np.int64),
     )
-    inertia, weight, element_mass = _inertia(deck, index, beams, e_nodes, e_len, frames)
+    inertia, weight, element_mass = _inertia(deck, index, el, e_nodes, e_len, frames)
     gravity = tuple((np.array(g.vector, dtype=float), 1 if g.function is None
                      else fn_index[g.function])
                     for g in deck.loads if isinstance(g, GravityLoad))
@@ -328,7 +465,7 @@ def _build(deck: Deck) -> Model:
                          + ", ".join(f"`{names[i]}`" for i in unused[:10]))
     return Model(title=deck.title, node_names=tuple(names), x0=x0, fixed=fixed,
                  groups=tuple(groups), element_nodes=e_nodes,
-                 element_beam=stacked(e_beam_l, (0,), np.int64), element_length=e_len,
+                 element_beam=el.beam, element_length=e_len,
                  element_stiffness=e_stiff, beams=tuple(beams), loads=loads,
                  functions=tuple(functions), length_scale=size, node_index=index,
                  inertia=inertia, weight=weight, gravity=gravity,
@@ -489,7 +626,7 @@ def _springs(deck: Deck, index: dict[str, int], x0: np.ndarray) -> SpringGroup |
                       offset=offset, ground=ground, table=table)
 
 
-def _inertia(deck: Deck, index: dict[str, int], beams: list[BeamInfo], e_nodes: np.ndarray,
+def _inertia(deck: Deck, index: dict[str, int], el: _Elements, e_nodes: np.ndarray,
              e_len: np.ndarray, frames: np.ndarray
              ) -> tuple[NodalInertia, NodalInertia, np.ndarray | None]:
     """Nodal inertia of rigid bodies, point masses and beams; consistent beam mass blocks.
@@ -516,9 +653,15 @@ def _inertia(deck: Deck, index: dict[str, int], beams: list[BeamInfo], e_nodes: 
         rows_j.append(np.diag(pm.inertia)[None])
     m_el = np.zeros(e_len.shape[0])
     j_el = np.zeros((e_len.shape[0], 3, 3))
-    for b in beams:
-        sec = deck.sections[deck.beams[b.name].section]
-        sel = slice(b.first_element, b.first_element + b.element_count)
+    # by section: the elements' 3 x 3 products one by one (stacked), as per beam: same bits
+    if len(el.sections) <= 1:
+        parts = [(0, slice(None))] if el.sections else []
+    else:
+        order = np.argsort(el.section, kind="stable")
+        bounds = np.flatnonzero(np.diff(el.section[order])) + 1
+        parts = [(int(el.section[p[0]]), p) for p in np.split(order, bounds) if p.size]
+    for s_i, sel in parts:
+        sec = deck.sections[el.sections[s_i]]
         m_el[sel] = sec.mass * e_len[sel]
         j_sec = np.diag([sec.J2 + sec.J3, sec.J2, sec.J3])
         j_el[sel] = frames[sel] @ j_sec @ np.swapaxes(frames[sel], 1, 2) * e_len[sel, None, None]
@@ -526,19 +669,26 @@ def _inertia(deck: Deck, index: dict[str, int], beams: list[BeamInfo], e_nodes: 
     beam_rows = (e_nodes.ravel(), np.repeat(0.5 * m_el, 2), np.zeros((2 * m_el.size, 3)),
                  np.repeat(0.5 * j_el, 2, axis=0))
 
+    # the rows of both tables (they differ in the beams' masses only)
+    node = np.concatenate([np.concatenate(rows_node) if rows_node else [], beam_rows[0]])
+    first = np.concatenate([np.concatenate(rows_s) if rows_s else np.zeros((0, 3)),
+                            beam_rows[2]])
+    rot = np.concatenate([np.concatenate(rows_j) if rows_j else np.zeros((0, 3, 3)),
+                          beam_rows[3]])
+    turns = np.abs(rot).reshape(-1, 9).max(axis=1) > 0
+
     def table(with_beam_mass: bool) -> NodalInertia:
-        node = np.concatenate([np.concatenate(rows_node) if rows_node else [], beam_rows[0]])
         mass = np.concatenate([np.concatenate(rows_m) if rows_m else [],
                                beam_rows[1] if with_beam_mass else 0.0 * beam_rows[1]])
-        first = np.concatenate([np.concatenate(rows_s) if rows_s else np.zeros((0, 3)),
-                                beam_rows[2]])
-        rot = np.concatenate([np.concatenate(rows_j) if rows_j else np.zeros((0, 3, 3)),
-                              beam_rows[3]])
-        keep = (mass > 0) | (np.abs(rot).reshape(-1, 9).max(axis=1) > 0)
-        return combine(node[keep].astype(np.int64), mass[keep], first[keep], rot[keep])
+        keep = (mass > 0) | turns
+        return _combine(node[keep].astype(np.int64), mass[keep], first[keep], rot[keep])
 
     inertia = table(with_beam_mass=not consistent)
-    weight = table(with_beam_mass=True)
+    if consistent:
+        weight = table(with_beam_mass=True)
+    else:       # the same table: a copy of it (the two share no array, as when made twice)
+        weight = NodalInertia(inertia.node.copy(), inertia.mass.copy(),
+                              inertia.first_moment.copy(), inertia.inertia.copy())
     element_mass = None
     if consistent and np.any(m_el > 0):
         element_mass = np.zeros((m_el.size, 12, 12))
@@ -550,8 +700,34 @@ def _inertia(deck: Deck, index: dict[str, int], beams: list[BeamInfo], e_nodes: 
     return inertia, weight, element_mass
 
 
-def _model_size(coords: list[np.ndarray]) -> float:
-    if not coords:
+def _combine(node: np.ndarray, mass: np.ndarray, first_moment: np.ndarray,
+             inertia: np.ndarray) -> NodalInertia:
+    """``elements.inertia.combine`` (rows summed per node, nodes sorted) by bincounts.
+
+    The same sums to the bit: bincount and np.add.at both add the rows in their order to a
+    zero; the unique nodes from a mask instead of a sort (node indices are small and >= 0).
+    """
+    if node.size < 100:          # few rows: np.add.at costs less than 13 bincounts
+        return combine(node, mass, first_moment, inertia)
+    present = np.zeros(int(node.max()) + 1, dtype=bool)
+    present[node] = True
+    uniq = np.flatnonzero(present).astype(np.int64)
+    inv = (np.cumsum(present) - 1)[node]
+    k = uniq.size
+    m = np.bincount(inv, weights=mass, minlength=k)
+    s = np.empty((k, 3))
+    for c in range(3):
+        s[:, c] = np.bincount(inv, weights=first_moment[:, c], minlength=k)
+    j = np.empty((k, 9))
+    rows = inertia.reshape(-1, 9)
+    for c in range(9):
+        j[:, c] = np.bincount(inv, weights=rows[:, c], minlength=k)
+    return NodalInertia(uniq, m, s, j.reshape(k, 3, 3))
+
+
+def _model_size(coords: np.ndarray) -> float:
+    """Span of the (n, 3) declared node positions (1 for none or a single point)."""
+    if len(coords) == 0:
         return 1.0
     pts = np.array(coords)
     span = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
