@@ -390,3 +390,71 @@ class BranchMonitor:
         if self.extra:
             out.append(f"the static analysis changed branch {self.extra} more time(s)")
         return out
+
+
+# --- a static tangent that is singular: an unresisted motion ---------------------------------
+
+#: dense null-space search up to this many unknowns (free dofs + constraint rows)
+UNRESISTED_MAX_SIZE = 3000
+#: the equilibrated saddle matrix's smallest singular value below this share of its largest:
+#: singular. Measured: 3e-18 on a linkage of free hinges (exactly singular, round-off);
+#: 2e-8 on inputs/cantilever_tip_load.yaml (40 elements, EA L^2 / EI = 1e5), which goes as
+#: EI / (EA L^2), so ~2e-13 for the slenderest beams tried (L/r = 1e5): still held
+UNRESISTED_RATIO = 1e-15
+
+
+def unresisted_motion(system, state, t: float) -> str:
+    """A clause naming the dofs of a motion that no stiffness, support or joint resists at
+    ``state`` under the loads of level ``t`` (the static tangent with the joints is singular
+    along it), or "" if there is none, the model is too large, or anything fails.
+
+    The motion is the null vector of [K Bᵀ; B 0] equilibrated by rows and columns; a node is
+    named with its dofs whose share of the motion (translations over the model size L,
+    rotations in rad) is at least a third of the largest."""
+    try:
+        return _unresisted(system, state, t)
+    except Exception as exc:  # noqa: BLE001 - a diagnosis must never hide the failure itself
+        log.debug("unresisted-motion diagnosis failed: %s", exc)
+        return ""
+
+
+def _unresisted(system, state, t: float) -> str:
+    from mecano_py.solvers.dynamic import DOF_NAMES
+
+    model = system.model
+    free = system.pattern.free
+    ev = system.evaluate(state, t, with_tangent=True)
+    b = ev.constraint_jacobian
+    n, m = free.size, (0 if b is None else b.shape[0])
+    if n + m > UNRESISTED_MAX_SIZE:
+        return ""
+
+    def dense(a) -> np.ndarray:
+        return a.toarray() if hasattr(a, "toarray") else np.asarray(a)
+
+    a = np.zeros((n + m, n + m))
+    a[:n, :n] = dense(ev.tangent)[:n, :n]
+    if m:
+        a[n:, :n] = dense(b)[:, :n]
+        a[:n, n:] = a[n:, :n].T
+    if not np.all(np.isfinite(a)):
+        return ""
+    size = np.abs(a).max(axis=1)
+    scale = 1.0 / np.sqrt(np.where(size > 0, size, 1.0))
+    sigma_u, sigma, vt = np.linalg.svd(scale[:, None] * a * scale[None, :])
+    if sigma[-1] > UNRESISTED_RATIO * sigma[0]:
+        return ""
+    motion = scale[:n] * vt[-1, :n]              # back to displacements, spins
+    share = np.abs(motion).reshape(-1)
+    rotational = (free % 6) >= 3
+    share = np.where(rotational, share, share / max(model.length_scale, 1e-300))
+    named: dict[str, list[str]] = {}
+    for k in np.flatnonzero(share >= share.max() / 3):
+        dof = int(free[k])
+        named.setdefault(model.node_names[dof // 6], []).append(DOF_NAMES[dof % 6])
+    listed = "; ".join(f"`{node}` ({', '.join(d)})" for node, d in list(named.items())[:8])
+    more = f" and {len(named) - 8} more nodes" if len(named) > 8 else ""
+    return (f"the tangent at load level {t:.6g} has a motion that no stiffness, support or "
+            f"joint resists, mostly {listed}{more}: a static analysis needs every motion held "
+            "(a support, a drive in `motions`, a spring, or an element), or run it as "
+            "`type: dynamic`")

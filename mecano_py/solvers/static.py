@@ -116,7 +116,8 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
                         f"static analysis stopped at load level {t:.6g}: the increment to "
                         f"{t_next:.6g} did not converge, even halved {settings.max_cuts} times "
                         f"({report.reason}; scaled residual {report.residual:.3g})"
-                        + _why(system, state, new_state, t, t_next, previous), level=t)
+                        + _why(system, state, new_state, t, t_next, previous, report.reason),
+                        level=t)
                 log.info("increment to %.6g failed (%s); halving", t_next, report.reason)
                 h = 0.5 * (t_next - t)
                 continue
@@ -142,11 +143,14 @@ def solve_static(system, state, settings: StaticSettings, on_step: StepSink | No
     return state, total_iterations
 
 
-def _why(system, state, iterate, t, t_next, previous) -> str:
-    """": " and the joints or drives that lock (solvers/diagnose.py), or "" if not them."""
-    from mecano_py.solvers.diagnose import explain_failure
+def _why(system, state, iterate, t, t_next, previous, reason: str = "") -> str:
+    """": " and the joints or drives that lock, or the motion nothing resists where the
+    iteration matrix was singular (solvers/diagnose.py); "" if neither is found."""
+    from mecano_py.solvers.diagnose import explain_failure, unresisted_motion
 
     clause = explain_failure(system, state, iterate, t, t_next, previous)
+    if not clause and "singular" in reason:
+        clause = unresisted_motion(system, state, t_next)
     return f": {clause}" if clause else ""
 
 

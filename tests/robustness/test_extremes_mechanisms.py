@@ -240,3 +240,62 @@ def test_free_massless_beam_with_a_massive_end_is_handled():
     h = 0.001
     assert root[1] == pytest.approx(t**3 / 6 + h * h * t / 12, rel=1e-3)
     assert np.all(np.isfinite(tip))
+
+
+DOUBLE_PENDULUM_STATIC = textwrap.dedent("""\
+    mecano: 1
+    title: two rods on hinges about z, a dead force at the second, no gravity
+    nodes:
+      O: [0, 0, 0]
+      P: [0, -1, 0]
+    rigid_bodies:
+      rod1: {node: O, mass: 1.0, center_of_mass: [0, -0.5, 0], inertia: [0.08, 0.001, 0.08]}
+      rod2: {node: P, mass: 0.5, center_of_mass: [0, -0.4, 0], inertia: [0.03, 0.0003, 0.03]}
+    joints:
+      A: {type: hinge, nodes: [ground, O], axis: [0, 0, 1]}
+      B: {type: hinge, nodes: [O, P], axis: [0, 0, 1]}
+    loads:
+      - {node: P, force: [1, 0, 0]}
+    """)
+
+
+def test_static_mechanism_names_the_motion_nothing_resists(mecano, tmp_path):
+    """Statics of a linkage whose hinges nothing turns or holds: rigid bodies have no
+    stiffness and the dead force none, so the tangent with the joints is singular at the
+    start. It stopped with a bare `singular iteration matrix (Factor is exactly singular)`
+    (found by a new user's audit); now the message names the motion: hinge A turns O about
+    z, which carries P along x (|dx| = L |dθ|; P's own turn about B is the other half of
+    the null space, mixed in by the SVD, so only the leading dofs are asserted)."""
+    deck = api.loads_deck(DOUBLE_PENDULUM_STATIC)
+    res = api.solve(api.build_model(deck), deck)
+    assert res.status == "diverged"
+    assert "singular iteration matrix" in res.message
+    assert "has a motion that no stiffness, support or joint resists, mostly `O`" in res.message
+    assert "(rz)" in res.message and "`type: dynamic`" in res.message
+    path = tmp_path / "dp.yaml"
+    path.write_text(DOUBLE_PENDULUM_STATIC, encoding="utf-8")
+    result = mecano("run", path, "-q", "-o", tmp_path / "dp.h5")
+    assert result.exit_code == 1 and "no stiffness, support or joint resists" in result.stderr
+
+
+def test_a_held_mechanism_gets_no_such_clause():
+    """The same linkage with both hinge angles driven (held at 0): the same force then
+    converges, and the diagnosis finds no unresisted motion in its tangent (it is not a
+    catch-all for every failure), while on the free linkage it does."""
+    from mecano_py.assembly import System
+    from mecano_py.solvers.diagnose import unresisted_motion
+
+    held = DOUBLE_PENDULUM_STATIC + textwrap.dedent("""\
+        motions:
+          - {joint: A, angle: 0}
+          - {joint: B, angle: 0}
+        """)
+    deck = api.loads_deck(held)
+    model = api.build_model(deck)
+    res = api.solve(model, deck)
+    assert res.status == "completed", res.message
+    system = System(model)
+    assert unresisted_motion(system, system.initial_state(), 1.0) == ""
+    free = api.loads_deck(DOUBLE_PENDULUM_STATIC)
+    system = System(api.build_model(free))
+    assert "`O` (rz)" in unresisted_motion(system, system.initial_state(), 1.0)
