@@ -901,6 +901,21 @@ def test_beam_kernel_on_large_groups(m):
         assert check(k, fd, h) <= 1.0
 
 
+def _ends_moved(pairs: np.ndarray, x: np.ndarray, r: np.ndarray, jj: int, step: float):
+    """x, r with dof jj of a pair's end (0-5 the first end, 6-11 the second: translation
+    x, y, z global, then a material spin) moved by ``step``, for every pair at once."""
+    end, dof = divmod(jj, 6)
+    xx, rr = x.copy(), r.copy()
+    nodes = pairs[:, end]
+    if dof < 3:
+        xx[nodes, dof] += step
+    else:
+        e = np.zeros(3)
+        e[dof - 3] = step
+        rr[nodes] = rr[nodes] @ so3.exp(e)
+    return xx, rr
+
+
 def test_inertia_and_joints_on_large_groups():
     """inertia_forces and the joint kernels with 40 rows (numpy's array paths of cross,
     hat and the coefficients): their tangents against differences."""
@@ -948,16 +963,7 @@ def test_inertia_and_joints_on_large_groups():
     h12 = np.full(12, H)
 
     def moved(jj, step):
-        end, dof = divmod(jj, 6)
-        xx, rr = x.copy(), r.copy()
-        nodes = g.nodes[:, end]
-        if dof < 3:
-            xx[nodes, dof] += step
-        else:
-            e = np.zeros(3)
-            e[dof - 3] = step
-            rr[nodes] = rr[nodes] @ so3.exp(e)
-        return xx, rr
+        return _ends_moved(g.nodes, x, r, jj, step)
 
     def bt_lam(jj, step):
         _, bb = jk.joint_rows(g, *moved(jj, step))
@@ -991,16 +997,8 @@ def test_springs_on_large_groups():
     h = np.full(12, H)
 
     def moved(jj, step):
-        end, dof = divmod(jj, 6)
-        xx, rr = x.copy(), rot.copy()
-        nodes = group.nodes[:, end]
-        if dof < 3:
-            xx[nodes, dof] += step
-        else:
-            e = np.zeros(3)
-            e[dof - 3] = step
-            rr[nodes] = rr[nodes] @ so3.exp(e)
-        return sk.spring_forces(group, xx, rr, vel).force.ravel()
+        return sk.spring_forces(group, *_ends_moved(group.nodes, x, rot, jj, step),
+                                vel).force.ravel()
 
     def sped(jj, step):
         end, dof = divmod(jj, 6)
