@@ -253,8 +253,10 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
             target = api.output_path(d, output)
         if not quiet:
             s = model.summary()
-            echo(f"{d.title or deck.name}: {s['nodes']} nodes, {s['elements']} elements, "
-                f"{s['free dofs']} free dofs -> {target}")
+            counted = ", ".join(f"{s[key]} {what if s[key] == 1 else what + 's'}" for key, what
+                                in (("nodes", "node"), ("elements", "element"),
+                                    ("free dofs", "free dof")))
+            echo(f"{d.title or deck.name}: {counted} -> {target}")
         if writer_process is None:
             from mecano_py.output import hdf5  # noqa: F401 - h5py: imported still paused
         collector.resume()

@@ -50,6 +50,18 @@ def test_run_exits_0_and_prints_one_line_per_increment(bend45_run):
         np.testing.assert_allclose(residuals, f["steps/residual"][1:], rtol=1e-2)
     assert "completed" in result.stdout.splitlines()[-1]
     assert str(out) in result.stdout
+    assert ": 9 nodes, 8 elements, 48 free dofs -> " in result.stdout.splitlines()[0]
+
+
+def test_the_header_counts_in_the_singular_too(mecano, tmp_path):
+    """A one-node model is `1 node, 0 elements` (it read `1 nodes`)."""
+    deck = tmp_path / "point.yaml"
+    deck.write_text("mecano: 1\nnodes:\n  c: [0, 0, 0]\nmasses:\n  p: {node: c, mass: 1, "
+                    "inertia: [1, 1, 1]}\nanalysis: {type: dynamic, end: 0.002, step: 0.001}\n",
+                    encoding="utf-8")
+    result = mecano("run", deck, "-o", tmp_path / "point.h5")
+    assert result.exit_code == 0, result.stderr
+    assert ": 1 node, 0 elements, 6 free dofs -> " in result.stdout.splitlines()[0]
 
 
 def test_quiet_prints_nothing(mecano, bend45, tmp_path):
