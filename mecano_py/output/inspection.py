@@ -135,10 +135,37 @@ def _short(value: Any, limit: int = 6) -> str:
     return json.dumps(value) if value is None or isinstance(value, bool) else str(value)
 
 
+#: the parameters each time integrator reads (the others are stored with their defaults)
+SCHEME_PARAMETERS = {"newmark": ("beta", "gamma"), "damped-newmark": ("alpha",),
+                     "hht": ("alpha",), "generalized-alpha": ("rho_inf",)}
+
+
+def _singular(group: str, count: int) -> str:
+    """``nodes`` -> ``node`` (``rigid_bodies`` -> ``rigid_body``) for a count of one."""
+    if count != 1:
+        return group
+    if group.endswith("ies"):
+        return group[:-3] + "y"
+    return group[:-1] if group.endswith("s") else group
+
+
+def _integrator_shown(value: Any) -> Any:
+    """An integrator's settings without the parameters its scheme does not read, nor those
+    left to their defaults (null)."""
+    if not isinstance(value, dict) or value.get("scheme") not in SCHEME_PARAMETERS:
+        return value
+    unused = {p for params in SCHEME_PARAMETERS.values() for p in params}
+    unused -= set(SCHEME_PARAMETERS[value["scheme"]])
+    return {k: v for k, v in value.items()
+            if k not in unused and not (v is None and k in ("alpha", "beta", "gamma"))}
+
+
 def settings_lines(settings: dict[str, Any], width: int = 96) -> list[str]:
-    """The analysis settings as ``key = value`` lines, long lists shortened; a line cut at
-    ``width`` ends with `...` (``--json`` has them whole)."""
-    lines = [f"  {key} = {_short(value)}" for key, value in settings.items()]
+    """The analysis settings as ``key = value`` lines, long lists shortened, the integrator
+    with only its scheme's parameters; a line cut at ``width`` ends with `...` (``--json``
+    has them all, whole)."""
+    lines = [f"  {key} = {_short(_integrator_shown(value) if key == 'integrator' else value)}"
+             for key, value in settings.items()]
     return [line if len(line) <= width else line[:width - 3] + "..." for line in lines]
 
 
@@ -185,7 +212,7 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
             lines.append(f"steps:    {steps} stored")
         sizes = result.model_groups()
         if sizes:
-            lines.append("model:    " + ", ".join(f"{count} {group}"
+            lines.append("model:    " + ", ".join(f"{count} {_singular(group, count)}"
                                                   for group, count in sizes.items()))
         settings = result.settings
         if settings:

@@ -114,3 +114,24 @@ def test_inspect_unknown_node(mecano, result_file):
     assert len(lines) == 1, result.stderr
     assert "`tipp`" in lines[0]
     assert "tip" in lines[0].replace("`tipp`", "")
+
+
+def test_inspect_shows_the_integrator_parameters_its_scheme_reads(mecano, tmp_path):
+    """The settings line of the integrator had every scheme's parameters (`alpha: 0.05`
+    beside `rho_inf` for generalized-alpha, found by a new user's audit): now only the
+    scheme's own, and a one-node model reads `1 node` (`--json` keeps them all)."""
+    import json
+
+    deck = tmp_path / "point.yaml"
+    deck.write_text("mecano: 1\nnodes:\n  c: [0, 0, 0]\nmasses:\n  p: {node: c, mass: 1, "
+                    "inertia: [1, 1, 1]}\nanalysis: {type: dynamic, end: 0.002, step: 0.001, "
+                    "integrator: {scheme: generalized-alpha, rho_inf: 0.8}}\n", encoding="utf-8")
+    out = tmp_path / "point.h5"
+    assert mecano("run", deck, "-q", "-o", out).exit_code == 0
+    text = mecano("inspect", out, "--no-deck").stdout
+    (line,) = [x for x in text.splitlines() if x.startswith("  integrator = ")]
+    assert "rho_inf: 0.8" in line and "alpha" not in line.replace("generalized-alpha", "")
+    assert "beta" not in line and "gamma" not in line
+    assert "model:    1 node, " in text
+    shown = json.loads(mecano("inspect", out, "--json").stdout)
+    assert shown["settings"]["integrator"]["alpha"] == 0.05   # --json keeps every field
