@@ -11,7 +11,8 @@ The model class (anything else runs interpreted; :func:`ineligible` names why):
 - every node carries a rigid body (mass > 0, inertia about the node positive definite; a
   centre-of-mass offset is allowed), and nothing else: no beams, springs, attached nodes;
 - loads: constant gravity only (no nodal loads, no time functions on gravity);
-- supports, and spherical joints to the ground or between nodes (no drives, no motions);
+- supports, and joints of every kind to the ground or between nodes (no drives, no
+  motions, no frames fixed in the global frame);
 - fixed steps of the generalized-alpha family (``IntegratorParams``), material or spatial
   rate relations; Newton with ``jacobian: full``; a dense iteration matrix (small models).
 
@@ -32,6 +33,7 @@ import sys
 
 import numpy as np
 
+from mecano_py.constraints.joints import KINDS as _JOINT_KINDS
 from mecano_py.errors import OptionError
 
 KERNELS = ("auto", "interpreted", "compiled")
@@ -40,6 +42,10 @@ KERNELS = ("auto", "interpreted", "compiled")
 AUTO_MIN_STEPS = 2000
 AUTO_ENABLED = True
 CHUNK = 256          # steps per kernel call (the per-step outputs of one chunk are kept)
+#: the joint kinds the kernel runs, as (locked translations, rotation mode): every kind of
+#: constraints/joints.py KINDS (rigid, spherical, hinge, cylindrical, prismatic, universal;
+#: each tested against the interpreted path in tests/unit/test_compiled_step.py)
+COMPILED_JOINTS = {(lock, mode) for lock, mode in _JOINT_KINDS.values()}
 
 
 def ineligible(system, settings) -> str | None:
@@ -83,18 +89,18 @@ def ineligible(system, settings) -> str | None:
             return "gravity acts on nodes without a rigid body"
     g = model.joints
     if g is not None and g.size:
-        from mecano_py.constraints.joints import FREE
-
-        if not (np.all(g.rot_mode == FREE) and np.all(g.lock_u)):
-            return "the model has joints other than spherical ones"
-        if g.global_frame is not None and np.any(g.global_frame):
-            return "a joint frame is fixed in the global frame"
         if model.drive_function is not None and np.any(model.drive_function >= 0):
             return "the model has drives or imposed motions"
         if model.turn_function is not None and np.any(model.turn_function >= 0):
             return "the model has rotation motions"
-        if np.any(system.rows[:, 1] >= 3):
-            return "a constraint row is not a translation"
+        if g.global_frame is not None and np.any(g.global_frame):
+            return "a joint frame is fixed in the global frame"
+        if np.any(system.rows[:, 1] >= 6):
+            return "a constraint row is a driven hinge angle"
+        kinds = {(tuple(bool(b) for b in lock), int(mode))
+                 for lock, mode in zip(g.lock_u, g.rot_mode, strict=True)}
+        if not kinds <= COMPILED_JOINTS:
+            return "the model has a joint kind the kernel does not know"
     if not system.dense:
         return "the model is too large for the dense kernel"
     return None
@@ -263,12 +269,14 @@ class CompiledRunner:
                                  np.ascontiguousarray(g.frame_a, dtype=float),
                                  np.ascontiguousarray(g.frame_b, dtype=float),
                                  np.ascontiguousarray(g.offset_a, dtype=float),
-                                 np.ascontiguousarray(g.offset_b, dtype=float), phi0, rows)
+                                 np.ascontiguousarray(g.offset_b, dtype=float), phi0, rows,
+                                 np.ascontiguousarray(g.rot_mode, dtype=np.int64))
             self.nj = g.size
         else:
             e = np.zeros(0, dtype=np.int64)
             self.joint_arrays = (e, e.copy(), np.zeros((0, 3, 3)), np.zeros((0, 3, 3)),
-                                 np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), rows)
+                                 np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), rows,
+                                 e.copy())
             self.nj = 0
         self.joints = g is not None
         self.nc = int(rows.shape[0])

@@ -2,12 +2,14 @@
 when a run qualifies: ``import numba`` costs ~250 ms).
 
 The model class: rigid bodies on every node (mass, first moment s = m c and inertia J_o about
-the node, body frame), constant gravity, supports, spherical joints (to the ground or between
-nodes), fixed steps of the generalized-alpha family with material or spatial rate relations,
-full Newton. Every formula is that of the interpreted path (solvers/dynamic.py, spatial.py,
-newton.py, elements/inertia.py, constraints/joints.py, rotations.py), written out per node on
-3-vectors, so the two agree to round-off (not to the bit: sums are taken in another order and
-the dense solve is our own LU with partial pivoting instead of LAPACK's).
+the node, body frame), constant gravity, supports, joints without drives (to the ground or
+between nodes: translation rows, and the rotation rows of constraints/joints.py, _PAIRS; the
+kinds run are those of solvers/compiled.py COMPILED_JOINTS), fixed steps of the
+generalized-alpha family with material or spatial rate relations, full Newton. Every formula
+is that of the interpreted path (solvers/dynamic.py, spatial.py, newton.py,
+elements/inertia.py, constraints/joints.py, rotations.py), written out per node on 3-vectors,
+so the two agree to round-off (not to the bit: sums are taken in another order and the dense
+solve is our own LU with partial pivoting instead of LAPACK's).
 
 Units and frames as there: translations global, rotations material spins, forces global,
 moments in the body frames.
@@ -20,6 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
+from mecano_py.constraints import joints as _jk
 from mecano_py.rotations import _SERIES
 
 _SA = np.array(_SERIES["a"])
@@ -344,6 +347,11 @@ def _advance_q(qn, k, psi):
 
 
 _EYE3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+# per rotation mode (FREE, AXIS, ALL, CROSS; constraints/joints.py): the A axis, B axis and
+# presence of the rotation rows 3..5
+_PAIR_I = np.ascontiguousarray(_jk._PAIR_I, dtype=np.int64)
+_PAIR_J = np.ascontiguousarray(_jk._PAIR_J, dtype=np.int64)
+_PAIR_ON = np.ascontiguousarray(_jk._PAIR_ON, dtype=np.int64)
 
 
 # --------------------------------------------------------------------------- the step data
@@ -479,8 +487,9 @@ def _scale3(c, a):
 
 @njit(inline='always', **_OPTS)
 def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, jangle):
-    """Spherical joints: rows Phi, B (c, 6n), forces B^T lambda and their Hessian."""
-    ja, jb, la, lb, ca, cb, phi0, rows = jm
+    """Joints (translation rows, and the rotation rows of hinges and prismatic joints):
+    rows Phi, B (c, 6n), forces B^T lambda and their Hessian."""
+    ja, jb, la, lb, ca, cb, phi0, rows, mode = jm
     nj = ja.size
     nc = rows.shape[0]
     if nj == 0:
@@ -499,7 +508,7 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
                     l0 = lam[r]
                 elif c == 1:
                     l1 = lam[r]
-                else:
+                elif c == 2:
                     l2 = lam[r]
         lamv = (l0, l1, l2)
         if na >= 0:
@@ -553,7 +562,7 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
         cv = fa[1] * fb[1] + fa[4] * fb[4] + fa[7] * fb[7]
         raw = math.atan2(sv, cv)
         jangle[j] = jref[j] + ((raw - jref[j] + np.pi) % (2 * np.pi)) - np.pi
-        # Hessian (constraints/joints.py, joint_hessian; spherical: translations only),
+        # Hessian (constraints/joints.py, joint_hessian): the translation rows' here,
         # assembled block by block on the ends that carry dofs
         av = _mv3(laj, lamv)
         mu = _mv3(ra, av)
@@ -579,6 +588,45 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
                 _addblk(ktan, ob, oa + 3, _neg3(m1))
                 _addblk(ktan, oa + 3, ob, m2)
                 _addblk(ktan, oa + 3, ob + 3, _neg3(_mm3(_hathat3(av, qcb), qq)))
+        # rotation rows lam e_iA . e_jB (constraints/joints.py, _rows_and_jacobian and
+        # joint_hessian; body axes a = L_A e_i, b = L_B e_j): B on th_A a x R_A^T e_jB, on
+        # th_B b x R_B^T e_iA; Hessian hat(lam a) hat(Q b) (AA), -(that) Q (AB),
+        # hat(lam b) hat(Q^T a) (BB), -(that) Q^T (BA)
+        md = mode[j]
+        if md != 0:
+            for r in range(nc):
+                if rows[r, 0] != j or rows[r, 1] < 3 or rows[r, 1] > 5:
+                    continue
+                p = rows[r, 1] - 3
+                if _PAIR_ON[md, p] == 0:
+                    continue
+                pi_ = _PAIR_I[md, p]
+                pj_ = _PAIR_J[md, p]
+                lr = lam[r]
+                av_ = (laj[pi_], laj[3 + pi_], laj[6 + pi_])
+                lbj = _get3(lb, j)
+                bv_ = (lbj[pj_], lbj[3 + pj_], lbj[6 + pj_])
+                eia = (fa[pi_], fa[3 + pi_], fa[6 + pi_])
+                ejb = (fb[pj_], fb[3 + pj_], fb[6 + pj_])
+                phi[r] = eia[0] * ejb[0] + eia[1] * ejb[1] + eia[2] * ejb[2]
+                if na >= 0:
+                    da = _cross3(av_, _mtv3(ra, ejb))
+                    for i in range(3):
+                        bmat[r, oa + 3 + i] += da[i]
+                        jforce[j, 3 + i] += lr * da[i]
+                    hra = _hathat3((lr * av_[0], lr * av_[1], lr * av_[2]), _mv3(qq, bv_))
+                    _addblk(ktan, oa + 3, oa + 3, hra)
+                    if nb >= 0:
+                        _addblk(ktan, oa + 3, ob + 3, _neg3(_mm3(hra, qq)))
+                if nb >= 0:
+                    db = _cross3(bv_, _mtv3(rb, eia))
+                    for i in range(3):
+                        bmat[r, ob + 3 + i] += db[i]
+                        jforce[j, 9 + i] += lr * db[i]
+                    hrb = _hathat3((lr * bv_[0], lr * bv_[1], lr * bv_[2]), _mtv3(qq, av_))
+                    _addblk(ktan, ob + 3, ob + 3, hrb)
+                    if na >= 0:
+                        _addblk(ktan, ob + 3, oa + 3, _neg3(_mmt3(hrb, qq)))
         # assemble the forces
         if na >= 0:
             for i in range(6):
@@ -587,7 +635,7 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
             for i in range(6):
                 internal[ob + i] += jforce[j, 6 + i]
         for r in range(nc):
-            if rows[r, 0] != j:
+            if rows[r, 0] != j or rows[r, 1] >= 3:
                 continue
             rw_ = rows[r, 1]
             phi[r] = u[rw_] - phi0[j, rw_]

@@ -452,3 +452,369 @@ def test_the_block_path_reports_what_the_step_by_step_path_does(monkeypatch, eve
         # sums over nodes in another order: round-off of the energies in play per step
         np.testing.assert_allclose(read[name], rows[name], rtol=0, atol=1e-12 * scale,
                                    err_msg=name)
+
+
+# --------------------------------------------------------------------------- hinge mechanisms
+
+PENDULUM = """mecano: 1
+title: rigid double pendulum on two hinges (axis y), released from rest at 0.5 and 0.8 rad
+nodes:
+  a: [0.2397127693021015, 0, -0.43879128094518636]
+  b: [0.8381035840539643, 0, -1.2259359165639554]
+rigid_bodies:
+  one: {node: a, mass: 1.0, inertia: [0.09, 0.085, 0.01]}
+  two: {node: b, mass: 0.7, inertia: [0.06, 0.055, 0.008]}
+joints:
+  pivot: {type: hinge, nodes: [ground, a], axis: [0, 1, 0], point: [0, 0, 0]}
+  elbow: {type: hinge, nodes: [a, b], axis: [0, 1, 0],
+          point: [0.479425538604203, 0, -0.8775825618903728]}
+loads:
+  - {gravity: [0, 0, -9.81]}
+analysis:
+  type: dynamic
+  end: 1.0
+  step: 0.001
+  integrator: {scheme: generalized-alpha, rho_inf: 0.9, rotations: ROT, kernel: KERNEL}
+"""
+
+CART = """mecano: 1
+title: pendulum on a cart (prismatic joint along x to the ground, hinge about y)
+nodes:
+  cart: [0, 0, 0]
+  bob: [0.2823212366975177, 0, -0.41266780745483916]
+rigid_bodies:
+  car: {node: cart, mass: 2.0, inertia: [0.05, 0.08, 0.07]}
+  pend: {node: bob, mass: 0.5, inertia: [0.03, 0.032, 0.004], center_of_mass: [0, 0, -0.1]}
+joints:
+  guide: {type: prismatic, nodes: [ground, cart], axis: [1, 0, 0]}
+  swing: {type: hinge, nodes: [cart, bob], axis: [0, 1, 0], point: [0, 0, 0]}
+initial:
+  cart: {velocity: [0.3, 0, 0]}
+  bob: {velocity: [0.3, 0, 0]}
+loads:
+  - {gravity: [0, 0, -9.81]}
+analysis:
+  type: dynamic
+  end: 1.0
+  step: 0.001
+  integrator: {scheme: generalized-alpha, rho_inf: 0.9, rotations: ROT, kernel: KERNEL}
+"""
+
+
+def _datasets(path) -> dict:
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()])
+                     if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+# Tolerances (relative to each dataset's largest magnitude), from 1000 steps of both decks:
+# the interpreted path run twice, once with one initial velocity changed by 1e-15 (an ulp),
+# differs from itself by as much as the compiled path differs from it (measured, compiled /
+# ulp control): positions, rotations, hinge angles, travels, energies <= 1.6e-14 / 1.4e-14;
+# velocities and momenta <= 2.3e-12 / 2.8e-12; multipliers, reactions <= 1.4e-8 / 1.2e-8;
+# accelerations <= 3.5e-8 / 4.4e-8; the constraint forces' work (energy/drive_work, ~1e-6
+# J of index-3 round-off) 6e-8 / 5e-8. An index-3 multiplier balances position round-off
+# divided by beta h^2 ~ 2.5e-7 s^2, which is why it cannot agree to 1e-12. Bounds: 10-100
+# times the measurements; integer and flag datasets (iterations, factorisations, step
+# counts, times) exactly equal.
+def _runners_made(monkeypatch) -> list:
+    """The CompiledRunners made from now on (to check that the kernel took the steps: a step
+    it hands back is redone by the interpreted path, which would hide a wrong kernel)."""
+    made = []
+    init = compiled.CompiledRunner.__init__
+
+    def patched(self, system, settings):
+        init(self, system, settings)
+        made.append(self)
+
+    monkeypatch.setattr(compiled.CompiledRunner, "__init__", patched)
+    return made
+
+
+LOOSE = ("state/multipliers", "state/acceleration", "state/pseudo", "energy/drive_work")
+
+
+@pytest.mark.parametrize("text, rotations", [(PENDULUM, "material"), (CART, "spatial")],
+                         ids=["double_pendulum", "cart_pendulum"])
+def test_hinge_mechanisms_equal_the_interpreted_path_in_every_dataset(
+        tmp_path, monkeypatch, text, rotations):
+    """1000 steps of a hinge double pendulum (material rates) and of a pendulum on a
+    prismatic cart (spatial rates), compiled and interpreted: every dataset of the two HDF5
+    files (tolerances above), equal Newton iterations per step, no step handed back."""
+    made = _runners_made(monkeypatch)
+    files = {}
+    for kernel in ("interpreted", "compiled"):
+        deck = tmp_path / f"{kernel}.yaml"
+        deck.write_text(text.replace("ROT", rotations).replace("KERNEL", kernel))
+        out = api.run(deck, output=tmp_path / f"{kernel}.h5")
+        assert out.status == "completed" and out.steps == 1001
+        files[kernel] = _datasets(tmp_path / f"{kernel}.h5")
+    assert len(made) == 1 and made[0].steps == 1000 and made[0].handed_back == 0
+    a, b = files["interpreted"], files["compiled"]
+    assert a.keys() == b.keys()
+    assert np.array_equal(a["steps/iterations"], b["steps/iterations"])
+    for key in a:
+        va, vb = np.asarray(a[key]), np.asarray(b[key])
+        if va.dtype.kind not in "f" or key.startswith("steps/"):
+            if key in ("steps/residual", "steps/increment", "steps/constraint_violation"):
+                continue       # Newton's last residual/correction: round-off themselves
+            assert np.array_equal(va, vb), key
+            continue
+        scale = max(np.abs(va).max(initial=0.0), 1e-300)
+        if key in LOOSE or key.endswith("/reaction"):
+            tol = 1e-6
+        elif "velocity" in key or key.startswith("momentum/"):
+            tol = 1e-10
+        else:
+            tol = 1e-12
+        assert np.abs(va - vb).max(initial=0.0) <= tol * scale, key
+    # the constraint rows stay at round-off, as interpreted
+    assert b["steps/constraint_violation"].max() <= 1e-14
+    assert b["steps/residual"].max() <= 1e-10 >= a["steps/residual"].max()
+
+
+MECHANISM = """mecano: 1
+title: hinges (ground at either end, between nodes) and a prismatic joint, tilted axes
+nodes:
+  a: [0, 0.5, 0]
+  b: [0.4, 1.2, 0.3]
+  c: [0.9, 1.0, 0.5]
+  e: [-0.6, 0.2, 0.4]
+rigid_bodies:
+  top:
+    node: a
+    mass: 3.0
+    inertia: [[0.30, 0.04, -0.02], [0.04, 0.20, 0.03], [-0.02, 0.03, 0.25]]
+    center_of_mass: [0.1, 0.2, -0.05]
+  bob: {node: b, mass: 1.5, inertia: [0.02, 0.03, 0.04], axes: [0.9, 0.3, -0.2, 0.2],
+        center_of_mass: [-0.05, 0.1, 0.08]}
+  slide: {node: c, mass: 0.8, inertia: [0.01, 0.02, 0.015], center_of_mass: [0.05, 0, 0.02]}
+  side: {node: e, mass: 1.2, inertia: [0.03, 0.02, 0.025], center_of_mass: [0, 0.1, 0]}
+joints:
+  pivot: {type: hinge, nodes: [ground, a], axis: [0.2, 0.1, 1], point: [0, 0, 0]}
+  elbow: {type: hinge, nodes: [a, b], axis: [1, 0.3, -0.2], point: [0.2, 0.9, 0.1]}
+  rail: {type: prismatic, nodes: [b, c], axis: [0.3, -1, 0.4], point: [0.7, 1.1, 0.4]}
+  door: {type: hinge, nodes: [e, ground], axis: [0, 0.6, 0.8], point: [-0.5, 0, 0.3]}
+initial:
+  a: {angular_velocity: [0, 0, 4], frame: body}
+loads:
+  - {gravity: [0, 0, -9.81]}
+analysis:
+  type: dynamic
+  end: 0.02
+  step: 0.01
+  integrator: {scheme: generalized-alpha, rho_inf: 0.9, rotations: ROT, kernel: compiled}
+"""
+
+
+# the same bodies on the other joint kinds: cylindrical (ground at A), universal (between
+# nodes, and with the ground at B), rigid (between nodes)
+OTHER_KINDS = MECHANISM.replace(
+    "title: hinges (ground at either end, between nodes) and a prismatic joint, tilted axes",
+    "title: cylindrical, universal and rigid joints, tilted axes").replace(
+    "pivot: {type: hinge,", "pivot: {type: cylindrical,").replace(
+    "elbow: {type: hinge, nodes: [a, b], axis: [1, 0.3, -0.2],",
+    "elbow: {type: universal, nodes: [a, b], axis: [1, 0.3, -0.2], axis_b: [0.3, -1, 0],").replace(
+    "rail: {type: prismatic, nodes: [b, c], axis: [0.3, -1, 0.4],",
+    "rail: {type: rigid, nodes: [b, c],").replace(
+    "door: {type: hinge, nodes: [e, ground], axis: [0, 0.6, 0.8],",
+    "door: {type: universal, nodes: [e, ground], axis: [0, 0.6, 0.8], axis_b: [1, 0, 0],")
+MECHANISMS = {"hinge_prismatic": MECHANISM, "other_kinds": OTHER_KINDS}
+
+
+@pytest.mark.parametrize("rotations", ["material", "spatial"])
+@pytest.mark.parametrize("mechanism", list(MECHANISMS))
+def test_mechanism_tangent_against_central_differences(mechanism, rotations):
+    """The kernel's S and B with hinges (ground as either end, between nodes) and a
+    prismatic joint between nodes, tilted axes (and the same bodies on cylindrical,
+    universal and rigid joints), at an iterate turning one body by ~3.5 rad and multipliers
+    far from equilibrium (so the joints' Hessians are not small):
+
+    - S = dr/dq and B = dPhi/dq by central differences along d <- d + (dx, T^-1 dtheta)
+      (step 1e-6, bounds as in test_kernel_tangent_against_central_differences);
+    - the joints' part alone, S(lam) - S(0) against differences of r(lam) - r(0) (the
+      inertia cancels exactly, so a step of 1e-4 leaves round-off ~ eps |r| / 1e-4 ~ 1e-8
+      of |S(lam) - S(0)| ~ 1e2 and truncation ~ 1e-8 |f'''|: measured 7e-9 relative,
+      bound 1e-6); the largest entry of the rotation rows' own Hessian (joints pivot,
+      elbow, door: hinges, or cylindrical and universal ones) changed by 1e-3 of
+      itself is rejected (by 800 times the bound; the kernel's hinge Hessian terms changed
+      in its source by 1e-3 gave 7e-4 and 8e-4 relative: docs/theory.md);
+    - the joint forces and their Hessian against the interpreted System.evaluate at the
+      iterate's configuration (independent code: constraints/joints.py), to the round-off
+      of the sums inertia + joints, eps |S| (measured 0.2 eps |S|; bound 2e-15 |S|)."""
+    from mecano_py.rotations import quat_from_rotvec, quat_multiply, quat_normalize
+
+    kernel = compiled._kernel_module()
+    deck = api.loads_deck(MECHANISMS[mechanism].replace("ROT", rotations))
+    model = api.build_model(deck)
+    system = System(model)
+    settings = api.dynamic_settings(deck)
+    assert compiled.ineligible(system, settings) is None and not system.redundant
+    state, _ = initial_dynamic_state(system, system.initial_state())
+    end = solve_dynamic(system, state, settings)
+    runner = compiled.CompiledRunner(system, settings)
+    rng = np.random.default_rng(3)
+    n = model.n_nodes
+    d = rng.normal(scale=0.05, size=(n, 6))
+    d[0, 3:] = 2.0 * rng.normal(size=3)
+    lam = end.multipliers + 30.0 * rng.normal(size=end.multipliers.size)
+    zero = np.zeros_like(lam)
+    jref = np.zeros(runner.nj)
+    args = (end.x, end.q, end.velocity, end.acceleration, end.pseudo, settings.step,
+            runner.params0, runner.model_arrays, runner.joint_arrays)
+    r0, s0, phi0, b0, tinv = kernel.iterate_terms(d, lam, jref, *args)
+    rz, sz, *_ = kernel.iterate_terms(d, zero, jref, *args)
+    free = system.pattern.free
+
+    def at(dof, step):
+        e = np.zeros(6 * n)
+        e[dof] = step
+        e = e.reshape(-1, 6)
+        dd = d.copy()
+        dd[:, :3] += e[:, :3]
+        dd[:, 3:] += np.einsum("nij,nj->ni", tinv, e[:, 3:])
+        r, _, phi, _, _ = kernel.iterate_terms(dd, lam, jref, *args)
+        rr, *_ = kernel.iterate_terms(dd, zero, jref, *args)
+        return r[free], phi, (r - rr)[free]
+
+    num = np.zeros((free.size, free.size))
+    bnum = np.zeros((lam.size, free.size))
+    jnum = np.zeros((free.size, free.size))
+    for col, dof in enumerate(free):
+        (rp, pp, _), (rm, pm, _) = at(dof, 1e-6), at(dof, -1e-6)
+        num[:, col] = (rp - rm) / 2e-6
+        bnum[:, col] = (pp - pm) / 2e-6
+        (_, _, jp), (_, _, jm) = at(dof, 1e-4), at(dof, -1e-4)
+        jnum[:, col] = (jp - jm) / 2e-4
+    s_free = s0[np.ix_(free, free)]
+    assert np.abs(s_free - num).max() <= 1e-6 * np.abs(s_free).max()
+    assert np.abs(b0[:, free] - bnum).max() <= 1e-7
+    joint = (s0 - sz)[np.ix_(free, free)]
+    assert np.abs(joint - jnum).max() <= 1e-6 * np.abs(joint).max()
+    np.testing.assert_allclose((r0 - rz)[free], b0[:, free].T @ lam, rtol=0,
+                               atol=1e-12 * np.abs(r0).max())
+    # mutation: the rotation rows' own Hessian (multipliers on the rotation rows of the
+    # joints pivot, elbow and door only)
+    rot_rows = np.isin(system.rows[:, 0], [0, 1, 3]) & (system.rows[:, 1] >= 3)
+    _, sh, *_ = kernel.iterate_terms(d, np.where(rot_rows, lam, 0.0), jref, *args)
+    hinge = (sh - sz)[np.ix_(free, free)]
+    i, j = np.unravel_index(np.argmax(np.abs(hinge)), hinge.shape)
+    bad = joint.copy()
+    bad[i, j] += 1e-3 * hinge[i, j]
+    assert np.abs(bad - jnum).max() > 1e-6 * np.abs(joint).max()
+    # the interpreted joints at the iterate's configuration (static evaluation: the
+    # inertia is not in it; the joints' part is its difference between lam and 0)
+    st = end.copy()
+    st.x = end.x + d[:, :3]
+    st.q = quat_normalize(quat_multiply(end.q, quat_from_rotvec(d[:, 3:])))
+    st.multipliers = lam
+    ev = system.evaluate(st, end.time)
+    st.multipliers = zero
+    ev0 = system.evaluate(st, end.time)
+    k_ref = np.asarray(ev.tangent.toarray() if hasattr(ev.tangent, "toarray") else ev.tangent)
+    k0 = np.asarray(ev0.tangent.toarray() if hasattr(ev0.tangent, "toarray") else ev0.tangent)
+    assert np.abs(joint - (k_ref - k0)).max() <= 2e-15 * np.abs(s_free).max()
+    np.testing.assert_allclose((r0 - rz)[free], (ev.internal - ev0.internal)[free], rtol=0,
+                               atol=1e-12 * np.abs(ev.internal - ev0.internal).max())
+    np.testing.assert_allclose(phi0, ev.constraint, rtol=0, atol=1e-14)
+
+
+def test_which_joint_models_the_kernel_runs():
+    """Every joint kind runs compiled; drives and imposed motions (of a joint or a node)
+    stay interpreted, with the reason named."""
+    text = PENDULUM.replace("ROT", "material").replace("KERNEL", "auto")
+
+    def why(deck_text):
+        deck = api.loads_deck(deck_text)
+        return compiled.ineligible(System(api.build_model(deck)), api.dynamic_settings(deck))
+
+    assert why(text) is None
+    for kind in ("cylindrical", "universal, axis_b: [1, 0, 0]", "rigid", "prismatic"):
+        assert why(text.replace("elbow: {type: hinge", f"elbow: {{type: {kind}")) is None
+    for motion in ("{joint: pivot, angle: 1.0}", "{node: b, displacement: [0.1, 0, 0]}"):
+        assert "drives or imposed motions" in why(text + f"motions:\n  - {motion}\n")
+
+
+
+@pytest.mark.parametrize("mechanism, scheme, rotations", [
+    ("hinge_prismatic", "ga0.9", "material"), ("hinge_prismatic", "ga0.5", "spatial"),
+    ("hinge_prismatic", "newmark", "material"), ("other_kinds", "ga0.9", "spatial"),
+    ("other_kinds", "newmark", "material")])
+def test_3d_mechanisms_take_the_interpreted_steps(monkeypatch, mechanism, scheme, rotations):
+    """The four-body mechanisms of the tangent test (hinges to the ground at either end and
+    between nodes, a prismatic joint between nodes, tilted axes, one body spinning; and the
+    same on cylindrical, universal and rigid joints), 200 steps of 5e-3 (2 Newton iterations
+    each): the same iterations and final state as the interpreted path, every step taken by
+    the kernel. Measured: positions, rotations, angles <= 5e-15, velocities <= 2.5e-12,
+    multipliers <= 3.3e-8, accelerations <= 2.2e-8 relative (undamped Newmark the largest);
+    bounds 10-100 times that, as in test_compiled_step_equals_the_interpreted_one."""
+    made = _runners_made(monkeypatch)
+    runs = {}
+    for kernel in ("interpreted", "compiled"):
+        text = (MECHANISMS[mechanism].replace("ROT", rotations)
+                .replace("kernel: compiled", f"kernel: {kernel}")
+                .replace("generalized-alpha, rho_inf: 0.9", SCHEMES[scheme])
+                .replace("end: 0.02", "end: 1.0").replace("step: 0.01", "step: 0.005"))
+        runs[kernel] = _run(api.loads_deck(text))
+    (si, _, ki), (sc, _, kc) = runs["interpreted"], runs["compiled"]
+    assert len(kc) == 200 and [r.iterations for r in ki] == [r.iterations for r in kc]
+    assert sum(r.iterations for r in kc) == 400
+    assert len(made) == 1 and made[0].steps == 200 and made[0].handed_back == 0
+    for f, tol in (("x", 1e-13), ("q", 1e-13), ("joint_angle", 1e-13), ("velocity", 1e-10),
+                   ("multipliers", 1e-6), ("acceleration", 1e-6)):
+        a, b = getattr(si, f), getattr(sc, f)
+        assert np.abs(a - b).max() <= tol * max(1.0, np.abs(a).max()), f
+
+
+FOUR_BAR = """mecano: 1
+title: four-bar of rigid links on four parallel hinges (3 redundant rows), falling
+nodes:
+  a: [0, 0, 0]
+  b: [0, 1, 0]
+  d: [4, 0, 0]
+rigid_bodies:
+  crank: {node: a, mass: 1.0, inertia: [0.1, 0.1, 0.1], center_of_mass: [0, 0.5, 0]}
+  coupler: {node: b, mass: 1.0, inertia: [0.1, 0.1, 0.1], center_of_mass: [2, 1, 0]}
+  rocker: {node: d, mass: 1.0, inertia: [0.1, 0.1, 0.1], center_of_mass: [0, 1.5, 0]}
+joints:
+  A: {type: hinge, nodes: [ground, a], axis: [0, 0, 1]}
+  B: {type: hinge, nodes: [a, b], axis: [0, 0, 1]}
+  C: {type: hinge, nodes: [b, d], axis: [0, 0, 1], point: [4, 3, 0]}
+  D: {type: hinge, nodes: [ground, d], axis: [0, 0, 1]}
+loads:
+  - {gravity: [-5.0, -8.0, 0]}
+analysis:
+  type: dynamic
+  end: 0.5
+  step: 0.001
+  integrator: {scheme: generalized-alpha, rho_inf: 0.9, kernel: KERNEL}
+"""
+
+
+def test_a_closed_loop_of_parallel_hinges_runs_on_the_kept_rows(monkeypatch):
+    """A planar four-bar closed by four parallel hinges: 20 rows for 18 dofs, 3 dropped as
+    redundant (System._drop_redundant_rows); the kernel solves the kept rows as the
+    interpreted path does. 500 steps, the crank turning ~1 rad: the same iterations and
+    states to the bounds of the tests above. (Further on, at step 679 of this run, the
+    violation after one iteration is 3.69e-15, 4 % above the threshold of the extra
+    correction, 16 eps: there the two paths' round-off can decide differently, and they then
+    differ by 1e-11; from the same state both take the same iterations.)"""
+    made = _runners_made(monkeypatch)
+    runs = {}
+    for kernel in ("interpreted", "compiled"):
+        deck = api.loads_deck(FOUR_BAR.replace("KERNEL", kernel))
+        runs[kernel] = _run(deck)
+    system = System(api.build_model(api.loads_deck(FOUR_BAR.replace("KERNEL", "auto"))))
+    assert system.rows.shape[0] == 17 and len(system.redundant) == 3
+    (si, _, ki), (sc, _, kc) = runs["interpreted"], runs["compiled"]
+    assert len(made) == 1 and made[0].steps == 500 and made[0].handed_back == 0
+    assert [r.iterations for r in ki] == [r.iterations for r in kc]
+    assert abs(si.joint_angle[0]) > 0.5
+    for f, tol in (("x", 1e-13), ("q", 1e-13), ("joint_angle", 1e-13), ("velocity", 1e-10),
+                   ("multipliers", 1e-6), ("acceleration", 1e-6)):
+        a, b = getattr(si, f), getattr(sc, f)
+        assert np.abs(a - b).max() <= tol * max(1.0, np.abs(a).max()), f
