@@ -12,6 +12,7 @@ Scalars are constructed as PyYAML's ``SafeConstructor`` does; plain scalars such
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
 import math
 import re
@@ -103,6 +104,14 @@ MAX_INCREMENTS = 10_000_000
 MAX_TIME_STEPS = 10**12
 _FAST_MAX_BRACKETS = 500
 _NOT_COMPOSED = object()
+#: the typical keys, nodes, beams and loads of the reader's trees are read by fast paths
+#: (_Reader.mapping, read_nodes, fast_beam, fast_load; False: all by the general code, as
+#: tests/unit/test_deck_speed_paths.py compares). Each gives the general code's result or
+#: None, never an error: the general code then reads that entity (and words its error).
+_FAST_ENTITIES = True
+_NUM_START = frozenset("-+.0123456789")   # what a _FLOAT_RE match starts with
+_INT_FLOAT = 10**300                      # ints below this convert to finite floats
+_SANE2 = (1e-140, 1e140)                  # squared norms with no overflow or underflow near
 
 
 def _compose_plain(text: str) -> MappingNode | None:
@@ -156,6 +165,21 @@ def loads_deck(text: str, *, source: str = "<string>",
                overrides: Mapping[str, str] | None = None) -> Deck:
     """Validate the deck given as YAML ``text``; ``source`` names it in error messages;
     ``overrides`` (dotted key -> YAML flow text) are applied to the tree before validation."""
+    # the node tree and the Deck are a few objects per deck line, which the cyclic collector
+    # (run every 700 new objects) re-scans in vain: ~1/3 of the reading time of a deck of 40k
+    # beams. It is paused while reading and switched on again after (if it was on)
+    paused = gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        return _loads_deck(text, source, overrides)
+    finally:
+        if paused:
+            gc.enable()
+
+
+def _loads_deck(text: str, source: str, overrides: Mapping[str, str] | None) -> Deck:
+    """loads_deck, the collector paused."""
     # an ordinary deck without overrides: no PyYAML (overrides edit PyYAML's node tree)
     root = None if overrides else _compose_plain(text)
     if root is None:
@@ -271,6 +295,71 @@ def _round_divisor(end: float, step: float) -> float | None:
             if 0.5 * step <= h <= step and n >= 1 and abs(n * h - end) <= STEP_RTOL * end:
                 return h
     return None
+
+
+# -- the fast paths (_FAST_ENTITIES): each returns what the general _Reader method returns for
+# the reader's nodes when that method would not raise, or None (then the general one runs) --
+
+def _fast_number(node: Node) -> float | None:
+    """``_Reader.number`` of a reader's int or float scalar."""
+    if type(node) is ScalarNode:
+        v = node.pyvalue
+        t = type(v)
+        if t is float:
+            if v - v == 0.0:        # finite
+                return v
+        elif t is int and -_INT_FLOAT < v < _INT_FLOAT:
+            return float(v)
+    return None
+
+
+def _fast_vec3(node: Node) -> Vector3 | None:
+    """``_Reader.vec3`` of a reader's list of 3 int or float scalars."""
+    if type(node) is SequenceNode and len(node.value) == 3:
+        a, b, c = node.value
+        x, y, z = _fast_number(a), _fast_number(b), _fast_number(c)
+        if x is not None and y is not None and z is not None:
+            return (x, y, z)
+    return None
+
+
+def _fast_ref(node: Node | None) -> str | None:
+    """``_Reader.ref`` of a reader's ASCII string scalar (not read as a number) or int."""
+    if type(node) is ScalarNode:
+        v = node.pyvalue
+        t = type(v)
+        if t is str:
+            if v.isascii() and (node.style or v[:1] not in _NUM_START
+                                or not _FLOAT_RE.match(v)):
+                return v
+        elif t is int:
+            return str(v)
+    return None
+
+
+def _fast_name(name: str) -> bool:
+    """Whether ``_Reader.name(knode, name, path, dotted=False)`` passes."""
+    return bool(name) and not name.isspace() and name.isprintable() and "." not in name
+
+
+def _sq(x: float, y: float, z: float) -> float:
+    return x * x + y * y + z * z
+
+
+def _cross(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    """a x b by the operations np.cross does (numpy 2: the same bits)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _across(o: Sequence[float], onorm2: float, tangents: Sequence[Sequence[float]]) -> bool:
+    """Whether the orientation o (squared norm ``onorm2``) is surely not parallel to any
+    (near-unit) tangent by read_beams' test |o x t| <= PARALLEL_TOL |o| (numpy's norms may
+    differ from Python's in the last bits: a relative margin of 1e-6 on the tolerance)."""
+    limit = PARALLEL_TOL * PARALLEL_TOL * onorm2 * (1 + 1e-6)
+    for t in tangents:
+        if not _sq(*_cross(o, t)) > limit:
+            return False
+    return True
 
 
 class _Map:
@@ -450,11 +539,18 @@ class _Reader:
             raise self.error(f"expected {what}, got {self.show(node)}", node, path)
         entries: dict[str, tuple[Node, Node]] = {}
         merges: list[Node] = []
+        fast = _FAST_ENTITIES
         for knode, vnode in node.value:
-            if knode.tag == _MERGE_TAG:
-                merges.append(vnode)
-                continue
-            key = self.key(knode, path)
+            if fast and type(knode) is ScalarNode and knode.tag == _STR_TAG \
+                    and knode.value.isascii() \
+                    and (knode.style or knode.value[:1] not in _NUM_START
+                         or not _FLOAT_RE.match(knode.value)):
+                key = knode.value       # what self.key gives a string key of the reader's
+            else:
+                if knode.tag == _MERGE_TAG:
+                    merges.append(vnode)
+                    continue
+                key = self.key(knode, path)
             if key in entries:
                 first = _line(entries[key][0])
                 raise self.error(f"duplicate key `{key}` (first given on line {first})", knode,
@@ -745,7 +841,11 @@ class _Reader:
 
     # -- nodes --
     def read_nodes(self, top: _Map) -> None:
+        fast = _FAST_ENTITIES
         for name, knode, vnode in top.items():
+            if fast and (x := _fast_vec3(vnode)) is not None and _fast_name(name):
+                self.nodes[name] = NodeDef(name, x, knode.start_mark.line + 1)
+                continue
             self.name(knode, name, "nodes", dotted=False)
             x = self.vec3(vnode, _join("nodes", name))
             self.nodes[name] = NodeDef(name=name, x=x, line=_line(knode))
@@ -772,7 +872,11 @@ class _Reader:
     def read_beams(self, top: _Map) -> None:
         coords = np.array([n.x for n in self.nodes.values()]) if self.nodes else np.zeros((1, 3))
         size = float(np.linalg.norm(coords.max(axis=0) - coords.min(axis=0)))
+        fast = _FAST_ENTITIES
         for name, knode, vnode in top.items():
+            if fast and (beam := self.fast_beam(name, knode, vnode, size)) is not None:
+                self.beams[name] = beam
+                continue
             self.name(knode, name, "beams", dotted=False)
             path = _join("beams", name)
             m = self.mapping(vnode, path)
@@ -828,6 +932,108 @@ class _Reader:
                                        orientation=orientation,
                                        formulation=formulation,  # type: ignore[arg-type]
                                        line=_line(knode))
+
+    _BEAM_KEY_SET = frozenset(BEAM_KEYS)
+    _FORMULATIONS = frozenset(("objective", "paper"))
+
+    def fast_beam(self, name: str, knode: Node, vnode: Node, size: float) -> BeamDef | None:
+        """The BeamDef of a typical entry of the reader's tree, as the body of read_beams'
+        loop makes it, or None (anything unusual, or an error: the general code reads it)."""
+        if type(vnode) is not MappingNode or not _fast_name(name):
+            return None
+        f: dict[str, Node] = {}
+        for k, v in vnode.value:
+            if type(k) is not ScalarNode or k.tag != _STR_TAG:
+                return None
+            key = k.value                   # BEAM_KEYS: ASCII, not read as numbers
+            if key not in self._BEAM_KEY_SET or key in f:
+                return None
+            f[key] = v
+        section = _fast_ref(f.get("section"))
+        start = _fast_ref(f.get("from"))
+        end = _fast_ref(f.get("to"))
+        nodes = self.nodes
+        if section not in self.sections or start not in nodes or end not in nodes \
+                or start == end:
+            return None
+        elements = 1
+        if (e := f.get("elements")) is not None:
+            elements = e.pyvalue if type(e) is ScalarNode else None
+            if type(elements) is not int or elements < 1:
+                return None
+        a, b = nodes[start].x, nodes[end].x
+        dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        l2 = _sq(dx, dy, dz)
+        lo, hi = _SANE2
+        tol = ZERO_LENGTH_TOL * size
+        if not (lo < l2 < hi and l2 > tol * tol * (1 + 1e-6)):
+            return None                     # (zero length: decided by numpy's norm)
+        length = math.sqrt(l2)
+        tangents = [(dx / length, dy / length, dz / length)]
+        arc_center: Vector3 | None = None
+        if (anode := f.get("arc")) is not None:
+            arc = self.fast_arc(anode, a, b, elements)
+            if arc is None:
+                return None
+            arc_center, more = arc
+            tangents += more
+        orientation: Vector3 = (0.0, 0.0, 1.0)
+        if (onode := f.get("orientation")) is not None:
+            orientation = _fast_vec3(onode)     # type: ignore[assignment]
+            if orientation is None:
+                return None
+        onorm2 = _sq(*orientation)
+        if not lo < onorm2 < hi or not _across(orientation, onorm2, tangents):
+            return None
+        formulation = "objective"
+        if (fnode := f.get("formulation")) is not None:
+            if type(fnode) is not ScalarNode or fnode.tag != _STR_TAG \
+                    or fnode.value not in self._FORMULATIONS:
+                return None
+            formulation = fnode.value
+        # positional (the fields' order): a third faster than by keyword
+        return BeamDef(name, section, start, end, elements,  # type: ignore[arg-type]
+                       arc_center, orientation, formulation,  # type: ignore[arg-type]
+                       knode.start_mark.line + 1)
+
+    def fast_arc(self, anode: Node, a: Vector3, b: Vector3, elements: int
+                 ) -> tuple[Vector3, list[tuple[float, float, float]]] | None:
+        """read_arc's center and element tangents when its checks surely pass (margins on
+        the tolerances where numpy's norms enter), else None."""
+        if type(anode) is not MappingNode or len(anode.value) != 1 or elements > 100_000:
+            return None                     # (a huge subdivision: as the general code)
+        k, cnode = anode.value[0]
+        if type(k) is not ScalarNode or k.tag != _STR_TAG or k.value != "center":
+            return None
+        center = _fast_vec3(cnode)
+        if center is None:
+            return None
+        ra_vec = (a[0] - center[0], a[1] - center[1], a[2] - center[2])
+        rb_vec = (b[0] - center[0], b[1] - center[1], b[2] - center[2])
+        ra2, rb2 = _sq(*ra_vec), _sq(*rb_vec)
+        lo, hi = _SANE2
+        if not (lo < ra2 < hi and lo < rb2 < hi):
+            return None
+        ra, rb = math.sqrt(ra2), math.sqrt(rb2)
+        big = max(ra, rb)
+        if not abs(ra - rb) < (ARC_RADIUS_RTOL - 1e-9) * big:
+            return None
+        normal = _cross(ra_vec, rb_vec)
+        n2 = _sq(*normal)
+        if not (lo < n2 < hi and n2 > (PARALLEL_TOL * ra * rb) ** 2 * (1 + 1e-6)):
+            return None
+        nn = math.sqrt(n2)
+        theta = math.atan2(nn, ra_vec[0] * rb_vec[0] + ra_vec[1] * rb_vec[1]
+                           + ra_vec[2] * rb_vec[2])
+        e1 = (ra_vec[0] / ra, ra_vec[1] / ra, ra_vec[2] / ra)
+        e2 = _cross((normal[0] / nn, normal[1] / nn, normal[2] / nn), e1)
+        tangents = []
+        for i in range(elements):
+            p = (i + 0.5) * theta / elements
+            s, c = -math.sin(p), math.cos(p)
+            tangents.append((s * e1[0] + c * e2[0], s * e1[1] + c * e2[1],
+                             s * e1[2] + c * e2[2]))
+        return center, tangents
 
     def read_arc(self, m: _Map, path: str, a: np.ndarray, b: np.ndarray,
                  elements: int) -> tuple[Vector3, list[np.ndarray]]:
@@ -1317,9 +1523,67 @@ class _Reader:
         "gravity": ("gravity", "function"),
     }
 
+    _LOAD_KEY_SET = frozenset(k for v in LOAD_KINDS.values() for k in v)
+    _FRAMES = frozenset(("global", "body"))
+
+    def fast_load(self, item: Node) -> NodalLoad | DistributedLoad | GravityLoad | None:
+        """The load of a typical item of the reader's tree (no function, or a deck function by
+        name; a deck node or beam), as the body of read_loads' loop makes it, or None."""
+        if type(item) is not MappingNode:
+            return None
+        f: dict[str, Node] = {}
+        for k, v in item.value:
+            if type(k) is not ScalarNode or k.tag != _STR_TAG:
+                return None
+            key = k.value                   # load keys: ASCII, not read as numbers
+            if key not in self._LOAD_KEY_SET or key in f:
+                return None
+            f[key] = v
+        present = [k for k in self.LOAD_KINDS if k in f]
+        if len(present) != 1:
+            return None
+        kind = present[0]
+        valid = self.LOAD_KINDS[kind]
+        if any(k not in valid for k in f) or any(
+                k not in f for k in (valid[:2] if kind != "gravity" else (kind,))):
+            return None
+        vector = _fast_vec3(f[kind])
+        if vector is None:
+            return None
+        function = None
+        if (fnode := f.get("function")) is not None:
+            function = _fast_ref(fnode)
+            if function is None or function not in self.functions:
+                return None
+        line = item.start_mark.line + 1
+        if kind == "force" or kind == "moment":
+            node = _fast_ref(f["node"])
+            if node not in self.nodes:
+                return None                 # (or a generated node: the general code)
+            frame = "global"
+            if (fr := f.get("frame")) is not None:
+                if type(fr) is not ScalarNode or fr.tag != _STR_TAG \
+                        or fr.value not in self._FRAMES:
+                    return None
+                frame = fr.value
+            return NodalLoad(node=node, kind=kind, vector=vector,  # type: ignore[arg-type]
+                             frame=frame, function=function,  # type: ignore[arg-type]
+                             line=line)
+        if kind == "distributed_force":
+            beam = _fast_ref(f["beam"])
+            if beam not in self.beams:
+                return None
+            return DistributedLoad(beam=beam, vector=vector,  # type: ignore[arg-type]
+                                   function=function, line=line)
+        return GravityLoad(vector=vector, function=function, line=line)
+
     def read_loads(self, items: list[Node]) -> list[NodalLoad | DistributedLoad | GravityLoad]:
         loads: list[NodalLoad | DistributedLoad | GravityLoad] = []
+        fast = _FAST_ENTITIES
         for i, item in enumerate(items):
+            if fast and (load := self.fast_load(item)) is not None:
+                loads.append(load)
+                continue
             path = _join("loads", i)
             m = self.mapping(item, path)
             self.check_keys(m, tuple(dict.fromkeys(k for v in self.LOAD_KINDS.values()

@@ -55,6 +55,9 @@ MAP_TAG = "tag:yaml.org,2002:map"
 
 _MAX_DEPTH = 60            # nesting (block + flow) beyond this is no deck: PyYAML reads it
 _MAX_KEY = 1000            # PyYAML's simple keys span at most 1024 characters
+#: one-line flow collections of plain scalars by _Composer.simple_flow (False: all by .flow;
+#: tests/unit/test_deck_speed_paths.py compares the two)
+_FAST_FLOW = True
 
 
 class _Kind(type):
@@ -284,6 +287,7 @@ class _Composer:
         self.text = text
         self.lines: list[tuple[int, int, str]] = []   # (0-based line, column, content)
         self.marks: dict[int, Mark] = {}
+        self.resolved: dict[str, tuple[str, Any]] = {}   # plain scalar -> _resolve's answer
 
     def mark(self, n: int) -> Mark:
         m = self.marks.get(n)
@@ -368,11 +372,12 @@ class _Composer:
         end = len(lines)
         pairs: list[tuple[Node, Node]] = []
         start = self.mark(lines[i][0])
+        key_of, inline = self.key, self.inline
         while True:
             n = lines[i][0]
-            key, rest = self.key(s, n)
+            key, rest = key_of(s, n)
             if rest:
-                value = self.inline(rest, n, depth)
+                value = inline(rest, n, depth)
                 i += 1
             else:
                 i += 1
@@ -386,8 +391,8 @@ class _Composer:
             if i >= end:
                 break
             _, c, s = lines[i]
-            if c > col or (c == col and _entry(s)):
-                raise _Bail
+            if c > col or (c == col and s[0] == "-" and (len(s) == 1 or s[1] == " ")):
+                raise _Bail     # (_entry(s))
             if c < col:
                 break
         return MappingNode(pairs, start, False), i
@@ -439,6 +444,10 @@ class _Composer:
         """A value that takes the rest ``s`` of line ``n`` (a comment may follow)."""
         c = s[0]
         if c == "[" or c == "{":
+            if _FAST_FLOW and depth < _MAX_DEPTH:     # self.flow's depth check passes
+                fast = self.simple_flow(s, n, depth + 1)
+                if fast is not None:
+                    return fast
             node, p = self.flow(s, 0, n, depth + 1)
         elif c == "'" or c == '"':
             value, p = self.quoted(s, 0)
@@ -458,8 +467,134 @@ class _Composer:
 
     # -- scalars --
     def plain(self, value: str, n: int) -> ScalarNode:
-        tag, py = _resolve(value)
-        return ScalarNode(tag, value, self.mark(n), None, py)
+        r = self.resolved.get(value)
+        if r is None:       # _resolve depends on the text only (a _Bail is not kept)
+            r = self.resolved[value] = _resolve(value)
+        return ScalarNode(r[0], value, self.mark(n), None, r[1])
+
+    def simple_flow(self, s: str, n: int, depth: int) -> Node | None:
+        """The flow collection that is the whole rest ``s`` of line ``n`` (at ``depth``) when
+        it is a simple one -- ``[a, b, c]``, or ``{k: v, k: [a, b], ...}`` whose values are
+        plain scalars or such lists: plain scalars only, no quotes, comments, ``?``, other
+        ``:``, empty collections or deeper nesting -- built as :meth:`flow` builds it (the
+        same nodes, the same _Bail for a scalar outside the subset); None for anything else,
+        which :meth:`flow` reads (or refuses) instead."""
+        close = "]" if s[0] == "[" else "}"
+        if s[-1] != close:
+            return None         # a comment or more after it
+        body = s[1:-1]
+        if "{" in body or "}" in body or "?" in body or "#" in body:
+            return None
+        mark = self.mark(n)
+        if close == "]":
+            if "[" in body or "]" in body or ":" in body:
+                return None
+            items = self.simple_items(body, mark)
+            return None if items is None else SequenceNode(items, mark, True)
+        resolved = self.resolved
+        if "[" not in body and "]" not in body:       # {k: v, ...}: split at the commas
+            pairs = []
+            for item in body.split(","):
+                k, sep, v = item.partition(":")
+                if not sep or v[:1] != " " or ":" in v or len(item) > _MAX_KEY:
+                    return None
+                k = k.strip(" ")
+                v = v.strip(" ")
+                if not k or not v:
+                    return None
+                c = k[0]
+                if c in _NOT_PLAIN and (c != "-" or len(k) == 1 or k[1] == " "):
+                    return None
+                c = v[0]
+                if c in _NOT_PLAIN and (c != "-" or len(v) == 1 or v[1] == " "):
+                    return None
+                rk = resolved.get(k)    # as self.plain(k, n)
+                if rk is None:
+                    rk = resolved[k] = _resolve(k)
+                r = resolved.get(v)
+                if r is None:
+                    r = resolved[v] = _resolve(v)
+                pairs.append((ScalarNode(rk[0], k, mark, None, rk[1]),
+                              ScalarNode(r[0], v, mark, None, r[1])))
+            return MappingNode(pairs, mark, True)
+        nested = depth < _MAX_DEPTH     # self.flow's depth check of a list in it passes
+        pairs = []
+        size = len(body)
+        p = 0
+        while True:
+            j = body.find(":", p)           # the key ends at the first ':', before a space
+            if j < 0 or body[j + 1:j + 2] != " " or j - p > _MAX_KEY:
+                return None
+            k = body[p:j]
+            if "," in k or "[" in k or "]" in k:
+                return None
+            k = k.strip(" ")
+            if not k:
+                return None
+            c = k[0]
+            if c in _NOT_PLAIN and (c != "-" or len(k) == 1 or k[1] == " "):
+                return None
+            q = j + 1
+            while q < size and body[q] == " ":
+                q += 1
+            if q < size and body[q] == "[":
+                e = body.find("]", q)
+                if not nested or e < 0:
+                    return None
+                inner = body[q + 1:e]
+                if "[" in inner or ":" in inner:
+                    return None
+                items = self.simple_items(inner, mark)
+                if items is None:
+                    return None
+                value: Node = SequenceNode(items, mark, True)
+                q = e + 1
+                while q < size and body[q] == " ":
+                    q += 1
+                if q < size and body[q] != ",":
+                    return None
+            else:
+                q = body.find(",", q)
+                if q < 0:
+                    q = size
+                v = body[j + 1:q]
+                if "[" in v or "]" in v or ":" in v:
+                    return None
+                v = v.strip(" ")
+                if not v:
+                    return None
+                c = v[0]
+                if c in _NOT_PLAIN and (c != "-" or len(v) == 1 or v[1] == " "):
+                    return None
+                r = resolved.get(v)     # as self.plain(v, n)
+                if r is None:
+                    r = resolved[v] = _resolve(v)
+                value = ScalarNode(r[0], v, mark, None, r[1])
+            rk = resolved.get(k)
+            if rk is None:
+                rk = resolved[k] = _resolve(k)
+            pairs.append((ScalarNode(rk[0], k, mark, None, rk[1]), value))
+            if q >= size:
+                return MappingNode(pairs, mark, True)
+            p = q + 1                       # after the ','
+
+    def simple_items(self, body: str, mark: Mark) -> list[ScalarNode] | None:
+        """The plain scalars of a flow list's text ``body`` (no brackets, ':', '?' or '#' in
+        it), or None if one is empty or cannot start a plain scalar."""
+        resolved = self.resolved
+        items = []
+        for item in body.split(","):
+            v = item.strip(" ")
+            if not v:
+                return None     # empty: `[]`, `[a, ]`, `[a,, b]` (flow decides)
+            c = v[0]
+            if c in _NOT_PLAIN and (c != "-" or len(v) == 1 or v[1] == " "):
+                return None
+            r = resolved.get(v)     # as self.plain(v, n)
+            if r is None:
+                r = resolved[v] = _resolve(v)
+            items.append(ScalarNode(r[0], v, mark, None, r[1]))
+        return items
 
     @staticmethod
     def quoted(s: str, p: int) -> tuple[str, int]:
