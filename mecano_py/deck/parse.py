@@ -1149,7 +1149,7 @@ class _Reader:
             if rows and any(isinstance(r, SequenceNode) for r in rows):
                 raise self.error("expected principal moments [I1, I2, I3] or a 3 x 3 tensor "
                                  "(3 lists of 3 numbers)", inode, ipath)
-            moments = np.array([self.bounded(v, _join(ipath, i), gt=0)
+            moments = np.array([self.principal_moment(v, _join(ipath, i))
                                 for i, v in enumerate(self.vector_nodes(inode, ipath))])
             self.triangle(moments, inode, ipath)
             t = np.diag(moments)
@@ -1158,6 +1158,14 @@ class _Reader:
                 t = a @ t @ a.T
                 t = (t + t.T) / 2
         return tuple((float(r[0]), float(r[1]), float(r[2])) for r in t)
+
+    def principal_moment(self, node: Node, path: str) -> float:
+        """A rigid body's principal moment: > 0, with what to give instead of a zero."""
+        if self.number(node, path) == 0:
+            raise self.error("must be > 0, got 0: a rigid body turns about each axis with "
+                             "some inertia (a slender rod about its own axis: give its small "
+                             "m r^2 / 2)", node, path)
+        return self.bounded(node, path, gt=0)
 
     def vector_nodes(self, node: Node, path: str, n: int = 3) -> list[Node]:
         if not isinstance(node, SequenceNode):

@@ -792,7 +792,8 @@ ERROR_CASES = {
     "zero principal moment": (
         SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
         "    inertia: [1, 0, 1]  #<\n",
-        "rigid_bodies.hub.inertia[1]", "must be > 0, got 0"),
+        "rigid_bodies.hub.inertia[1]", "must be > 0, got 0: a rigid body turns about each "
+        "axis with some inertia (a slender rod about its own axis: give its small m r^2 / 2)"),
     "non-physical principal moments": (
         SMALL + "rigid_bodies:\n  hub:\n    node: tip\n    mass: 1\n"
         "    inertia: [1, 1, 2.5]  #<\n",
