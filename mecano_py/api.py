@@ -27,6 +27,10 @@ from mecano_py.model import Model, build_model
 from mecano_py.monitor import EnergyMonitor
 
 log = logging.getLogger(__name__)
+# a library's warnings go where its user's logging sends them; unconfigured, nowhere (not
+# to Python's last-resort handler, which printed them bare on stderr beside `mecano run`'s
+# own lines: twice for the end-of-run warnings); the command line prints them itself
+logging.getLogger("mecano_py").addHandler(logging.NullHandler())
 
 WRITE_INTERVAL = 0.5   # s of wall time between writes of a dynamic run's buffered steps
 # without a results file, the energy monitor reads the steps of a model of at most
@@ -391,18 +395,29 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     warnings = monitor.warnings() if monitor is not None else []
     if branches is not None:
         warnings += branches.warnings()
+    scheme = deck.analysis.integrator
+    if dynamic and model.n_constraints and scheme.scheme == "newmark" \
+            and scheme.gamma in (None, 0.5):
+        # the trapezoidal rule does not damp the index-3 multipliers (Cardona & Geradin
+        # 1989): measured on a rigid double pendulum, 6 s, h = 0.002: the pivot reaction's
+        # step-to-step jitter grew to 4.4e3 N on a reaction of 48 N (generalized-alpha 0.9,
+        # hht, damped-newmark: 2e-3 N); the positions stay accurate
+        warnings.append("`newmark` with gamma = 1/2 does not damp the joints' multipliers: "
+                        "the reactions (joints/*/reaction, state/multipliers) may oscillate "
+                        "from step to step and grow, though the motion stays accurate; for "
+                        "reactions use `generalized-alpha` (rho_inf < 1), `hht` or "
+                        "`damped-newmark`")
     if dynamic and deck.analysis.accuracy is not None:
         from mecano_py.solvers.adaptive import rejection_warnings
 
         def accepted(s) -> int:     # steps accepted up to state s (its controller carry)
             return int(s.carry["controller"][3]) if "controller" in s.carry else 0
 
-        scheme = deck.analysis.integrator
         warnings += rejection_warnings(
             settings, accepted(final) - (0 if point is None else accepted(point.state)),
             scheme.rho_inf if scheme.scheme == "generalized-alpha" else None)
-    for text in warnings:
-        log.warning("%s", text)
+    for text in warnings:   # marked: `mecano run` prints them itself, after its progress
+        log.warning("%s", text, extra={"run_warning": True})
     if status == "diverged" and monitor is not None and warnings:
         # the likely cause of a dynamic divergence (only the monitor warns in dynamics): say
         # it where the failure is read

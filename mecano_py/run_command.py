@@ -218,6 +218,20 @@ def run_deck(deck: Path, output: Path | None = None, quiet: bool = False,
         collector.resume()
 
 
+def _warning_lines():
+    """A handler printing the library's warnings as ``warning: …`` lines on stderr, as they
+    happen (the end-of-run ones, marked ``run_warning``, are printed by ``_run`` after the
+    progress). logging is imported here: api imports it anyway, but only once solving."""
+    import logging
+
+    class WarningLines(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if not getattr(record, "run_warning", False):
+                echo(f"warning: {one_line(record.getMessage())}", err=True)
+
+    return logging.getLogger("mecano_py"), WarningLines(logging.WARNING)
+
+
 def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...],
          restart: Path | None, from_step: int | None, in_place: bool,
          writer_process: WriterProcess | None, collector: _StartupCollectorPause) -> None:
@@ -260,9 +274,15 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         if writer_process is None:
             from mecano_py.output import hdf5  # noqa: F401 - h5py: imported still paused
         collector.resume()
-        result = api.solve(model, d, output=target, progress=None if quiet else progress,
-                           **({} if restart is None else {"restart": (restart, from_step)}),
-                           open_writer=None if writer_process is None else writer_process.open)
+        logger, lines = _warning_lines()
+        logger.addHandler(lines)
+        try:
+            result = api.solve(model, d, output=target, progress=None if quiet else progress,
+                               **({} if restart is None else {"restart": (restart, from_step)}),
+                               open_writer=None if writer_process is None else
+                               writer_process.open)
+        finally:
+            logger.removeHandler(lines)
         for name in result.redundant:
             echo(f"warning: redundant constraint dropped (the others carry its "
                  f"reaction): {name}", err=True)

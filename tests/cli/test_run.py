@@ -217,3 +217,67 @@ def test_a_run_with_a_closed_standard_stream_completes(tmp_path, closed):
     assert done.returncode == 0, (done.stdout, done.stderr)
     with h5py.File(out, "r") as f:
         assert f.attrs["status"] == "completed"
+
+
+PENDULUMS = """\
+mecano: 1
+nodes:
+  O: [0, 0, 0]
+  P: [0, -1.0, 0]
+rigid_bodies:
+  rod1: {node: O, mass: 1.0, center_of_mass: [0, -0.5, 0], inertia: [0.08, 0.001, 0.08]}
+  rod2: {node: P, mass: 0.5, center_of_mass: [0, -0.4, 0], inertia: [0.03, 0.0003, 0.03]}
+joints:
+  A: {type: hinge, nodes: [ground, O], axis: [0, 0, 1]}
+  B: {type: hinge, nodes: [O, P], axis: [0, 0, 1]}
+initial:
+  O: {angular_velocity: [0, 0, 4.0]}
+  P: {velocity: [VX, 0, 0], angular_velocity: [0, 0, -6.0]}
+loads:
+  - {gravity: [0, -9.81, 0]}
+analysis: {type: dynamic, end: 0.02, step: 0.002, integrator: SCHEME}
+"""
+
+
+@pytest.mark.parametrize("scheme", ["newmark", "generalized-alpha"])
+def test_warnings_are_printed_once_with_their_prefix(mecano, tmp_path, scheme, capsys):
+    """The library's warnings reached stderr through Python's last-resort handler, bare, and
+    the end-of-run ones a second time as `warning: …`. Now each is one `warning:` line: here
+    the consistent initial velocities (P's velocity is not 4 = 4 rad/s x 1 m) during the
+    run, and newmark's undamped multipliers (Cardona & Geradin 1989; measured: a 4.4e3 N
+    jitter on a 48 N reaction over 6 s) at the end. Through the API: in result.warnings,
+    nothing on stderr."""
+    deck = tmp_path / "pendulums.yaml"
+    deck.write_text(PENDULUMS.replace("VX", "3.0").replace("SCHEME", scheme),
+                    encoding="utf-8")
+    result = mecano("run", deck, "-q", "-o", tmp_path / "p.h5")
+    assert result.exit_code == 0, result.stderr
+    lines = result.stderr.splitlines()
+    assert all(line.startswith("warning: ") for line in lines), lines
+    assert sum("initial velocities made consistent" in line for line in lines) == 1
+    undamped = [line for line in lines if "does not damp the joints' multipliers" in line]
+    assert len(undamped) == (1 if scheme == "newmark" else 0)
+    from mecano_py import api
+
+    capsys.readouterr()
+    run = api.solve(api.build_model(d := api.load_deck(deck)), d, output=None)
+    assert capsys.readouterr().err == ""
+    assert any("does not damp" in w for w in run.warnings) == (scheme == "newmark")
+
+
+def test_warnings_of_a_real_process_are_printed_once(tmp_path):
+    """Outside pytest's log capture, Python's last-resort handler printed the library's
+    warnings bare beside the `warning:` lines (the end-of-run ones twice)."""
+    deck = tmp_path / "pendulums.yaml"
+    deck.write_text(PENDULUMS.replace("VX", "3.0").replace("SCHEME", "newmark"),
+                    encoding="utf-8")
+    env = dict(os.environ)
+    package_root = str(Path(mecano_py.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
+    done = subprocess.run([*_entry_point(), "run", "pendulums.yaml", "-q"], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.splitlines()
+    assert len(lines) == 2 and all(line.startswith("warning: ") for line in lines), lines
+    assert "initial velocities made consistent" in lines[0]
+    assert "does not damp the joints' multipliers" in lines[1]
