@@ -421,7 +421,10 @@ def run_case(case: Case, quantities: Sequence[Quantity] = ()) -> CaseResult:
         target = str(api.output_path(deck, case.output))
         solving = True
         result = api.solve(model, deck, output=target, progress=None)
-        status, message = result.status, result.message
+        # a completed run's doubts (monitor.py, the controller, the scheme) go in the index,
+        # as they go in its file's message: a batch prints nothing per case
+        status, message = result.status, result.message or "; ".join(
+            f"warning: {w}" for w in result.warnings)
     except MecanoError as err:
         status, message, solving = "failed", str(err), False
     except KeyboardInterrupt as err:

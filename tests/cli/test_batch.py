@@ -285,3 +285,26 @@ def test_index_paths(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     assert index_paths("runs") == (Path("runs.csv"), Path("runs.h5"))
     with pytest.raises(OptionError):
         index_paths(tmp_path / "missing" / "runs")
+
+
+def test_a_completed_case_keeps_its_warnings_in_the_index(tmp_path: Path) -> None:
+    """A batch prints nothing per case, so a completed run's warnings (here newmark's
+    undamped multipliers on a hinged pendulum) go in its index message, as in its file;
+    before, they were lost (or printed bare by the worker's last-resort log handler)."""
+    deck = tmp_path / "pendulum.yaml"
+    deck.write_text("mecano: 1\nnodes: {O: [0, 0, 0]}\n"
+                    "rigid_bodies:\n  rod: {node: O, mass: 1, center_of_mass: [0, -0.5, 0], "
+                    "inertia: [0.08, 0.001, 0.08]}\n"
+                    "joints:\n  A: {type: hinge, nodes: [ground, O], axis: [0, 0, 1]}\n"
+                    "loads:\n  - {gravity: [0, -9.81, 0]}\n"
+                    "analysis: {type: dynamic, end: 0.01, step: 0.002, integrator: SCHEME}\n",
+                    encoding="utf-8")
+    text = deck.read_text()
+    for scheme in ("newmark", "generalized-alpha"):
+        deck.write_text(text.replace("SCHEME", scheme), encoding="utf-8")
+        result = run_case(Case(str(deck), output=str(tmp_path / f"{scheme}.h5")))
+        assert result.status == "completed"
+        assert ("does not damp the joints' multipliers" in result.message) == \
+            (scheme == "newmark")
+        with h5py.File(tmp_path / f"{scheme}.h5", "r") as f:
+            assert f.attrs["message"] == result.message
