@@ -758,7 +758,7 @@ class System:
         tan = None
         if with_tangent:
             tan = jk.joint_hessian(g, state.x, rot, lam[:, :6], ends)
-            if used[1] and np.any(lam[:, 6]):    # only driven hinge angles have a multiplier
+            if used[1] and lam[:, 6].any():    # only driven hinge angles have a multiplier
                 tan = tan + jk.angle_hessian(g, state.x, rot, lam[:, 6], ends, terms)
         return (force, tan, phi[rows[:, 0], rows[:, 1]], brow[rows[:, 0], rows[:, 1]],
                 angle, travel)

@@ -134,6 +134,10 @@ class TimeFunction(ABC):
         ta = np.asarray(t, dtype=float)
         with np.errstate(all="ignore"):
             out = np.asarray(kernel(ta), dtype=float)
+        if ta.ndim == 0 and out.ndim == 0:     # one time, one value: no array checks
+            value = float(out)
+            if math.isfinite(value):
+                return value
         out = np.broadcast_to(out, ta.shape)
         finite = np.isfinite(out)
         if not finite.all():
@@ -619,8 +623,76 @@ class _Deriver:
 _BIN = {"+": np.add, "-": np.subtract, "*": np.multiply, "/": np.divide, "^": np.power}
 
 
+_PROGRAMS: dict[int, tuple[Node, list]] = {}   # id(root) -> (root, its program), see _program
+
+
+def _program(node: Node) -> list:
+    """The AST as a list of operations in post-order (children first, each shared node once,
+    as ``evaluate``'s memo has it): (0, value) a number, (1, None) t, (2, ufunc, argument
+    slots), (3, op, slots of a, b, x, y) a select; the root is the last. Kept per root."""
+    kept = _PROGRAMS.get(id(node))
+    if kept is not None and kept[0] is node:
+        return kept[1]
+    ops: list = []
+    slot: dict[int, int] = {}
+
+    def visit(n: Node) -> int:
+        key = id(n)
+        if key in slot:
+            return slot[key]
+        if isinstance(n, (Num, Const)):
+            op: tuple = (0, n.value)
+        elif isinstance(n, Var):
+            op = (1, None)
+        elif isinstance(n, Neg):
+            op = (2, np.negative, (visit(n.arg),))
+        elif isinstance(n, Bin):
+            left = visit(n.left)
+            op = (2, _BIN[n.op], (left, visit(n.right)))
+        elif isinstance(n, Call):
+            op = (2, _UFUNCS[n.func], tuple(visit(a) for a in n.args))
+        elif isinstance(n, Select):
+            op = (3, n.op, (visit(n.a), visit(n.b), visit(n.x), visit(n.y)))
+        else:  # pragma: no cover
+            raise TypeError(type(n).__name__)
+        slot[key] = len(ops)
+        ops.append(op)
+        return slot[key]
+
+    visit(node)
+    if len(_PROGRAMS) >= 256:
+        _PROGRAMS.clear()
+    _PROGRAMS[id(node)] = (node, ops)
+    return ops
+
+
 def evaluate(node: Node, t: ArrayLike) -> Any:
-    """Evaluate an AST with numpy (no error checks: inf/nan propagate)."""
+    """Evaluate an AST with numpy (no error checks: inf/nan propagate).
+
+    Runs the AST's program (``_program``, made once per tree): the same ufunc calls on the
+    same operands as a walk of the tree, without its per-node dispatch."""
+    ta = np.asarray(t, dtype=float)
+    ops = _program(node)
+    vals: list = [None] * len(ops)
+    with np.errstate(all="ignore"):
+        for i, op in enumerate(ops):
+            kind = op[0]
+            if kind == 2:
+                args = op[2]
+                vals[i] = op[1](*[vals[j] for j in args]) if len(args) != 2 \
+                    else op[1](vals[args[0]], vals[args[1]])
+            elif kind == 0:
+                vals[i] = op[1]
+            elif kind == 1:
+                vals[i] = ta
+            else:
+                a, b, x, y = (vals[j] for j in op[2])
+                vals[i] = np.where(a <= b if op[1] == "min" else a >= b, x, y)
+    return vals[-1]
+
+
+def _evaluate_tree(node: Node, t: ArrayLike) -> Any:
+    """``evaluate`` by a walk of the tree (the reference its program is tested against)."""
     memo: dict[int, Any] = {}
     ta = np.asarray(t, dtype=float)
 
@@ -973,6 +1045,10 @@ class PiecewiseFunction(TimeFunction):
     def _eval(self, t: NDArray[np.float64], method: str) -> ArrayLike:
         flat = t.reshape(-1)
         which = np.searchsorted(self.until, flat, side="right")
+        if flat.size == 1:   # one time (a drive, each step): its piece on it, no masks
+            out = np.empty(1)
+            out[:] = np.broadcast_to(getattr(self.pieces[int(which[0])], method)(flat), (1,))
+            return out.reshape(t.shape)
         out = np.empty(flat.shape)
         for k in np.unique(which):
             mask = which == k

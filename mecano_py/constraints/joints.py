@@ -339,11 +339,14 @@ def _perturbed(g: JointGroup, ra, rb, dirs, step: float):
     return _tiled(g, len(dirs)), np.concatenate(pa), np.concatenate(pb)
 
 
-def _without_ground(g: JointGroup, blocks: np.ndarray) -> np.ndarray:
-    """Zero the rows and columns of ground ends in (k, 12, 12) blocks (no dofs there)."""
+def _without_ground(g: JointGroup, blocks: np.ndarray, unwritten: tuple[int, ...] = ()
+                    ) -> np.ndarray:
+    """Zero the rows and columns of ground ends in (k, 12, 12) blocks (no dofs there);
+    ``unwritten``: ends whose rows and columns the caller leaves at their zeros where that end
+    is the ground at every joint (not computed): those are not zeroed again."""
     st = _static(g)
     for end in (0, 1):
-        if st.any_ground[end]:
+        if st.any_ground[end] and not (end in unwritten and st.all_ground[end]):
             ground = slice(None) if st.all_ground[end] else st.ground[end]
             blocks[ground, :, 6 * end:6 * end + 6] = 0.0
             blocks[ground, 6 * end:6 * end + 6, :] = 0.0
@@ -359,10 +362,38 @@ def hinge_angle(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None,
     return np.arctan2(s, c)
 
 
+class _Terms(tuple):
+    """(F_A, F_B, s, c) of ``angle_terms``, which also keeps the gradients of the two dots
+    (``_angle_grads``) once made: the angle's row and its Hessian share them."""
+
+
 def angle_terms(g: JointGroup, ends):
     """What the hinge angle, its row and its Hessian share at ``ends`` (``_ends``): both
     frames (global) and (s, c) = (e3A.e2B, e2A.e2B)."""
-    return _angle_terms(g, ends[0][1], ends[1][1])
+    return _Terms(_angle_terms(g, ends[0][1], ends[1][1]))
+
+
+def _angle_grads(g: JointGroup, ra, rb, terms):
+    """The gradients of s = e3A.e2B and c = e2A.e2B on the ends with dofs: (v, s'_A, c'_A)
+    with v = R_A^T e2B (None where every A end is the ground) and (R_B^T e3A, R_B^T e2A,
+    s'_B, c'_B) (None likewise); kept on ``terms`` when it is ``angle_terms``'."""
+    kept = getattr(terms, "grads", None)
+    if kept is not None:
+        return kept
+    fa, fb, _, _ = terms
+    st = _static(g)
+    at_a = at_b = None
+    if not st.all_ground[0]:
+        v = _einsum("kji,kj->ki", ra, fb[:, :, 1])                # R_A^T e2B
+        at_a = (v, so3.cross(g.frame_a[:, :, 2], v), so3.cross(g.frame_a[:, :, 1], v))
+    if not st.all_ground[1]:
+        ws = _einsum("kji,kj->ki", rb, fa[:, :, 2])               # R_B^T e3A
+        wc = _einsum("kji,kj->ki", rb, fa[:, :, 1])               # R_B^T e2A
+        b1 = g.frame_b[:, :, 1]
+        at_b = (ws, wc, so3.cross(b1, ws), so3.cross(b1, wc))
+    if isinstance(terms, _Terms):
+        terms.grads = (at_a, at_b)
+    return at_a, at_b
 
 
 def _angle_terms(g: JointGroup, ra, rb):
@@ -387,20 +418,19 @@ def hinge_angle_row(g: JointGroup, x: np.ndarray, rot: np.ndarray, ends=None,
 
 
 def _angle_row(g: JointGroup, ra, rb, terms=None):
-    fa, fb, s, c = _angle_terms(g, ra, rb) if terms is None else terms
+    terms = _angle_terms(g, ra, rb) if terms is None else terms
+    fa, fb, s, c = terms
     out = np.zeros((g.size, 12), dtype=s.dtype)
     st = _static(g)
     r2 = s * s + c * c
     # d(e_iA . e_jB) = (a_i x R_A^T e_jB) . dth_A + (b_j x R_B^T e_iA) . dth_B; a ground end
     # at every joint keeps its zeros
-    if not st.all_ground[0]:
-        v = _einsum("kji,kj->ki", ra, fb[:, :, 1])                # R_A^T e2B
-        sa = so3.cross(g.frame_a[:, :, 2], v)
-        ca = so3.cross(g.frame_a[:, :, 1], v)
+    at_a, at_b = _angle_grads(g, ra, rb, terms)
+    if at_a is not None:
+        _, sa, ca = at_a
         out[:, 3:6] = (c[:, None] * sa - s[:, None] * ca) / r2[:, None]
-    if not st.all_ground[1]:
-        sb = so3.cross(g.frame_b[:, :, 1], _einsum("kji,kj->ki", rb, fa[:, :, 2]))
-        cb = so3.cross(g.frame_b[:, :, 1], _einsum("kji,kj->ki", rb, fa[:, :, 1]))
+    if at_b is not None:
+        _, _, sb, cb = at_b
         out[:, 9:12] = (c[:, None] * sb - s[:, None] * cb) / r2[:, None]
     for end in (0, 1):
         if st.any_ground[end] and not st.all_ground[end]:
@@ -543,7 +573,9 @@ def joint_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
             if glob3 is not None:
                 ba = np.where(glob3, 0.0, ba)
             out[:, 9:12, 3:6] = ba
-    return _without_ground(g, out)
+    # (a ground A at every joint: nothing written in its rows and columns; a ground B is,
+    # by the translation blocks of A)
+    return _without_ground(g, out, unwritten=(0,))
 
 
 def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray,
@@ -562,21 +594,22 @@ def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
     with_a, with_b = not st.all_ground[0], not st.all_ground[1]
     if not (with_a or with_b):
         return out
-    fa, fb, s, c = _angle_terms(g, ra, rb) if terms is None else terms
+    terms = _angle_terms(g, ra, rb) if terms is None else terms
+    fa, fb, s, c = terms
     cc, ss = c[:, None], s[:, None]
     gs, gc = [], []                      # s' and c' on the ends with dofs
+    at_a, at_b = _angle_grads(g, ra, rb, terms)     # (the row's, when it made them)
     if with_a:
         a1, a2 = g.frame_a[:, :, 1], g.frame_a[:, :, 2]
-        v = _einsum("kji,kj->ki", ra, fb[:, :, 1])        # R_A^T e2B
-        gs.append(so3.cross(a2, v))
-        gc.append(so3.cross(a1, v))
+        v, sa, ca = at_a                                  # v = R_A^T e2B
+        gs.append(sa)
+        gc.append(ca)
         aa = _hat_hat(cc * a2 - ss * a1, v)               # c s''_AA - s c''_AA
     if with_b:
         b1 = g.frame_b[:, :, 1]
-        ws = _einsum("kji,kj->ki", rb, fa[:, :, 2])       # R_B^T e3A
-        wc = _einsum("kji,kj->ki", rb, fa[:, :, 1])       # R_B^T e2A
-        gs.append(so3.cross(b1, ws))
-        gc.append(so3.cross(b1, wc))
+        ws, wc, sb, cb = at_b                             # R_B^T e3A, R_B^T e2A
+        gs.append(sb)
+        gc.append(cb)
         bb = _hat_hat(b1, cc * ws - ss * wc)
     if with_a and with_b:
         q = np.swapaxes(ra, 1, 2) @ rb
@@ -599,4 +632,4 @@ def angle_hessian(g: JointGroup, x: np.ndarray, rot: np.ndarray, lam: np.ndarray
     else:
         sl = slice(3, 6) if with_a else slice(9, 12)
         out[:, sl, sl] = h
-    return _without_ground(g, out)
+    return _without_ground(g, out, unwritten=(0, 1))

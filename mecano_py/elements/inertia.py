@@ -95,7 +95,7 @@ def _all_nodes(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray, accel:
     k = ni.size
     m, s, j = ni.mass, ni.first_moment, ni.inertia
     r = rotation
-    hs = hat(s)
+    hs, mass0, kept = _constants(ni)
     ho = hat(omega)
     j_om = _einsum("kij,kj->ki", j, omega)
     oxs = cross(omega, s)
@@ -107,12 +107,9 @@ def _all_nodes(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray, accel:
                     + cross(s, ra))
     if not with_tangent:
         return InertiaResult(force, None, None, None)
-    eye = np.eye(3)
-    mass = np.zeros((k, 6, 6))
-    mass[:, :3, :3] = m[:, None, None] * eye
+    mass = mass0.copy() if kept else mass0     # m I and J_o in place
     mass[:, :3, 3:] = -r @ hs
     mass[:, 3:, :3] = hs @ np.swapaxes(r, 1, 2)
-    mass[:, 3:, 3:] = j
     gyro = np.zeros((k, 6, 6))
     gyro[:, :3, 3:] = r @ (-hat(oxs) - ho @ hs)
     gyro[:, 3:, 3:] = ho @ j - hat(j_om)
@@ -120,6 +117,30 @@ def _all_nodes(ni: NodalInertia, rotation: np.ndarray, omega: np.ndarray, accel:
     stiff[:, :3, 3:] = -r @ hat(w)
     stiff[:, 3:, 3:] = hs @ hat(ra)
     return InertiaResult(force, mass, gyro, stiff)
+
+
+# inertia sets up to this many nodes keep hat(s) and their constant mass blocks (~0.4 kB per
+# node): there the numpy calls, not the arithmetic, are the cost; larger ones make them anew
+KEPT_CONSTANTS_NODES = 128
+
+
+def _constants(ni: NodalInertia) -> tuple[np.ndarray, np.ndarray, bool]:
+    """hat(s) (k, 3, 3), the mass matrix's constant blocks (k, 6, 6: m I, J_o, zeros
+    elsewhere) of ``ni`` and whether they are kept on it (a small set; its arrays are not
+    changed after the model is built, identity checked): kept blocks are copied before
+    anything is written into them."""
+    kept = ni.__dict__.get("_kernel_constants")
+    if kept is None or kept[0] is not ni.mass or kept[1] is not ni.first_moment \
+            or kept[2] is not ni.inertia:
+        m, k = ni.mass, ni.size
+        mass0 = np.zeros((k, 6, 6))
+        mass0[:, :3, :3] = m[:, None, None] * np.eye(3)
+        mass0[:, 3:, 3:] = ni.inertia
+        kept = (ni.mass, ni.first_moment, ni.inertia, hat(ni.first_moment), mass0)
+        if k > KEPT_CONSTANTS_NODES:
+            return kept[3], kept[4], False
+        ni.__dict__["_kernel_constants"] = kept   # frozen dataclass: its dict, not a field
+    return kept[3], kept[4], True
 
 
 _F8 = np.dtype(np.float64)

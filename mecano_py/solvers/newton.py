@@ -103,6 +103,28 @@ def _violation(model, ev) -> float:
 _DIVISOR: list = [None]    # (constraint rows, model size, divisors) of the last call
 
 
+def _converges_without_floor(model, ev, it: int, last_inc: float, polished: bool,
+                             settings: NewtonSettings, r_w, r_w_free, free,
+                             reference: float) -> bool:
+    """Whether ``newton_solve`` returns ``ev`` (evaluated without its tangent) as converged at
+    iteration ``it`` on its tests with a round-off floor of 0: the floor (from the tangent's
+    diagonal, >= 0) only widens ``res <= floor``, so the full tests would judge it converged
+    too; False also where they would polish or stop (those need the tangent)."""
+    ref = max(_norm(r_w * ev.external), _norm(r_w * ev.internal), reference)
+    res = _norm(r_w_free * ev.residual[free])
+    if not math.isfinite(res):
+        return False
+    ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
+    if not ((ratio <= settings.tolerance or res <= 0.0)
+            and (it == 0 or last_inc <= settings.increment_tolerance)):
+        return False
+    violation = _violation(model, ev)
+    if violation > settings.constraint_tolerance:
+        return False
+    return not (violation > CONSTRAINT_ROUNDOFF and not polished
+                and it < settings.max_iterations)
+
+
 def _stagnated(residuals: list[float]) -> bool:
     """True when the last STAGNATION_WINDOW ratios never halved the best one before them."""
     if len(residuals) <= 2 * STAGNATION_WINDOW:
@@ -144,7 +166,8 @@ class NewtonReport:
 class _JacobianCache:
     """What one system keeps between Newton solves: the last factorisation and counters."""
 
-    __slots__ = ("__weakref__", "lu", "scale", "diag", "size", "factorizations", "weights")
+    __slots__ = ("__weakref__", "lu", "scale", "diag", "size", "factorizations", "weights",
+                 "converged_at", "last_count")
 
     def __init__(self) -> None:
         self.lu = None
@@ -153,6 +176,10 @@ class _JacobianCache:
         self.size = -1
         self.factorizations = 0     # over the system's life, both modes
         self.weights = None         # (key, (r_w, d_w, d_scale)) of the system's model
+        # the iteration whose trial newton_solve evaluates without its tangent (see there),
+        # and the iteration at which the last solve converged without the round-off floor
+        self.converged_at = 0      # (no trial is iteration 0: none skipped)
+        self.last_count = -1
 
 
 _CACHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -255,7 +282,17 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
     last_inc = 0.0
     turn_limit = math.inf
     polished = False     # the one extra correction of the constraint rows is done
+    # full Newton: the trial state of the iteration expected to converge (where the last two
+    # solves of the system converged on the tests without the round-off floor) is evaluated
+    # without its tangent, which is made below only if still needed: the same iterates, the
+    # same decisions, one tangent less per solve that converges there
+    expected = cache.converged_at
     for it in range(settings.max_iterations + 1):
+        if ev.tangent is None and not reuse and not _converges_without_floor(
+                model, ev, it, last_inc, polished, settings, r_w, r_w_free, free, reference):
+            # not converged (or not finite): the tangent, at the same state (the same
+            # residual bits), as the trial's evaluation with it gave before
+            ev = evaluate(state, True)
         ref = max(_norm(r_w * ev.external), _norm(r_w * ev.internal), reference)
         report.reference = ref
         res = _norm(r_w_free * ev.residual[free])
@@ -293,6 +330,12 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
                 polished = True
             else:
                 report.converged = True
+                # the next solve skips a trial's tangent only if this one and the one before
+                # converged at the same iteration without the floor (dynamic steps; static
+                # increments vary, and a skipped tangent that is needed costs an evaluation)
+                count = it if ratio <= settings.tolerance or res <= 0.0 else -1
+                cache.converged_at = count if count == cache.last_count else 0
+                cache.last_count = count
                 return state, ev, report
         if it == settings.max_iterations:
             report.reason = f"no convergence in {it} iterations"
@@ -377,10 +420,10 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
 
             alpha, trial, trial_ev = _line_search(evaluate, move_with, state, dq, ev,
                                                   settings, constrained=True,
-                                                  tangent=not reuse)
+                                                  tangent=not reuse and it + 1 != expected)
         else:
             alpha, trial, trial_ev = _line_search(evaluate, move, state, dq, ev, settings,
-                                                  tangent=not reuse)
+                                                  tangent=not reuse and it + 1 != expected)
         state, ev = trial, trial_ev
         last_inc = float(np.max(np.abs(alpha * dq * d_w))) if dq.size else 0.0
     if reuse:   # a failed solve: the next attempt starts from a fresh matrix
