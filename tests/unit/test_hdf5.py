@@ -375,7 +375,7 @@ def test_summarize(result_file: Path) -> None:
     assert "status:   completed" in text
     assert f"mecano_py {__version__}" in text
     assert "5 stored, load factor 0 .. 1" in text
-    assert "4 nodes" in text and "1 beams" in text and "3 elements" in text
+    assert "4 nodes" in text and "1 beam," in text and "3 elements" in text
     assert "/nodes/position" in text and "(5, 4, 3)" in text
     assert "node tip:" in text
     assert "final position: (3, 0, 0.4)" in text
