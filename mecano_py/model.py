@@ -7,7 +7,6 @@ which is the global frame at t = 0), in that order.
 
 from __future__ import annotations
 
-import gc
 from contextlib import nullcontext
 from dataclasses import field
 from itertools import chain
@@ -16,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mecano_py._fastclass import dataclass
+from mecano_py.collector import paused
 from mecano_py.deck.types import DOF_NAMES, Deck, DistributedLoad, GravityLoad, NodalLoad
 from mecano_py.elements.beam import FORMULATIONS, BeamGroup
 from mecano_py.elements.inertia import NodalInertia, combine, rigid_body_inertia
@@ -200,15 +200,11 @@ def build_model(deck: Deck) -> Model:
     """
     # a large deck's build makes ~2 tracked objects per beam (BeamInfo, its node tuple) and
     # no cycles: a full collection over the deck's objects would cost more than the build
-    collecting = gc.isenabled()
-    gc.disable()
     try:
-        return _build(deck)
+        with paused():
+            return _build(deck)
     except ModelError as exc:
         raise ModelError(f"{deck.path or '<deck>'}: {exc}") from None
-    finally:
-        if collecting:
-            gc.enable()
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,6 @@ Scalars are constructed as PyYAML's ``SafeConstructor`` does; plain scalars such
 from __future__ import annotations
 
 import dataclasses
-import gc
 import logging
 import math
 import re
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from mecano_py.collector import paused
 from mecano_py.deck import reader
 from mecano_py.deck.reader import (  # kind checks: the reader's nodes and PyYAML's
     MappingNode,
@@ -168,14 +168,8 @@ def loads_deck(text: str, *, source: str = "<string>",
     # the node tree and the Deck are a few objects per deck line, which the cyclic collector
     # (run every 700 new objects) re-scans in vain: ~1/3 of the reading time of a deck of 40k
     # beams. It is paused while reading and switched on again after (if it was on)
-    paused = gc.isenabled()
-    if paused:
-        gc.disable()
-    try:
+    with paused():
         return _loads_deck(text, source, overrides)
-    finally:
-        if paused:
-            gc.enable()
 
 
 def _loads_deck(text: str, source: str, overrides: Mapping[str, str] | None) -> Deck:

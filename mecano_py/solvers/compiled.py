@@ -33,7 +33,6 @@ import sys
 
 import numpy as np
 
-from mecano_py.constraints.joints import KINDS as _JOINT_KINDS
 from mecano_py.errors import OptionError
 
 KERNELS = ("auto", "interpreted", "compiled")
@@ -42,10 +41,9 @@ KERNELS = ("auto", "interpreted", "compiled")
 AUTO_MIN_STEPS = 2000
 AUTO_ENABLED = True
 CHUNK = 256          # steps per kernel call (the per-step outputs of one chunk are kept)
-#: the joint kinds the kernel runs, as (locked translations, rotation mode): every kind of
-#: constraints/joints.py KINDS (rigid, spherical, hinge, cylindrical, prismatic, universal;
-#: each tested against the interpreted path in tests/unit/test_compiled_step.py)
-COMPILED_JOINTS = {(lock, mode) for lock, mode in _JOINT_KINDS.values()}
+#: the joint kinds the kernel runs, by name: every kind of constraints/joints.py KINDS (each
+#: tested against the interpreted path in tests/unit/test_compiled_step.py)
+COMPILED_JOINTS = ("rigid", "spherical", "hinge", "cylindrical", "prismatic", "universal")
 
 
 def ineligible(system, settings) -> str | None:
@@ -97,9 +95,12 @@ def ineligible(system, settings) -> str | None:
             return "a joint frame is fixed in the global frame"
         if np.any(system.rows[:, 1] >= 6):
             return "a constraint row is a driven hinge angle"
+        from mecano_py.constraints.joints import KINDS  # here: only models with joints
+
+        known = {KINDS[name] for name in COMPILED_JOINTS}
         kinds = {(tuple(bool(b) for b in lock), int(mode))
                  for lock, mode in zip(g.lock_u, g.rot_mode, strict=True)}
-        if not kinds <= COMPILED_JOINTS:
+        if not kinds <= known:
             return "the model has a joint kind the kernel does not know"
     if not system.dense:
         return "the model is too large for the dense kernel"

@@ -394,8 +394,9 @@ class BranchMonitor:
 
 # --- a static tangent that is singular: an unresisted motion ---------------------------------
 
-#: dense null-space search up to this many unknowns (free dofs + constraint rows)
-UNRESISTED_MAX_SIZE = 3000
+#: dense null-space search up to this many unknowns (free dofs + constraint rows): its SVD
+#: costs 0.36 s at 1000, 3.3 s at 2000 and 12 s at 3000 (one thread), added to a failure
+UNRESISTED_MAX_SIZE = 1500
 #: the equilibrated saddle matrix's smallest singular value below this share of its largest:
 #: singular. Measured: 3e-18 on a linkage of free hinges (exactly singular, round-off);
 #: 2e-8 on inputs/cantilever_tip_load.yaml (40 elements, EA L^2 / EI = 1e5), which goes as

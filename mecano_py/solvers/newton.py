@@ -103,26 +103,32 @@ def _violation(model, ev) -> float:
 _DIVISOR: list = [None]    # (constraint rows, model size, divisors) of the last call
 
 
-def _converges_without_floor(model, ev, it: int, last_inc: float, polished: bool,
-                             settings: NewtonSettings, r_w, r_w_free, free,
-                             reference: float) -> bool:
-    """Whether ``newton_solve`` returns ``ev`` (evaluated without its tangent) as converged at
-    iteration ``it`` on its tests with a round-off floor of 0: the floor (from the tangent's
-    diagonal, >= 0) only widens ``res <= floor``, so the full tests would judge it converged
-    too; False also where they would polish or stop (those need the tangent)."""
-    ref = max(_norm(r_w * ev.external), _norm(r_w * ev.internal), reference)
-    res = _norm(r_w_free * ev.residual[free])
-    if not math.isfinite(res):
-        return False
-    ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
-    if not ((ratio <= settings.tolerance or res <= 0.0)
-            and (it == 0 or last_inc <= settings.increment_tolerance)):
-        return False
-    violation = _violation(model, ev)
-    if violation > settings.constraint_tolerance:
-        return False
-    return not (violation > CONSTRAINT_ROUNDOFF and not polished
-                and it < settings.max_iterations)
+def _verdict(ratio: float, res: float, floor: float, it: int, last_inc: float,
+             violation: float, polished: bool, settings: NewtonSettings) -> str:
+    """Newton's convergence tests at iteration ``it``: "converged", "polish" (within the
+    tolerances, but constraint rows above round-off get one more correction) or "" (go on).
+    ``floor``: the residual below which round-off excuses the ratio test (0: none)."""
+    if not ((ratio <= settings.tolerance or res <= floor)
+            and (it == 0 or last_inc <= settings.increment_tolerance)
+            and violation <= settings.constraint_tolerance):
+        return ""
+    # rows within the tolerance but not at round-off get one more correction (Newton takes
+    # them from <= 1e-10 to round-off): in dynamics a residual Phi is an acceleration error
+    # Phi / (beta h^2), which made the reactions ripple step to step, growing as h shrinks
+    # (m Phi L / (beta h^2): 0.12 m g at h = 1e-4)
+    if violation > CONSTRAINT_ROUNDOFF and not polished and it < settings.max_iterations:
+        return "polish"
+    return "converged"
+
+
+def _converges_without_floor(ratio: float, res: float, it: int, last_inc: float,
+                             violation: float, polished: bool,
+                             settings: NewtonSettings) -> bool:
+    """Whether the tests pass with no round-off floor: the floor (from the tangent's
+    diagonal, >= 0) only widens them, so a trial evaluated without its tangent is then the
+    converged iterate; False where they would polish or go on (those need the tangent)."""
+    return math.isfinite(res) and _verdict(ratio, res, 0.0, it, last_inc, violation,
+                                           polished, settings) == "converged"
 
 
 def _stagnated(residuals: list[float]) -> bool:
@@ -288,14 +294,17 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
     # same decisions, one tangent less per solve that converges there
     expected = cache.converged_at
     for it in range(settings.max_iterations + 1):
-        if ev.tangent is None and not reuse and not _converges_without_floor(
-                model, ev, it, last_inc, polished, settings, r_w, r_w_free, free, reference):
-            # not converged (or not finite): the tangent, at the same state (the same
-            # residual bits), as the trial's evaluation with it gave before
-            ev = evaluate(state, True)
         ref = max(_norm(r_w * ev.external), _norm(r_w * ev.internal), reference)
-        report.reference = ref
         res = _norm(r_w_free * ev.residual[free])
+        ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
+        violation = _violation(model, ev)
+        if ev.tangent is None and not reuse and not _converges_without_floor(
+                ratio, res, it, last_inc, violation, polished, settings):
+            # not converged without the round-off floor (which only widens the tests), or
+            # not finite: the tangent, at the same state; the residual, forces and
+            # constraints are the same bits with or without it
+            ev = evaluate(state, True)
+        report.reference = ref
         if not math.isfinite(res):
             report.reason = "residual is not finite"
             break
@@ -306,7 +315,6 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         diag_of = ev          # the evaluation whose tangent diag_k is
         floor = 0.0 if diag_k is None else ROUNDOFF_FACTOR * _EPS * \
             _norm(r_w_free * diag_k * d_scale[free])
-        ratio = res / ref if ref > 0 else (0.0 if res == 0 else math.inf)
         if it == 0 and res <= floor:
             # the floor never excuses a load not balanced at all: a tiny transverse load on
             # a straight slender beam lies below the floor of its axial stiffness, yet one
@@ -314,19 +322,12 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
             ext = _norm(r_w_free * ev.external[free])
             if res > 0.5 * ext > 0.0:
                 floor = 0.0
-        violation = _violation(model, ev)
         report.residuals.append(ratio)
         report.iterations, report.residual, report.increment = it, ratio, last_inc
         report.violation = violation
-        if (ratio <= settings.tolerance or res <= floor) and (
-                it == 0 or last_inc <= settings.increment_tolerance) and (
-                violation <= settings.constraint_tolerance):
-            # rows within the tolerance but not at round-off get one more correction (Newton
-            # takes them from <= 1e-10 to round-off): in dynamics a residual Phi is an
-            # acceleration error Phi / (beta h^2), which made the reactions ripple step to
-            # step, growing as h shrinks (m Phi L / (beta h^2): 0.12 m g at h = 1e-4)
-            if violation > CONSTRAINT_ROUNDOFF and not polished \
-                    and it < settings.max_iterations:
+        verdict = _verdict(ratio, res, floor, it, last_inc, violation, polished, settings)
+        if verdict:
+            if verdict == "polish":
                 polished = True
             else:
                 report.converged = True
