@@ -18,6 +18,12 @@ with the true error (Richardson reference of adaptive_steps.py).
     cd /work/main && python benchmarks/global_error_probe.py --cache /tmp/refs          # ~3 min
     cd /work/main && python benchmarks/global_error_probe.py --cache /tmp/refs --velocity
     cd /work/main && python benchmarks/global_error_probe.py --twin --end 21
+    cd /work/main && python benchmarks/global_error_probe.py --problem top-joint --end 0.5 \
+        --step 0.001 --twin        # the top on its spherical joint (its deck's rho_inf 0.9)
+
+The program's own estimate (``analysis: {global_error: true}``, mecano_py/solvers/
+global_error.py) is this probe with the velocity's local error and the differences taken
+to the step's middle (instead of ``--lag``).
 """
 
 from __future__ import annotations
@@ -57,8 +63,15 @@ def velocity_error_coefficient(p) -> float:
 
 
 def run(rho_inf: float, h: float, end: float, twin: bool, cache: str | None,
-        velocity: bool = False, lag: float = 0.0) -> None:
-    deck, model, ref = setup(rho_inf, cache)
+        velocity: bool = False, lag: float = 0.0, problem: str = "spin-up") -> None:
+    if problem == "spin-up":
+        deck, model, ref = setup(rho_inf, cache)
+    else:   # the top on its spherical joint (inputs/heavy_top_joint.yaml, rho_inf 0.9)
+        deck = api.load_deck(ROOT / "inputs" / "heavy_top_joint.yaml")
+        model = api.build_model(deck)
+        ref = bench.GridReference(*bench._cached(
+            cache, f"top_joint_richardson_{end:g}",
+            lambda: bench.richardson(model, deck, int(round(end / 2.5e-5)), end)))
     system, st = bench.start(model)
     ds = api.dynamic_settings(deck)
     p, newton = ds.integrator, ds.newton
@@ -98,7 +111,7 @@ def run(rho_inf: float, h: float, end: float, twin: bool, cache: str | None,
     if twin:
         other = st.copy()
         bump = np.zeros(n6)
-        bump[6 * tip + 1] = 1e-6
+        bump[6 * tip + (1 if problem == "spin-up" else 4)] = 1e-6   # the top: its spin
         other.velocity = other.velocity + bump.reshape(-1, 6)
         xv = bump[free].copy()
     history: list = []
@@ -106,8 +119,8 @@ def run(rho_inf: float, h: float, end: float, twin: bool, cache: str | None,
     c_v = velocity_error_coefficient(p)
     force = 0.0
     steps = int(round(end / h))
-    every = max(1, int(round(3.0 / h)))
-    print(f"rho_inf {rho_inf}, h = {h}, node {tip}; "
+    every = max(1, int(round((3.0 if problem == "spin-up" else end / 10) / h)))
+    print(f"{problem}, {p.name} {deck.analysis.integrator.rho_inf}, h = {h}, node {tip}; "
           + ("twin run: its difference against xi" if twin else
              "xi fed with the position estimate, against the true error"))
     for n in range(steps):
@@ -116,8 +129,16 @@ def run(rho_inf: float, h: float, end: float, twin: bool, cache: str | None,
             raise SystemExit(f"step {n} did not converge: {report.reason}")
         force = max(force, report.reference)
         d = adaptive.increment(system, st, new)
-        tinv = so3.tangent_inv(so3.log(np.einsum("nji,njk->nik", st.rotation_matrices(),
-                                                 new.rotation_matrices())))
+        psi = so3.log(np.einsum("nji,njk->nik", st.rotation_matrices(),
+                                new.rotation_matrices()))
+        tinv = so3.tangent_inv(psi)
+        # material rotation errors move to the new frames: R_n exp(e) exp(psi) =
+        # R_{n+1} exp(exp(psi)^T e)
+        full = np.zeros(n6)
+        full[free] = xq
+        full = full.reshape(-1, 6)
+        full[:, 3:] = np.einsum("nji,nj->ni", so3.exp(psi), full[:, 3:])
+        xq = full.reshape(-1)[free]
         da0 = (-xv / h - (0.5 - beta) * xa) / beta
         dv0 = xv + h * ((1 - gamma) * xa + gamma * da0)
         dvd0 = ((1 - am) * da0 + am * xa - af * xvd) / (1 - af)
@@ -138,6 +159,11 @@ def run(rho_inf: float, h: float, end: float, twin: bool, cache: str | None,
         else:
             dd = np.linalg.solve(s_mat, rhs)
         xq = xq + dd
+        full = np.zeros(n6)       # the increment's change: T(psi)^-1 on the rotations
+        full[free] = dd
+        full = full.reshape(-1, 6)
+        full[:, 3:] = np.einsum("nij,nj->ni", tinv, full[:, 3:])
+        dd = full.reshape(-1)[free]
         xa = da0 + dd / (beta * h * h)
         xv = dv0 + gamma * dd / (beta * h)
         xvd = dvd0 + c_mass * dd
@@ -183,13 +209,15 @@ def main() -> None:
     ap.add_argument("--step", type=float, default=0.024)
     ap.add_argument("--end", type=float, default=30.0)
     ap.add_argument("--twin", action="store_true", help="check the linearised step")
+    ap.add_argument("--problem", choices=["spin-up", "top-joint"], default="spin-up")
     ap.add_argument("--cache", default=None)
     ap.add_argument("--velocity", action="store_true",
                     help="also feed the velocity's local error C_v h^3 d4q/dt4")
     ap.add_argument("--lag", type=float, default=0.0,
                     help="turn the estimates' translations by this many steps of spin")
     args = ap.parse_args()
-    run(args.rho_inf, args.step, args.end, args.twin, args.cache, args.velocity, args.lag)
+    run(args.rho_inf, args.step, args.end, args.twin, args.cache, args.velocity, args.lag,
+        args.problem)
 
 
 if __name__ == "__main__":

@@ -141,7 +141,8 @@ def dynamic_settings(deck: Deck):
                                 output_every=a.output_every)
     return DynamicSettings(step=a.step, end=a.end,
                            integrator=IntegratorParams.from_deck(a.integrator), newton=newton,
-                           max_cuts=a.max_cuts, output_every=a.output_every)
+                           max_cuts=a.max_cuts, output_every=a.output_every,
+                           global_error=a.global_error)
 
 
 def _preload(system, state, deck: Deck):
@@ -194,13 +195,15 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     if model.joints is not None:
         for name in system.redundant:
             log.info("redundant constraint dropped: %s", name)
-    recorder = StepRecorder(model, dynamic=dynamic)
+    estimate = dynamic and deck.analysis.global_error     # solvers/global_error.py
+    recorder = StepRecorder(model, dynamic=dynamic, global_error=estimate)
     writer = None
     start = time.perf_counter()
     from mecano_py.restart import state_fields, state_row
 
-    fields = step_fields(model, dynamic=dynamic) | state_fields(
-        model, system, dynamic, adaptive=dynamic and deck.analysis.accuracy is not None)
+    fields = step_fields(model, dynamic=dynamic, global_error=estimate) | state_fields(
+        model, system, dynamic, adaptive=dynamic and deck.analysis.accuracy is not None,
+        global_error=estimate)
     point = in_place = None
     copied = 0
     if restart is not None:

@@ -36,7 +36,8 @@ def model_arrays(model) -> dict[str, np.ndarray | list[str]]:
     })
 
 
-def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...], str]]:
+def step_fields(model, dynamic: bool = False, global_error: bool = False
+                ) -> dict[str, tuple[tuple[int, ...], str]]:
     n, m, k = model.n_nodes, model.n_elements, int(model.supported_nodes.size)
     extra = {} if not dynamic else {
         "nodes/velocity": ((n, 3), "f8"),
@@ -49,6 +50,8 @@ def step_fields(model, dynamic: bool = False) -> dict[str, tuple[tuple[int, ...]
         "steps/error_estimate": ((), "f8"),
         "steps/rejected": ((), "i4"),
     }
+    if dynamic and global_error:     # the carried estimate (solvers/global_error.py)
+        extra |= {"steps/global_error": ((), "f8"), "nodes/position_error": ((n, 3), "f8")}
     for name, kind in _visible_joints(model):
         extra[f"joints/{name}/reaction"] = ((6,), "f8")
         if kind in ("hinge", "cylindrical"):
@@ -86,9 +89,10 @@ def _visible_joints(model):
 class StepRecorder:
     """Turns (state, evaluation, record) into one row of every field; sums the work of loads."""
 
-    def __init__(self, model, dynamic: bool = False) -> None:
+    def __init__(self, model, dynamic: bool = False, global_error: bool = False) -> None:
         self.model = model
         self.dynamic = dynamic
+        self.global_error = dynamic and global_error
         self._previous = None
         self.external_work = 0.0
         self.drive_work = 0.0       # work of the joints' forces on the nodes (imposed motions)
@@ -113,6 +117,11 @@ class StepRecorder:
                 "steps/error_estimate": getattr(record, "error", 0.0),
                 "steps/rejected": getattr(record, "rejected", 0),
             }
+            if self.global_error:    # step 0 (the initial state) has no error
+                pos = getattr(record, "position_error", None)
+                row["steps/global_error"] = getattr(record, "global_error", 0.0)
+                row["nodes/position_error"] = np.zeros((self.model.n_nodes, 3)) \
+                    if pos is None else pos
         row |= self._joint_rows(state, evaluation, rot)
         return row | {
             "steps/time": record.time,

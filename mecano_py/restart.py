@@ -39,8 +39,8 @@ _NOT_COMPARED = ("title", "output", "text", "path", "line", "overrides")
 CONTROLLER_CARRY = ("controller", "error_history", "previous_rate")
 
 
-def state_fields(model, system, dynamic: bool, adaptive: bool = False
-                 ) -> dict[str, tuple[tuple[int, ...], str]]:
+def state_fields(model, system, dynamic: bool, adaptive: bool = False,
+                 global_error: bool = False) -> dict[str, tuple[tuple[int, ...], str]]:
     """Per-step ``/state`` fields of a run (path -> (per-step shape, dtype)); ``adaptive``:
     an error-controlled dynamic run, whose step-size controller is stored too."""
     n = model.n_nodes
@@ -56,6 +56,10 @@ def state_fields(model, system, dynamic: bool, adaptive: bool = False
 
             out |= {f"state/{k}": (shape, "f8")
                     for k, shape in controller_shapes(system).items()}
+        if global_error:        # the carried estimate (solvers/global_error.py)
+            from mecano_py.solvers.global_error import carry_shapes
+
+            out |= {f"state/{k}": (shape, "f8") for k, shape in carry_shapes(system).items()}
     else:
         out["state/next_step"] = ((), "f8")
     if model.joints is not None:
@@ -81,6 +85,13 @@ def state_row(state, fields: dict) -> dict[str, np.ndarray | float | int]:
         row["state/pseudo"] = state.pseudo
     if "state/controller" in fields:
         for key in CONTROLLER_CARRY:    # zeros before the first step: nothing to resume
+            value = state.carry.get(key)
+            row[f"state/{key}"] = np.zeros(fields[f"state/{key}"][0]) if value is None \
+                else value
+    if "state/global_error" in fields:
+        from mecano_py.solvers.global_error import CARRY_KEYS
+
+        for key in CARRY_KEYS:      # before the first step: an empty estimate
             value = state.carry.get(key)
             row[f"state/{key}"] = np.zeros(fields[f"state/{key}"][0]) if value is None \
                 else value
@@ -304,6 +315,10 @@ def load_restart(source: str | os.PathLike, step: int | None, deck, model, syste
     carry = {"force_scale": float(at("state/force_scale")), "index": k}
     if "state/controller" in fields:
         carry |= {key: at(f"state/{key}") for key in CONTROLLER_CARRY}
+    if "state/global_error" in fields:
+        from mecano_py.solvers.global_error import CARRY_KEYS
+
+        carry |= {key: at(f"state/{key}") for key in CARRY_KEYS}
     if not dynamic:
         carry |= {"next_step": float(at("state/next_step")), "cuts": int(at("steps/cuts"))}
     state = State(float(at("steps/time")), at("nodes/position"), q, histories,

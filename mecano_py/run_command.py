@@ -324,6 +324,11 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
                 else f"{result.steps - 1} increments")
         echo(f"completed: {what}, {result.iterations} Newton "
             f"iterations, {result.wall_time:.3g} s -> {result.output}")
+        if d.analysis.type == "dynamic" and d.analysis.global_error and result.records:
+            errors = [r.global_error for r in result.records]
+            echo(f"estimated global error: {errors[-1]:.3g} at the end, {max(errors):.3g} at "
+                 "most (max over nodes of |dx| / L and |dtheta| rad; per node: "
+                 "nodes/position_error)")
 
 
 class DynamicProgress:

@@ -1693,7 +1693,7 @@ class _Reader:
                             "jacobian")
     STATIC_KEYS = ("steps", "times", "chord_fit")
     DYNAMIC_KEYS = ("step", "integrator", "beam_mass", "output_every", "preload_steps",
-                    "accuracy")
+                    "accuracy", "global_error")
     ANALYSIS_KEYS = ("type", *STATIC_KEYS, "end", *DYNAMIC_KEYS, *COMMON_ANALYSIS_KEYS)
 
     def read_analysis(self, m: _Map) -> AnalysisDef:
@@ -1872,6 +1872,17 @@ class _Reader:
             self.at_most(kw["preload_steps"], MAX_INCREMENTS, n_, _join(p, "preload_steps"))
         if (n_ := m.get("accuracy")) is not None:
             kw["accuracy"] = self.read_accuracy(n_, _join(p, "accuracy"), kw)
+        if (n_ := m.get("global_error")) is not None:   # solvers/global_error.py
+            kw["global_error"] = self.boolean(n_, _join(p, "global_error"))
+            if kw["global_error"] and "accuracy" in kw:
+                raise self.error("`global_error` estimates the error of fixed steps; with "
+                                 "`accuracy` (error-controlled steps) leave it out",
+                                 m.key_node("global_error"), p)
+            if kw["global_error"] and "integrator" in kw and kw["integrator"].kernel == \
+                    "compiled":
+                raise self.error("`global_error` is carried by the interpreted steps; it "
+                                 "cannot run with `integrator: {kernel: compiled}`",
+                                 m.key_node("global_error"), p)
 
     def read_integrator(self, node: Node, path: str) -> IntegratorDef:
         schemes = tuple(INTEGRATOR_KEYS)

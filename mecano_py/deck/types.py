@@ -302,6 +302,7 @@ class AnalysisDef:
     output_every: int = 1            # store every k-th step (the last one always)
     preload_steps: int = 0           # > 0: start from static equilibrium under the t = 0 loads
     accuracy: AccuracyDef | None = None   # error-controlled steps (then `step` is the first)
+    global_error: bool = False       # carry an estimate of the global error (fixed steps)
     # Newton knobs (also under `newton:`): reuse the factorised iteration matrix while the
     # residual contracts by at least `contraction` per iteration
     jacobian: Literal["full", "reuse"] = "full"

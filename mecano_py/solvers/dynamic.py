@@ -85,6 +85,7 @@ class DynamicSettings:
     newton: NewtonSettings = NewtonSettings()
     max_cuts: int = 10
     output_every: int = 1
+    global_error: bool = False      # carry a global error estimate (solvers/global_error.py)
 
 
 def mass_matrix(system, state):
@@ -510,7 +511,13 @@ def solve_dynamic(system, state, settings: DynamicSettings,
     from mecano_py.solvers.compiled import compiled_runner
 
     # (the run's whole length decides `auto`: a restart takes the kernel the run took)
-    compiled = compiled_runner(system, state, settings, n_steps) if done < n_steps else None
+    estimate = None
+    if settings.global_error:      # carried along the interpreted steps
+        from mecano_py.solvers.global_error import GlobalErrorEstimate
+
+        estimate = GlobalErrorEstimate(system, p, state)
+    compiled = compiled_runner(system, state, settings, n_steps) \
+        if done < n_steps and estimate is None else None
     while done < n_steps:
         if compiled is not None:
             state, done, index, force_scale, unreported = compiled.advance(
@@ -528,6 +535,8 @@ def solve_dynamic(system, state, settings: DynamicSettings,
             if report.converged:
                 force_scale = max(force_scale, report.reference)
                 hh = new.time - state.time
+                if estimate is not None:
+                    estimate.advance(state, new)
                 state = new
                 if state.time >= target - 1e-12 * max(1.0, abs(target)):
                     state.time = target
@@ -545,12 +554,17 @@ def solve_dynamic(system, state, settings: DynamicSettings,
         t = state.time
         unreported += spent
         state.step, state.carry = done, {"force_scale": force_scale}
-        if on_step is not None and (done % settings.output_every == 0 or done == n_steps):
+        stored = done % settings.output_every == 0 or done == n_steps
+        if estimate is not None and stored:
+            state.carry |= estimate.carry()
+        if on_step is not None and stored:
             index += 1
+            extra = {} if estimate is None else {"global_error": estimate.norm(),
+                                                 "position_error": estimate.node_errors()[0]}
             on_step(state, ev, StepRecord(index, t, hh if cuts else settings.step,
                                           report.iterations, report.residual,
                                           report.increment, True, cuts,
-                                          tuple(report.residuals), unreported))
+                                          tuple(report.residuals), unreported, **extra))
             unreported = 0
     return state
 

@@ -45,6 +45,8 @@ class StepRecord:
     error: float = 0.0                  # error-controlled steps: estimate E (1 = tolerance)
     rejected: int = 0                   # error-controlled steps: attempts rejected before
     factorizations: int = 0             # iteration-matrix factorisations, attempts included
+    global_error: float = 0.0           # fixed steps with `global_error`: the estimate's norm
+    position_error: object = None       # and its (n, 3) position errors (solvers/global_error)
 
     def counted(self, factorizations: int) -> StepRecord:
         """This record with ``factorizations`` set: ``dataclasses.replace`` without its

@@ -1,0 +1,216 @@
+"""An estimate of the global error of a fixed-step dynamic run, carried along it
+(``analysis: {global_error: true}``; docs/theory.md, "Global error estimate").
+
+The error vector xi = (dq, dv, da, dvd) over the free dofs (translations global, rotations
+material vectors at each node, as the scheme's unknowns) follows the linearised time step
+of the Lie-group generalized-alpha scheme (solvers/dynamic.py) and is fed, after every
+step, with that step's local errors:
+
+- transport: a material rotation error e at t_n is exp(psi)^T e in the frame of t_{n+1}
+  (R_n exp(e) exp(psi) = R_{n+1} exp(exp(psi)^T e), psi = log(R_n^T R_{n+1}));
+- the step: the parts of da_{n+1}, dv_{n+1}, dvd_{n+1} without the new increment follow
+  from the scheme's relations, r' and c' are the residual's and the constraints'
+  directional derivatives along (dq, dv, dvd) at the converged state (central
+  differences), and the spin ds at t_{n+1} solves [S B^T; B 0] [ds; mu] = -[r'; c'] with S
+  the iteration matrix there; the increment changes by T(psi)^-1 ds;
+- the local errors: the position's C h^3 d3q/dt3 (6 C h^3 q[t_{n-2} .. t_{n+1}], the
+  third divided difference of the positions, as solvers/adaptive.py estimates it) added to
+  dq, and the velocity's C_v h^3 d4q/dt4 (6 C_v h^3 v[t_{n-2} .. t_{n+1}]) added to dv, with
+  C_v = ((1 - gamma) delta^2 + gamma (1 + delta)^2) / 2 + c2 - 1/6,
+  c2 = ((1 - alpha_f) - (1 - alpha_m)(1 + delta)^2 - alpha_m delta^2) / 2, delta = alpha_m -
+  alpha_f (the Taylor expansion of the velocity update with the pseudo-acceleration's own
+  h^2 term). The first two steps, without history, add none.
+
+Measured (docs/theory.md, "Global error estimate"): the linearised step follows a twin run
+to 2.9e-4 (spin-up) and 7.9e-8 (top on a spherical joint); the estimate gives every node's
+position error of the spin-up within 13 % of the largest true error at h = 0.02 (6.7 % at
+0.01), 1.3-2.9x the true error in its steady spin, and 0.54-0.60x the heavy top's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mecano_py import rotations as so3
+from mecano_py.assembly import DynamicTerms, factorize
+
+#: ``state.carry`` keys of the estimate (restart.py stores them): xi (4, nf), the last two
+#: increments with their steps (2, nf + 1) and the last three velocities with their times
+#: and a 1 where the slot is filled (3, nf + 2), the last divided differences of the
+#: positions and velocities with their stencils' centres and fill marks (2, nf + 2); a zero
+#: step / fill marks an empty slot
+CARRY_KEYS = ("global_error", "global_error_increments", "global_error_velocities",
+              "global_error_differences")
+
+
+def carry_shapes(system) -> dict[str, tuple[int, ...]]:
+    """Per-step shapes of the estimate's ``state.carry`` arrays."""
+    nf = int(system.pattern.free.size)
+    return {"global_error": (4, nf), "global_error_increments": (2, nf + 1),
+            "global_error_velocities": (3, nf + 2), "global_error_differences": (2, nf + 2)}
+
+
+def velocity_error_coefficient(p) -> float:
+    """C_v of the velocity's local error C_v h^3 d4q/dt4 (scheme minus exact)."""
+    d = p.alpha_m - p.alpha_f
+    c2 = ((1 - p.alpha_f) - (1 - p.alpha_m) * (1 + d) ** 2 - p.alpha_m * d * d) / 2
+    return ((1 - p.gamma) * d * d + p.gamma * (1 + d) ** 2) / 2 + c2 - 1.0 / 6.0
+
+
+class GlobalErrorEstimate:
+    """The carried error vector of one run (see the module docstring)."""
+
+    def __init__(self, system, p, state, local_errors: bool = True) -> None:
+        """``local_errors`` False: xi is only carried (tests set it to a perturbation)."""
+        from mecano_py.solvers.adaptive import error_coefficient
+
+        self.system, self.p = system, p
+        self.free = system.pattern.free
+        nf = self.free.size
+        self.n6 = system.model.n_nodes * 6
+        self.xi = np.zeros((4, nf))                 # dq, dv, da, dvd
+        self.increments: list = []                  # last two (d over the free dofs, h)
+        self.velocities: list = [(state.time, self._v(state))]   # last three (t, v)
+        self.c_x = error_coefficient(p) if local_errors else 0.0
+        self.c_v = velocity_error_coefficient(p) if local_errors else 0.0
+        self.last_differences: dict = {}       # "x", "v" -> (stencil centre, difference)
+        carry = state.carry
+        if carry.get("global_error") is not None:   # a restart goes on with the run's
+            self.xi = np.array(carry["global_error"], dtype=float)
+            self.increments = [(row[:nf].copy(), float(row[nf]))
+                               for row in carry["global_error_increments"] if row[nf] > 0]
+            self.velocities = [(float(row[nf]), row[:nf].copy())
+                               for row in carry["global_error_velocities"] if row[nf + 1]]
+            self.last_differences = {key: (float(row[nf]), row[:nf].copy()) for key, row in
+                                     zip("xv", carry["global_error_differences"], strict=True)
+                                     if row[nf + 1]}
+
+    def _v(self, state) -> np.ndarray:
+        return state.velocity.reshape(-1)[self.free].copy()
+
+    def _full(self, v: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n6)
+        out[self.free] = v
+        return out.reshape(-1, 6)
+
+    def _residual(self, new, dyn_args, dq, dv, dvd):
+        c_mass, c_gyro, tinv = dyn_args
+        cfg = new.moved(self._full(dq).reshape(-1), "additive")
+        v = new.velocity + self._full(dv)
+        vd = new.acceleration + self._full(dvd)
+        ev = self.system.evaluate(cfg, new.time, with_tangent=False,
+                                  dynamics=DynamicTerms(v, vd, c_mass, c_gyro, tinv))
+        c = ev.constraint if ev.constraint is not None else np.zeros(0)
+        return ev.residual[self.free], c
+
+    def advance(self, base, new) -> None:
+        """Carry xi over the converged step ``base`` -> ``new`` and add its local errors."""
+        from mecano_py.solvers.adaptive import increment
+        from mecano_py.solvers.newton import _saddle_point
+
+        p, system = self.p, self.system
+        h = new.time - base.time
+        beta, gamma, am, af = p.beta, p.gamma, p.alpha_m, p.alpha_f
+        c_mass = (1 - am) / ((1 - af) * beta * h * h)
+        c_gyro = gamma / (beta * h)
+        psi = so3.log(np.einsum("nji,njk->nik", base.rotation_matrices(),
+                                new.rotation_matrices()))
+        tinv = so3.tangent_inv(psi)
+        xq, xv, xa, xvd = self.xi
+        q6 = self._full(xq)
+        q6[:, 3:] = np.einsum("nji,nj->ni", so3.exp(psi), q6[:, 3:])   # to the new frames
+        xq = q6.reshape(-1)[self.free]
+        da0 = (-xv / h - (0.5 - beta) * xa) / beta
+        dv0 = xv + h * ((1 - gamma) * xa + gamma * da0)
+        dvd0 = ((1 - am) * da0 + am * xa - af * xvd) / (1 - af)
+        size = max(float(np.abs(xq).max(initial=0.0)), h * float(np.abs(dv0).max(initial=0.0)))
+        if size > 0:
+            eps = 1e-6 * system.model.length_scale / size
+            args = (c_mass, c_gyro, tinv)
+            rp, cp = self._residual(new, args, eps * xq, eps * dv0, eps * dvd0)
+            rm, cm = self._residual(new, args, -eps * xq, -eps * dv0, -eps * dvd0)
+            rhs = -(rp - rm) / (2 * eps)
+            ev = system.evaluate(new, new.time, with_tangent=True,
+                                 dynamics=DynamicTerms(new.velocity, new.acceleration,
+                                                       c_mass, c_gyro, tinv))
+            b = ev.constraint_jacobian
+            if b is not None and b.shape[0]:
+                diag = np.abs(ev.tangent.diagonal())
+                scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
+                matrix = _saddle_point(ev.tangent, b, scale)
+                rhs = np.concatenate([rhs, -scale * (cp - cm) / (2 * eps)])
+            else:
+                matrix = ev.tangent
+            ds = factorize(matrix).solve(rhs)[:xq.size]
+        else:
+            ds = np.zeros_like(xq)
+        dd6 = self._full(ds)
+        dd6[:, 3:] = np.einsum("nij,nj->ni", tinv, dd6[:, 3:])
+        dd = dd6.reshape(-1)[self.free]
+        xq = xq + ds
+        xa = da0 + dd / (beta * h * h)
+        xv = dv0 + gamma * dd / (beta * h)
+        xvd = dvd0 + c_mass * dd
+        # the step's local errors, from the last three steps
+        d = increment(system, base, new)
+        self.velocities = (self.velocities + [(new.time, self._v(new))])[-4:]
+        mid = base.time + 0.5 * h
+        if len(self.increments) == 2:
+            (d1, h1), (d2, h2) = self.increments
+            g1, g2, g3 = d1 / h1, d2 / h2, d / h
+            f3 = ((g3 - g2) / (h2 + h) - (g2 - g1) / (h1 + h2)) / (h1 + h2 + h)
+            xq = xq + 6.0 * self.c_x * h ** 3 * self._centred("x", f3, base.time - h1 - h2,
+                                                            new.time, mid)
+        if len(self.velocities) == 4:
+            (t0, v0), (t1, v1), (t2, v2), (t3, v3) = self.velocities
+            f01, f12, f23 = (v1 - v0) / (t1 - t0), (v2 - v1) / (t2 - t1), (v3 - v2) / (t3 - t2)
+            f3v = ((f23 - f12) / (t3 - t1) - (f12 - f01) / (t2 - t0)) / (t3 - t0)
+            xv = xv + 6.0 * self.c_v * h ** 3 * self._centred("v", f3v, t0, t3, mid)
+        self.velocities = self.velocities[-3:]
+        self.increments = (self.increments + [(d, h)])[-2:]
+        self.xi = np.array([xq, xv, xa, xvd])
+
+    def _centred(self, key: str, f3: np.ndarray, first: float, last: float, mid: float
+                 ) -> np.ndarray:
+        """The divided difference ``f3`` over [first, last] taken to the step's middle
+        ``mid``: linearly from the last step's, whose stencil centre lay a step earlier (the
+        centre of 4 points lags the step by about a step, a phase lag omega h of the
+        vibrations whose errors are carried)."""
+        centre = 0.5 * (first + last)
+        prev = self.last_differences.get(key)
+        self.last_differences[key] = (centre, f3)
+        if prev is None or centre <= prev[0]:
+            return f3
+        return f3 + (f3 - prev[1]) * (mid - centre) / (centre - prev[0])
+
+    def node_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 3) estimated position errors (global, length) and (n, 3) rotation errors
+        (material rotation vectors, rad) of the current state."""
+        q6 = self._full(self.xi[0])
+        return q6[:, :3], q6[:, 3:]
+
+    def norm(self) -> float:
+        """max over nodes of |dx| / L and |dtheta| (rad): the error measure of
+        solvers/adaptive.py and benchmarks/adaptive_steps.py."""
+        dx, dth = self.node_errors()
+        lc = self.system.model.length_scale
+        return float(max(np.linalg.norm(dx, axis=1).max(initial=0.0) / lc,
+                         np.linalg.norm(dth, axis=1).max(initial=0.0)))
+
+    def carry(self) -> dict[str, np.ndarray]:
+        """The estimate as ``state.carry`` arrays (CARRY_KEYS), for a restart."""
+        nf = self.xi.shape[1]
+        inc = np.zeros((2, nf + 1))
+        for row, (d, step) in zip(inc[2 - len(self.increments):], self.increments,
+                                  strict=True):
+            row[:nf], row[nf] = d, step
+        vel = np.zeros((3, nf + 2))
+        for row, (t, v) in zip(vel[3 - len(self.velocities):], self.velocities, strict=True):
+            row[:nf], row[nf], row[nf + 1] = v, t, 1.0
+        dif = np.zeros((2, nf + 2))
+        for row, key in zip(dif, "xv", strict=True):
+            if key in self.last_differences:
+                centre, f3 = self.last_differences[key]
+                row[:nf], row[nf], row[nf + 1] = f3, centre, 1.0
+        return {"global_error": self.xi.copy(), "global_error_increments": inc,
+                "global_error_velocities": vel, "global_error_differences": dif}

@@ -1,0 +1,38 @@
+"""`mecano run` with `analysis: {global_error: true}`: the closing line with the estimate,
+and the clear error of a key that cannot apply."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import h5py
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_run_prints_the_estimated_global_error(mecano, tmp_path):
+    text = (ROOT / "inputs" / "spin_up.yaml").read_text()
+    text = re.sub(r"end: 30\n", "end: 0.2\n", text).replace("step: 0.01\n", "step: 0.02\n")
+    deck = tmp_path / "spin.yaml"
+    deck.write_text(text.replace("rho_inf: 0.9}", "rho_inf: 0.9}\n  global_error: true"),
+                    encoding="utf-8")
+    out = tmp_path / "spin.h5"
+    result = mecano("run", deck, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    last = result.stdout.splitlines()[-1]
+    with h5py.File(out) as f:
+        values = f["steps/global_error"][:]
+    assert last.startswith(f"estimated global error: {values[-1]:.3g} at the end, "
+                           f"{values.max():.3g} at most"), last
+
+
+def test_global_error_in_a_static_deck_is_a_clear_error(mecano, tmp_path):
+    deck = tmp_path / "static.yaml"
+    deck.write_text("mecano: 1\nnodes: {a: [0, 0, 0]}\n"
+                    "analysis: {type: static, global_error: true}\n", encoding="utf-8")
+    result = mecano("run", deck, "-o", tmp_path / "static.h5")
+    assert result.exit_code == 2
+    assert "static.yaml" in result.stderr and "global_error" in result.stderr
+    assert "only for dynamic" in result.stderr
+    assert not (tmp_path / "static.h5").exists()

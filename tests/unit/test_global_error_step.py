@@ -1,0 +1,69 @@
+"""The linearised time step that carries the global error estimate
+(mecano_py/solvers/global_error.py) against a twin run started from a perturbed state: the
+difference of the two runs is what the linearised step carries, to first order."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mecano_py import api
+from mecano_py import rotations as so3
+from mecano_py.assembly import System
+from mecano_py.solvers.dynamic import initial_dynamic_state, time_step
+from mecano_py.solvers.global_error import GlobalErrorEstimate
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def twin_runs(text: str, h: float, steps: int, dof: int, bump: float):
+    deck = api.loads_deck(text)
+    model = api.build_model(deck)
+    system = System(model)
+    st, _ = initial_dynamic_state(system, system.initial_state())
+    ds = api.dynamic_settings(deck)
+    other = st.copy()
+    dv = np.zeros(model.n_nodes * 6)
+    dv[dof] = bump
+    other.velocity = other.velocity + dv.reshape(-1, 6)
+    est = GlobalErrorEstimate(system, ds.integrator, st, local_errors=False)
+    est.xi[1] = dv[system.pattern.free]
+    worst = 0.0
+    for _ in range(steps):
+        new, _, rep = time_step(system, st, h, ds.integrator, ds.newton, 1.0)
+        new2, _, rep2 = time_step(system, other, h, ds.integrator, ds.newton, 1.0)
+        assert rep.converged and rep2.converged
+        est.advance(st, new)
+        st, other = new, new2
+        dx_est, dth_est = est.node_errors()
+        dx = other.x - st.x
+        dth = so3.log(np.einsum("nji,njk->nik", st.rotation_matrices(),
+                                other.rotation_matrices()))
+        scale = max(np.abs(dx).max(), np.abs(dth).max() * model.length_scale)
+        diff = max(np.abs(dx_est - dx).max(), np.abs(dth_est - dth).max() * model.length_scale)
+        worst = max(worst, diff / scale)
+    return worst
+
+
+@pytest.mark.parametrize("case", ["spin-up", "top"])
+def test_linearised_step_follows_a_twin_run(case):
+    """Spin-up (10 beam elements, driven hinge), 100 steps of 0.02 from a tip velocity
+    1e-6 higher; the top on its spherical joint, 200 steps of 1e-3 from a spin 1e-6 rad/s
+    higher (its frames turn by 0.15 rad a step: the transport of material rotation errors
+    matters). Measured: the largest difference over the steps, relative to the runs'
+    difference at that step, 2.9e-4 (spin-up) and 7.9e-8 (top: its second-order terms of
+    a 1e-6 perturbation); allowed 3e-3 and 1e-5. Without the transport of rotation errors
+    to the new frames the top's is 0.46, without T(psi)^-1 on the increment's change 0.29
+    (both mutations run by hand)."""
+    if case == "spin-up":
+        text = (ROOT / "inputs" / "spin_up.yaml").read_text()
+        text = re.sub(r"end: 30\n", "end: 2\n", text).replace("step: 0.01\n", "step: 0.02\n")
+        worst = twin_runs(text, 0.02, 100, 6 * 1 + 1, 1e-6)
+        assert worst < 3e-3, worst
+    else:
+        text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text()
+        worst = twin_runs(text, 1e-3, 200, 4, 1e-6)
+        assert worst < 1e-5, worst

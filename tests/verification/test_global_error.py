@@ -1,0 +1,135 @@
+"""The global error estimate of fixed-step runs (``analysis: {global_error: true}``,
+mecano_py/solvers/global_error.py) against the true error, measured with a run of a ten
+times smaller step (whose own error, ~ h^2, is 1 % of the checked run's)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from mecano_py import api
+from mecano_py.errors import DeckError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def spin_up_text(step: float, end: float, estimate: bool = True) -> str:
+    text = (ROOT / "inputs" / "spin_up.yaml").read_text()
+    text = re.sub(r"end: 30\n", f"end: {end}\n", text)
+    text = text.replace("step: 0.01\n", f"step: {step}\n")
+    return text.replace("rho_inf: 0.9}", "rho_inf: 0.9}" + (
+        "\n  global_error: true" if estimate else ""))
+
+
+def positions(path: Path):
+    with h5py.File(path) as f:
+        out = {k: f[k][:] for k in ("steps/time", "nodes/position")}
+        if "steps/global_error" in f:
+            out |= {k: f[k][:] for k in ("steps/global_error", "nodes/position_error")}
+        return out
+
+
+def run(text: str, out: Path, **kw):
+    deck = api.loads_deck(text)
+    return api.solve(api.build_model(deck), deck, output=out, **kw)
+
+
+def true_errors(coarse: Path, fine: Path, every: int, length: float):
+    """(position errors (steps, n, 3), scalar errors (steps,)) of the coarse run against the
+    fine one's every ``every``-th step: max over nodes of |dx| / L and |dtheta| rad."""
+    from mecano_py import rotations as so3
+
+    with h5py.File(coarse) as f, h5py.File(fine) as g:
+        assert np.allclose(g["steps/time"][::every], f["steps/time"][:])
+        dx = f["nodes/position"][:] - g["nodes/position"][::every]
+        r_c = so3.quat_to_matrix(f["nodes/rotation"][:])
+        r_f = so3.quat_to_matrix(g["nodes/rotation"][::every])
+    rel = np.einsum("knji,knjl->knil", r_f, r_c)
+    dth = np.linalg.norm(so3.log(rel.reshape(-1, 3, 3)), axis=1).reshape(dx.shape[:2])
+    scalar = np.maximum(np.linalg.norm(dx, axis=2).max(axis=1) / length, dth.max(axis=1))
+    return dx, scalar
+
+
+def test_spin_up_estimate_follows_the_true_error(tmp_path):
+    """Spin-up to t = 2 with h = 0.02 (rho_inf 0.9): the estimated position errors of every
+    node and stored step against the run's true errors (the h = 0.002 run as reference).
+    Measured: the largest difference is 13 % of the largest true error (6.7 % at h = 0.01:
+    the estimate's own error is first order in omega_1 h, 0.076 here); 20 % allowed. The
+    scalar estimate (max over nodes of |dx| / L, |dtheta|: here the rotations') the same
+    way: measured 17 % of the largest true value (its oscillating error crosses zero near
+    t = 1.6), 25 % allowed."""
+    assert run(spin_up_text(0.02, 2), tmp_path / "coarse.h5").ok
+    assert run(spin_up_text(0.002, 2, estimate=False), tmp_path / "fine.h5").ok
+    true, scalar = true_errors(tmp_path / "coarse.h5", tmp_path / "fine.h5", 10, 10.0)
+    a = positions(tmp_path / "coarse.h5")
+    est = a["nodes/position_error"]
+    scale = np.abs(true).max()
+    assert scale > 1e-7            # an error worth estimating (measured 8.4e-6 m)
+    assert np.abs(est - true).max() <= 0.20 * scale
+    assert np.abs(a["steps/global_error"] - scalar).max() <= 0.25 * scalar.max()
+    assert a["steps/global_error"][0] == 0.0 and not est[0].any()
+
+
+def test_heavy_top_estimate_is_of_the_right_size(tmp_path):
+    """Heavy top on a spherical joint (inputs/heavy_top_joint.yaml), h = 1e-3 to t = 0.2,
+    reference h = 1e-4: the scalar estimate (max over nodes of |dx| / L, |dtheta|) at every
+    stored step against the true one. The estimate runs low on this fast top (150 rad/s
+    spin): measured 0.54-0.60 of the true error from t = 0.05 on (benchmarks/README.md,
+    "A global error estimate, probed"); checked within [0.4, 1.0] (0.74x the lowest and
+    1.7x the highest measured)."""
+    text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text()
+    text = text.replace("end: 1.0", "end: 0.2")
+    assert run(text.replace("rho_inf: 0.9}", "rho_inf: 0.9}\n  global_error: true"),
+               tmp_path / "coarse.h5").ok
+    assert run(text.replace("step: 0.001", "step: 0.0001"), tmp_path / "fine.h5").ok
+    length = api.build_model(api.loads_deck(text)).length_scale
+    _, true = true_errors(tmp_path / "coarse.h5", tmp_path / "fine.h5", 10, length)
+    est = positions(tmp_path / "coarse.h5")["steps/global_error"]
+    late = slice(50, None)
+    ratio = est[late] / true[late]
+    print(f"heavy top: estimate / true error from t = 0.05: {ratio.min():.3f} ... "
+          f"{ratio.max():.3f}")
+    assert 0.4 <= ratio.min() and ratio.max() <= 1.0, ratio
+
+
+def test_restart_continues_the_estimate(tmp_path):
+    """A restart from a stored step carries the estimate on as the uninterrupted run does:
+    the same values to round-off."""
+    text = spin_up_text(0.02, 1)
+    full = run(text, tmp_path / "full.h5")
+    assert full.ok
+    deck = api.loads_deck(text)
+    again = api.solve(api.build_model(deck), deck, output=tmp_path / "again.h5",
+                      restart=(tmp_path / "full.h5", 20))
+    assert again.ok
+    a, b = positions(tmp_path / "full.h5"), positions(tmp_path / "again.h5")
+    assert np.allclose(a["steps/global_error"], b["steps/global_error"], rtol=1e-9,
+                       atol=1e-18)
+    assert np.allclose(a["nodes/position_error"], b["nodes/position_error"], rtol=1e-9,
+                       atol=1e-18)
+
+
+@pytest.mark.parametrize("edit, words", [
+    ("\n  global_error: true\n  accuracy: {rtol: 1.0e-3}", "fixed steps"),
+    ("\n  global_error: yes please", "global_error"),
+])
+def test_bad_global_error_keys(edit, words):
+    text = spin_up_text(0.02, 1, estimate=False).replace("rho_inf: 0.9}", "rho_inf: 0.9}" + edit)
+    with pytest.raises(DeckError, match=words):
+        api.loads_deck(text)
+
+
+def test_global_error_refuses_the_compiled_kernel():
+    text = spin_up_text(0.02, 1).replace("rho_inf: 0.9}", "rho_inf: 0.9, kernel: compiled}")
+    with pytest.raises(DeckError, match="kernel: compiled"):
+        api.loads_deck(text)
+
+
+def test_global_error_is_for_dynamic_analyses():
+    text = "nodes: {a: [0, 0, 0]}\nanalysis: {type: static, global_error: true}\n"
+    with pytest.raises(DeckError, match="only for dynamic"):
+        api.loads_deck(text)
