@@ -14,17 +14,21 @@ step, with that step's local errors:
   differences), and the spin ds at t_{n+1} solves [S B^T; B 0] [ds; mu] = -[r'; c'] with S
   the iteration matrix there; the increment changes by T(psi)^-1 ds;
 - the local errors: the position's C h^3 d3q/dt3 (6 C h^3 q[t_{n-2} .. t_{n+1}], the
-  third divided difference of the positions, as solvers/adaptive.py estimates it) added to
+  third divided difference of the positions, as solvers/adaptive.py estimates it) and, for
+  rotations, h^3/12 dOmega/dt x Omega (the increment's commutator term, see advance) added to
   dq, and the velocity's C_v h^3 d4q/dt4 (6 C_v h^3 v[t_{n-2} .. t_{n+1}]) added to dv, with
   C_v = ((1 - gamma) delta^2 + gamma (1 + delta)^2) / 2 + c2 - 1/6,
   c2 = ((1 - alpha_f) - (1 - alpha_m)(1 + delta)^2 - alpha_m delta^2) / 2, delta = alpha_m -
   alpha_f (the Taylor expansion of the velocity update with the pseudo-acceleration's own
-  h^2 term). The first two steps, without history, add none.
+  h^2 term), and for first-order schemes (gamma != 1/2 + alpha_f - alpha_m) also
+  (gamma - 1/2 + delta) h^2 d3q/dt3. The first two steps, without history, add none.
 
 Measured (docs/theory.md, "Global error estimate"): the linearised step follows a twin run
 to 2.9e-4 (spin-up) and 7.9e-8 (top on a spherical joint); the estimate gives every node's
 position error of the spin-up within 13 % of the largest true error at h = 0.02 (6.7 % at
-0.01), 1.3-2.9x the true error in its steady spin, and 0.54-0.60x the heavy top's.
+0.01), 1.3-2.9x the true error in its steady spin, 0.95-1.00x the heavy top's on a
+spherical joint and 0.97-1.06x the pivot top's under damped Newmark, HHT and
+generalized-alpha.
 """
 
 from __future__ import annotations
@@ -73,6 +77,7 @@ class GlobalErrorEstimate:
         self.velocities: list = [(state.time, self._v(state))]   # last three (t, v)
         self.c_x = error_coefficient(p) if local_errors else 0.0
         self.c_v = velocity_error_coefficient(p) if local_errors else 0.0
+        self.c_v1 = (p.gamma - 0.5 + (p.alpha_m - p.alpha_f)) if local_errors else 0.0
         self.last_differences: dict = {}       # "x", "v" -> (stencil centre, difference)
         carry = state.carry
         if carry.get("global_error") is not None:   # a restart goes on with the run's
@@ -159,8 +164,21 @@ class GlobalErrorEstimate:
             (d1, h1), (d2, h2) = self.increments
             g1, g2, g3 = d1 / h1, d2 / h2, d / h
             f3 = ((g3 - g2) / (h2 + h) - (g2 - g1) / (h1 + h2)) / (h1 + h2 + h)
-            xq = xq + 6.0 * self.c_x * h ** 3 * self._centred("x", f3, base.time - h1 - h2,
-                                                            new.time, mid)
+            jerk = 6.0 * self._centred("x", f3, base.time - h1 - h2, new.time, mid)
+            xq = xq + self.c_x * h ** 3 * jerk
+            # first-order schemes (gamma != 1/2 + alpha_f - alpha_m: the paper's damped
+            # Newmark): the velocity's local error (gamma - 1/2 + delta) h^2 d3q/dt3
+            xv = xv + self.c_v1 * h ** 2 * jerk
+        if self.c_x:
+            # the exact material increment log(R(t)^T R(t + h)) = h Omega + h^2/2 Omega_dot +
+            # h^3/6 Omega_ddot - h^3/12 Omega x Omega_dot + O(h^4) (dexp^-1), whose last term
+            # the scheme's increment lacks and the divided differences of the scheme's own
+            # increments cannot see: it is the rotations' local error beside C h^3 d3q/dt3
+            om = 0.5 * (base.velocity[:, 3:] + new.velocity[:, 3:])
+            om_dot = 0.5 * (base.acceleration[:, 3:] + new.acceleration[:, 3:])
+            c6 = np.zeros_like(new.velocity)
+            c6[:, 3:] = h ** 3 / 12.0 * np.cross(om_dot, om)
+            xq = xq + c6.reshape(-1)[self.free]
         if len(self.velocities) == 4:
             (t0, v0), (t1, v1), (t2, v2), (t3, v3) = self.velocities
             f01, f12, f23 = (v1 - v0) / (t1 - t0), (v2 - v1) / (t2 - t1), (v3 - v2) / (t3 - t2)

@@ -77,10 +77,9 @@ def test_spin_up_estimate_follows_the_true_error(tmp_path):
 def test_heavy_top_estimate_is_of_the_right_size(tmp_path):
     """Heavy top on a spherical joint (inputs/heavy_top_joint.yaml), h = 1e-3 to t = 0.2,
     reference h = 1e-4: the scalar estimate (max over nodes of |dx| / L, |dtheta|) at every
-    stored step against the true one. The estimate runs low on this fast top (150 rad/s
-    spin): measured 0.54-0.60 of the true error from t = 0.05 on (benchmarks/README.md,
-    "A global error estimate, probed"); checked within [0.4, 1.0] (0.74x the lowest and
-    1.7x the highest measured)."""
+    stored step against the true one. Measured 0.948-1.001 of the true error from t = 0.05
+    on; without the rotation increment's commutator term h^3/12 dOmega/dt x Omega among the
+    local errors it was 0.54-0.60 (this top spins at 150 rad/s); checked within [0.8, 1.2]."""
     text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text()
     text = text.replace("end: 1.0", "end: 0.2")
     assert run(text.replace("rho_inf: 0.9}", "rho_inf: 0.9}\n  global_error: true"),
@@ -93,7 +92,37 @@ def test_heavy_top_estimate_is_of_the_right_size(tmp_path):
     ratio = est[late] / true[late]
     print(f"heavy top: estimate / true error from t = 0.05: {ratio.min():.3f} ... "
           f"{ratio.max():.3f}")
-    assert 0.4 <= ratio.min() and ratio.max() <= 1.0, ratio
+    assert 0.8 <= ratio.min() and ratio.max() <= 1.2, ratio
+
+
+@pytest.mark.parametrize("scheme, step, end", [
+    ("{scheme: damped-newmark, alpha: 0.05}", 0.001, 0.2),       # measured 1.025 ... 1.055
+    ("{scheme: hht, alpha: 0.05}", 0.002, 0.5),                  # 0.989 ... 1.052
+    ("{scheme: generalized-alpha, rho_inf: 0.9}", 0.001, 0.2),   # 0.971 ... 1.011
+])
+def test_pivot_top_estimate_for_each_scheme(tmp_path, scheme, step, end):
+    """The heavy top with its node at the pivot (inputs/heavy_top.yaml: one free rigid
+    body, rotations only) under the paper's first-order damped Newmark (whose velocity has
+    the local error (gamma - 1/2) h^2 d3q/dt3), HHT and generalized-alpha: the scalar
+    estimate against the true error (reference: a ten times smaller step) from a quarter of
+    the run on. Measured ratios beside the parameters (HHT's true error reaches
+    0.48 rad at t = 0.5, and the estimate, linear in the error, still holds); checked within
+    [0.8, 1.2]."""
+    text = (ROOT / "inputs" / "heavy_top.yaml").read_text()
+    text = re.sub(r"end: [0-9.]+", f"end: {end}", text)
+    text = re.sub(r"integrator: .*\n", f"integrator: {scheme}\n", text)
+    coarse = re.sub(r"step: [0-9.e-]+", f"step: {step}", text)
+    coarse = coarse.replace(f"integrator: {scheme}\n", f"integrator: {scheme}\n"
+                            "  global_error: true\n")
+    assert run(coarse, tmp_path / "coarse.h5").ok
+    assert run(re.sub(r"step: [0-9.e-]+", f"step: {step / 10}", text), tmp_path / "fine.h5").ok
+    length = api.build_model(api.loads_deck(text)).length_scale
+    _, true = true_errors(tmp_path / "coarse.h5", tmp_path / "fine.h5", 10, length)
+    est = positions(tmp_path / "coarse.h5")["steps/global_error"]
+    late = slice(len(true) // 4, None)
+    ratio = est[late] / true[late]
+    print(f"pivot top {scheme}: {ratio.min():.3f} ... {ratio.max():.3f}")
+    assert 0.8 <= ratio.min() and ratio.max() <= 1.2, ratio
 
 
 def test_restart_continues_the_estimate(tmp_path):
