@@ -1875,6 +1875,8 @@ class _Reader:
         if (n_ := m.get("global_error")) is not None:   # solvers/global_error.py
             kw["global_error"] = self.boolean(n_, _join(p, "global_error"))
             if kw["global_error"] and "accuracy" in kw:
+                # measured: 0.4-6x the true error with error-controlled steps (the start's
+                # uneven steps, the few long steps of a coarse tolerance): not offered
                 raise self.error("`global_error` estimates the error of fixed steps; with "
                                  "`accuracy` (error-controlled steps) leave it out",
                                  m.key_node("global_error"), p)

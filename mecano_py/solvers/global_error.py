@@ -199,7 +199,9 @@ class GlobalErrorEstimate:
         self.last_differences[key] = (centre, f3)
         if prev is None or centre <= prev[0]:
             return f3
-        return f3 + (f3 - prev[1]) * (mid - centre) / (centre - prev[0])
+        lead = (mid - centre) / (centre - prev[0])      # 1 for even steps
+        # uneven steps (a halved step): extrapolate at most one spacing ahead
+        return f3 + (f3 - prev[1]) * min(max(lead, 0.0), 1.0)
 
     def node_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3) estimated position errors (global, length) and (n, 3) rotation errors
