@@ -62,7 +62,9 @@ def velocity_error_coefficient(p) -> float:
 
 
 class GlobalErrorEstimate:
-    """The carried error vector of one run (see the module docstring)."""
+    """The carried error vector of one run (see the module docstring). Models without nodes
+    attached to rigid bodies (whose rates follow their own increments, not carried here;
+    the deck reader refuses them) and with the material rate relations."""
 
     def __init__(self, system, p, state, local_errors: bool = True) -> None:
         """``local_errors`` False: xi is only carried (tests set it to a perturbation)."""
@@ -98,9 +100,10 @@ class GlobalErrorEstimate:
         out[self.free] = v
         return out.reshape(-1, 6)
 
-    def _residual(self, new, dyn_args, dq, dv, dvd):
+    def _residual(self, base, new, dyn_args, dq, dv, dvd):
         c_mass, c_gyro, tinv = dyn_args
         cfg = new.moved(self._full(dq).reshape(-1), "additive")
+        cfg.histories = base.histories     # the step's residual: of the last converged step
         v = new.velocity + self._full(dv)
         vd = new.acceleration + self._full(dvd)
         ev = self.system.evaluate(cfg, new.time, with_tangent=False,
@@ -132,10 +135,12 @@ class GlobalErrorEstimate:
         if size > 0:
             eps = 1e-6 * system.model.length_scale / size
             args = (c_mass, c_gyro, tinv)
-            rp, cp = self._residual(new, args, eps * xq, eps * dv0, eps * dvd0)
-            rm, cm = self._residual(new, args, -eps * xq, -eps * dv0, -eps * dvd0)
+            rp, cp = self._residual(base, new, args, eps * xq, eps * dv0, eps * dvd0)
+            rm, cm = self._residual(base, new, args, -eps * xq, -eps * dv0, -eps * dvd0)
             rhs = -(rp - rm) / (2 * eps)
-            ev = system.evaluate(new, new.time, with_tangent=True,
+            at = new.moved(np.zeros(self.n6), "additive")
+            at.histories = base.histories
+            ev = system.evaluate(at, new.time, with_tangent=True,
                                  dynamics=DynamicTerms(new.velocity, new.acceleration,
                                                        c_mass, c_gyro, tinv))
             b = ev.constraint_jacobian

@@ -152,6 +152,20 @@ def test_bad_global_error_keys(edit, words):
         api.loads_deck(text)
 
 
+def test_global_error_refuses_what_it_does_not_handle():
+    """Attached nodes (their rates follow their own increments, which the estimate does not
+    carry: it came out at 0.15-40x the true error on a body with one) and the spatial rate
+    relations (other relations than those linearised)."""
+    text = ("nodes: {c: [0, 0, 0], a: [1, 0, 0]}\n"
+            "rigid_bodies: {body: {node: c, mass: 1, inertia: [1, 1, 1], attached: [a]}}\n"
+            "analysis: {type: dynamic, end: 0.01, step: 0.001, global_error: true}\n")
+    with pytest.raises(DeckError, match="rigid body `body` attaches `a`"):
+        api.loads_deck(text)
+    spatial = spin_up_text(0.02, 1).replace("rho_inf: 0.9}", "rho_inf: 0.9, rotations: spatial}")
+    with pytest.raises(DeckError, match="rotations: spatial"):
+        api.loads_deck(spatial)
+
+
 def test_global_error_refuses_the_compiled_kernel():
     text = spin_up_text(0.02, 1).replace("rho_inf: 0.9}", "rho_inf: 0.9, kernel: compiled}")
     with pytest.raises(DeckError, match="kernel: compiled"):
