@@ -682,15 +682,6 @@ class _Reader:
             raise self.error("initial conditions apply to dynamic analyses only (set "
                              "`analysis: {type: dynamic, ...}` or remove `initial`)",
                              top.key_node("initial"), "initial")
-        if analysis.global_error:
-            for name, body in rigid_bodies.items():
-                if body.attached:    # their rates follow their own increments (not carried)
-                    at = self.mapping(top.get("analysis"), "analysis")
-                    raise self.error(f"`global_error` does not handle nodes attached to rigid "
-                                     f"bodies yet (rigid body `{name}` attaches "
-                                     f"{', '.join(f'`{a}`' for a in body.attached)}); leave "
-                                     "`global_error` out, or model them as beams or joints",
-                                     at.key_node("global_error"), "analysis")
         output = self.read_output(self.mapping(top.get("output"), "output"))
         return Deck(title=title, materials=self.materials, sections=self.sections,
                     nodes=self.nodes, beams=self.beams, supports=supports,

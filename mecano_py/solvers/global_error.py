@@ -1,10 +1,11 @@
 """An estimate of the global error of a fixed-step dynamic run, carried along it
 (``analysis: {global_error: true}``; docs/theory.md, "Global error estimate").
 
-The error vector xi = (dq, dv, da, dvd) over the free dofs (translations global, rotations
-material vectors at each node, as the scheme's unknowns) follows the linearised time step
-of the Lie-group generalized-alpha scheme (solvers/dynamic.py) and is fed, after every
-step, with that step's local errors:
+The error vector xi = (dq, dv, da, dvd) over every node's dofs (translations global,
+rotations material vectors at each node, as the scheme's unknowns; the positions of nodes
+attached to rigid bodies follow their bodies', their rates are their own) follows the
+linearised time step of the Lie-group generalized-alpha scheme (solvers/dynamic.py) and is
+fed, after every step, with that step's local errors:
 
 - transport: a material rotation error e at t_n is exp(psi)^T e in the frame of t_{n+1}
   (R_n exp(e) exp(psi) = R_{n+1} exp(exp(psi)^T e), psi = log(R_n^T R_{n+1}));
@@ -28,7 +29,8 @@ to 2.9e-4 (spin-up) and 7.9e-8 (top on a spherical joint); the estimate gives ev
 position error of the spin-up within 13 % of the largest true error at h = 0.02 (6.7 % at
 0.01), 1.3-2.9x the true error in its steady spin, 0.95-1.00x the heavy top's on a
 spherical joint and 0.97-1.06x the pivot top's under damped Newmark, HHT and
-generalized-alpha.
+generalized-alpha; too high (4-30x) on the flexible slider-crank, whose stiff rod rings
+between index-3 joints.
 """
 
 from __future__ import annotations
@@ -38,20 +40,20 @@ import numpy as np
 from mecano_py import rotations as so3
 from mecano_py.assembly import DynamicTerms, factorize
 
-#: ``state.carry`` keys of the estimate (restart.py stores them): xi (4, nf), the last two
-#: increments with their steps (2, nf + 1) and the last three velocities with their times
-#: and a 1 where the slot is filled (3, nf + 2), the last divided differences of the
-#: positions and velocities with their stencils' centres and fill marks (2, nf + 2); a zero
-#: step / fill marks an empty slot
+#: ``state.carry`` keys of the estimate (restart.py stores them): xi (4, 6 n) over all node
+#: dofs, the last two increments with their steps (2, 6 n + 1), the last three velocities
+#: with their times and a 1 where the slot is filled (3, 6 n + 2), the last divided
+#: differences of the positions and velocities with their stencils' centres and fill marks
+#: (2, 6 n + 2); a zero step / fill marks an empty slot
 CARRY_KEYS = ("global_error", "global_error_increments", "global_error_velocities",
               "global_error_differences")
 
 
 def carry_shapes(system) -> dict[str, tuple[int, ...]]:
     """Per-step shapes of the estimate's ``state.carry`` arrays."""
-    nf = int(system.pattern.free.size)
-    return {"global_error": (4, nf), "global_error_increments": (2, nf + 1),
-            "global_error_velocities": (3, nf + 2), "global_error_differences": (2, nf + 2)}
+    n6 = 6 * system.model.n_nodes
+    return {"global_error": (4, n6), "global_error_increments": (2, n6 + 1),
+            "global_error_velocities": (3, n6 + 2), "global_error_differences": (2, n6 + 2)}
 
 
 def velocity_error_coefficient(p) -> float:
@@ -62,9 +64,9 @@ def velocity_error_coefficient(p) -> float:
 
 
 class GlobalErrorEstimate:
-    """The carried error vector of one run (see the module docstring). Models without nodes
-    attached to rigid bodies (whose rates follow their own increments, not carried here;
-    the deck reader refuses them) and with the material rate relations."""
+    """The carried error vector of one run (see the module docstring), over every node's
+    dofs (n, 6): nodes attached to rigid bodies have positions that follow their bodies
+    but rates of their own (the scheme integrates them from their increments)."""
 
     def __init__(self, system, p, state, local_errors: bool = True) -> None:
         """``local_errors`` False: xi is only carried (tests set it to a perturbation)."""
@@ -72,48 +74,60 @@ class GlobalErrorEstimate:
 
         self.system, self.p = system, p
         self.free = system.pattern.free
-        nf = self.free.size
-        self.n6 = system.model.n_nodes * 6
-        self.xi = np.zeros((4, nf))                 # dq, dv, da, dvd
-        self.increments: list = []                  # last two (d over the free dofs, h)
-        self.velocities: list = [(state.time, self._v(state))]   # last three (t, v)
+        m = system.model
+        self.n6 = m.n_nodes * 6
+        self.xi = np.zeros((4, m.n_nodes, 6))      # dq, dv, da, dvd
+        self.increments: list = []                  # last two (d (n, 6), h)
+        self.velocities: list = [(state.time, state.velocity.copy())]   # last three (t, v)
         self.c_x = error_coefficient(p) if local_errors else 0.0
         self.c_v = velocity_error_coefficient(p) if local_errors else 0.0
         self.c_v1 = (p.gamma - 0.5 + (p.alpha_m - p.alpha_f)) if local_errors else 0.0
         self.last_differences: dict = {}       # "x", "v" -> (stencil centre, difference)
         carry = state.carry
         if carry.get("global_error") is not None:   # a restart goes on with the run's
-            self.xi = np.array(carry["global_error"], dtype=float)
-            self.increments = [(row[:nf].copy(), float(row[nf]))
-                               for row in carry["global_error_increments"] if row[nf] > 0]
-            self.velocities = [(float(row[nf]), row[:nf].copy())
-                               for row in carry["global_error_velocities"] if row[nf + 1]]
-            self.last_differences = {key: (float(row[nf]), row[:nf].copy()) for key, row in
-                                     zip("xv", carry["global_error_differences"], strict=True)
-                                     if row[nf + 1]}
+            n6, shape = self.n6, (m.n_nodes, 6)
+            self.xi = np.array(carry["global_error"], dtype=float).reshape(4, *shape)
+            self.increments = [(row[:n6].reshape(shape).copy(), float(row[n6]))
+                               for row in carry["global_error_increments"] if row[n6] > 0]
+            self.velocities = [(float(row[n6]), row[:n6].reshape(shape).copy())
+                               for row in carry["global_error_velocities"] if row[n6 + 1]]
+            self.last_differences = {key: (float(row[n6]), row[:n6].reshape(shape).copy())
+                                     for key, row in zip("xv", carry["global_error_differences"],
+                                                         strict=True) if row[n6 + 1]}
 
-    def _v(self, state) -> np.ndarray:
-        return state.velocity.reshape(-1)[self.free].copy()
+    def _attach(self, q6: np.ndarray, state) -> np.ndarray:
+        """``q6`` (n, 6) with the attached nodes' errors made from their bodies' (in place):
+        x_a = x_b + R_b p, R_a = R_b give dx_a = dx_b + R_b (dtheta_b x p), dtheta_a =
+        dtheta_b (material)."""
+        m = self.system.model
+        a, b = m.attached_node, m.attached_body
+        if a.size:
+            rot = state.rotation_matrices()[b]
+            q6[a, 3:] = q6[b, 3:]
+            q6[a, :3] = q6[b, :3] + np.einsum("kij,kj->ki", rot,
+                                              np.cross(q6[b, 3:], m.attached_offset))
+        return q6
 
-    def _full(self, v: np.ndarray) -> np.ndarray:
+    def _free_only(self, q6: np.ndarray) -> np.ndarray:
         out = np.zeros(self.n6)
-        out[self.free] = v
+        out[self.free] = q6.reshape(-1)[self.free]
         return out.reshape(-1, 6)
 
-    def _residual(self, base, new, dyn_args, dq, dv, dvd):
+    def _residual(self, base, new, dyn_args, dq6, dv6, dvd6):
         c_mass, c_gyro, tinv = dyn_args
-        cfg = new.moved(self._full(dq).reshape(-1), "additive")
+        # the configuration through the free dofs (attached nodes follow their bodies, as
+        # in the step's Newton iterations), the rates of every node as given
+        cfg = self.system.move(new, self._free_only(dq6).reshape(-1), "additive")
         cfg.histories = base.histories     # the step's residual: of the last converged step
-        v = new.velocity + self._full(dv)
-        vd = new.acceleration + self._full(dvd)
         ev = self.system.evaluate(cfg, new.time, with_tangent=False,
-                                  dynamics=DynamicTerms(v, vd, c_mass, c_gyro, tinv))
+                                  dynamics=DynamicTerms(new.velocity + dv6,
+                                                        new.acceleration + dvd6,
+                                                        c_mass, c_gyro, tinv))
         c = ev.constraint if ev.constraint is not None else np.zeros(0)
         return ev.residual[self.free], c
 
     def advance(self, base, new) -> None:
         """Carry xi over the converged step ``base`` -> ``new`` and add its local errors."""
-        from mecano_py.solvers.adaptive import increment
         from mecano_py.solvers.newton import _saddle_point
 
         p, system = self.p, self.system
@@ -125,18 +139,24 @@ class GlobalErrorEstimate:
                                 new.rotation_matrices()))
         tinv = so3.tangent_inv(psi)
         xq, xv, xa, xvd = self.xi
-        q6 = self._full(xq)
-        q6[:, 3:] = np.einsum("nji,nj->ni", so3.exp(psi), q6[:, 3:])   # to the new frames
-        xq = q6.reshape(-1)[self.free]
-        da0 = (-xv / h - (0.5 - beta) * xa) / beta
+        xq = xq.copy()
+        xq[:, 3:] = np.einsum("nji,nj->ni", so3.exp(psi), xq[:, 3:])   # to the new frames
+        # the configuration's error at t_{n+1} before the increment changes: the free dofs'
+        # as transported, the attached nodes' from their bodies' at t_{n+1}; the increment's
+        # change so far is what that moves the attached nodes by
+        q0 = self._attach(xq.copy(), new)
+        dd0 = np.zeros_like(xq)
+        dd0[:, :3] = q0[:, :3] - self.xi[0][:, :3]
+        da0 = (dd0 / (h * h) - xv / h - (0.5 - beta) * xa) / beta
         dv0 = xv + h * ((1 - gamma) * xa + gamma * da0)
         dvd0 = ((1 - am) * da0 + am * xa - af * xvd) / (1 - af)
-        size = max(float(np.abs(xq).max(initial=0.0)), h * float(np.abs(dv0).max(initial=0.0)))
+        size = max(float(np.abs(q0).max(initial=0.0)), h * float(np.abs(dv0).max(initial=0.0)))
+        ds = np.zeros(self.n6)
         if size > 0:
             eps = 1e-6 * system.model.length_scale / size
             args = (c_mass, c_gyro, tinv)
-            rp, cp = self._residual(base, new, args, eps * xq, eps * dv0, eps * dvd0)
-            rm, cm = self._residual(base, new, args, -eps * xq, -eps * dv0, -eps * dvd0)
+            rp, cp = self._residual(base, new, args, eps * q0, eps * dv0, eps * dvd0)
+            rm, cm = self._residual(base, new, args, -eps * q0, -eps * dv0, -eps * dvd0)
             rhs = -(rp - rm) / (2 * eps)
             at = new.moved(np.zeros(self.n6), "additive")
             at.histories = base.histories
@@ -151,19 +171,17 @@ class GlobalErrorEstimate:
                 rhs = np.concatenate([rhs, -scale * (cp - cm) / (2 * eps)])
             else:
                 matrix = ev.tangent
-            ds = factorize(matrix).solve(rhs)[:xq.size]
-        else:
-            ds = np.zeros_like(xq)
-        dd6 = self._full(ds)
-        dd6[:, 3:] = np.einsum("nij,nj->ni", tinv, dd6[:, 3:])
-        dd = dd6.reshape(-1)[self.free]
-        xq = xq + ds
-        xa = da0 + dd / (beta * h * h)
-        xv = dv0 + gamma * dd / (beta * h)
-        xvd = dvd0 + c_mass * dd
+            ds[self.free] = factorize(matrix).solve(rhs)[:self.free.size]
+        ds6 = self._attach(ds.reshape(-1, 6), new)       # the spins' change, every node
+        dd = dd0 + ds6
+        dd[:, 3:] = np.einsum("nij,nj->ni", tinv, ds6[:, 3:])
+        xq = q0 + ds6
+        xa = da0 + (dd - dd0) / (beta * h * h)
+        xv = dv0 + gamma * (dd - dd0) / (beta * h)
+        xvd = dvd0 + c_mass * (dd - dd0)
         # the step's local errors, from the last three steps
-        d = increment(system, base, new)
-        self.velocities = (self.velocities + [(new.time, self._v(new))])[-4:]
+        d = np.concatenate([new.x - base.x, psi], axis=1)
+        self.velocities = (self.velocities + [(new.time, new.velocity.copy())])[-4:]
         mid = base.time + 0.5 * h
         if len(self.increments) == 2:
             (d1, h1), (d2, h2) = self.increments
@@ -181,14 +199,16 @@ class GlobalErrorEstimate:
             # increments cannot see: it is the rotations' local error beside C h^3 d3q/dt3
             om = 0.5 * (base.velocity[:, 3:] + new.velocity[:, 3:])
             om_dot = 0.5 * (base.acceleration[:, 3:] + new.acceleration[:, 3:])
-            c6 = np.zeros_like(new.velocity)
-            c6[:, 3:] = h ** 3 / 12.0 * np.cross(om_dot, om)
-            xq = xq + c6.reshape(-1)[self.free]
+            xq[:, 3:] += h ** 3 / 12.0 * np.cross(om_dot, om)
         if len(self.velocities) == 4:
             (t0, v0), (t1, v1), (t2, v2), (t3, v3) = self.velocities
             f01, f12, f23 = (v1 - v0) / (t1 - t0), (v2 - v1) / (t2 - t1), (v3 - v2) / (t3 - t2)
             f3v = ((f23 - f12) / (t3 - t1) - (f12 - f01) / (t2 - t0)) / (t3 - t0)
             xv = xv + 6.0 * self.c_v * h ** 3 * self._centred("v", f3v, t0, t3, mid)
+        fixed = self.system.model.fixed
+        for arr in (xq, xv, xa, xvd):        # supported dofs carry no error
+            arr[fixed] = 0.0
+        self._attach(xq, new)    # attached nodes' positions follow their bodies' exactly
         self.velocities = self.velocities[-3:]
         self.increments = (self.increments + [(d, h)])[-2:]
         self.xi = np.array([xq, xv, xa, xvd])
@@ -211,8 +231,7 @@ class GlobalErrorEstimate:
     def node_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3) estimated position errors (global, length) and (n, 3) rotation errors
         (material rotation vectors, rad) of the current state."""
-        q6 = self._full(self.xi[0])
-        return q6[:, :3], q6[:, 3:]
+        return self.xi[0][:, :3].copy(), self.xi[0][:, 3:].copy()
 
     def norm(self) -> float:
         """max over nodes of |dx| / L and |dtheta| (rad): the error measure of
@@ -224,18 +243,18 @@ class GlobalErrorEstimate:
 
     def carry(self) -> dict[str, np.ndarray]:
         """The estimate as ``state.carry`` arrays (CARRY_KEYS), for a restart."""
-        nf = self.xi.shape[1]
-        inc = np.zeros((2, nf + 1))
+        n6 = self.n6
+        inc = np.zeros((2, n6 + 1))
         for row, (d, step) in zip(inc[2 - len(self.increments):], self.increments,
                                   strict=True):
-            row[:nf], row[nf] = d, step
-        vel = np.zeros((3, nf + 2))
+            row[:n6], row[n6] = d.reshape(-1), step
+        vel = np.zeros((3, n6 + 2))
         for row, (t, v) in zip(vel[3 - len(self.velocities):], self.velocities, strict=True):
-            row[:nf], row[nf], row[nf + 1] = v, t, 1.0
-        dif = np.zeros((2, nf + 2))
+            row[:n6], row[n6], row[n6 + 1] = v.reshape(-1), t, 1.0
+        dif = np.zeros((2, n6 + 2))
         for row, key in zip(dif, "xv", strict=True):
             if key in self.last_differences:
                 centre, f3 = self.last_differences[key]
-                row[:nf], row[nf], row[nf + 1] = f3, centre, 1.0
-        return {"global_error": self.xi.copy(), "global_error_increments": inc,
+                row[:n6], row[n6], row[n6 + 1] = f3.reshape(-1), centre, 1.0
+        return {"global_error": self.xi.reshape(4, -1).copy(), "global_error_increments": inc,
                 "global_error_velocities": vel, "global_error_differences": dif}

@@ -30,7 +30,7 @@ def twin_runs(text: str, h: float, steps: int, dof: int, bump: float):
     dv[dof] = bump
     other.velocity = other.velocity + dv.reshape(-1, 6)
     est = GlobalErrorEstimate(system, ds.integrator, st, local_errors=False)
-    est.xi[1] = dv[system.pattern.free]
+    est.xi[1] = dv.reshape(-1, 6)
     worst = 0.0
     for _ in range(steps):
         new, _, rep = time_step(system, st, h, ds.integrator, ds.newton, 1.0)

@@ -152,15 +152,39 @@ def test_bad_global_error_keys(edit, words):
         api.loads_deck(text)
 
 
-def test_global_error_refuses_what_it_does_not_handle():
-    """Attached nodes (their rates follow their own increments, which the estimate does not
-    carry: it came out at 0.15-40x the true error on a body with one) and the spatial rate
-    relations (other relations than those linearised)."""
-    text = ("nodes: {c: [0, 0, 0], a: [1, 0, 0]}\n"
-            "rigid_bodies: {body: {node: c, mass: 1, inertia: [1, 1, 1], attached: [a]}}\n"
-            "analysis: {type: dynamic, end: 0.01, step: 0.001, global_error: true}\n")
-    with pytest.raises(DeckError, match="rigid body `body` attaches `a`"):
-        api.loads_deck(text)
+ATTACHED = """mecano: 1
+nodes: {c: [0, 0, -1], a: [0.4, -0.2, -1.3]}
+rigid_bodies: {body: {node: c, mass: 2, inertia: [0.3, 0.5, 0.7], attached: [a]}}
+masses: {pm: {node: a, mass: 0.5}}
+joints: {pin: {type: spherical, nodes: [ground, c], point: [0, 0, 0]}}
+initial: {c: {velocity: [1.0, 0, 0], angular_velocity: [0, -1.0, 2.0], frame: body}}
+loads: [{gravity: [0, 0, -9.81]}]
+analysis: {type: dynamic, end: 1.0, step: STEP, integrator: {scheme: generalized-alpha,
+  rho_inf: 0.9}EXTRA}
+"""
+
+
+def test_attached_node_estimate(tmp_path):
+    """A rigid body on a spherical joint swinging under gravity, with a point mass on a node
+    attached to it (eliminated: its position follows the body, its rates are the scheme's
+    own, from its increments), h = 2e-3 to t = 1 against h = 2e-4: the attached node's
+    estimated position error and the scalar, each against the true one over the run.
+    Measured 4.9 % and 4.3 % of the largest true value (which is 1.1e-5); 10 % allowed.
+    Carrying only the free dofs' errors gave 0.15-40x."""
+    assert run(ATTACHED.replace("STEP", "0.002").replace("EXTRA", ", global_error: true"),
+               tmp_path / "coarse.h5").ok
+    assert run(ATTACHED.replace("STEP", "0.0002").replace("EXTRA", ""), tmp_path / "fine.h5").ok
+    length = api.build_model(api.loads_deck(ATTACHED.replace("STEP", "0.002").replace(
+        "EXTRA", ""))).length_scale
+    true, scalar = true_errors(tmp_path / "coarse.h5", tmp_path / "fine.h5", 10, length)
+    a = positions(tmp_path / "coarse.h5")
+    node = np.abs(a["nodes/position_error"][:, 1] - true[:, 1]).max() / np.abs(true[:, 1]).max()
+    total = np.abs(a["steps/global_error"] - scalar).max() / scalar.max()
+    assert node <= 0.10 and total <= 0.10, (node, total)
+
+
+def test_global_error_refuses_the_spatial_relations():
+    """The spatial rate relations are other relations than those linearised."""
     spatial = spin_up_text(0.02, 1).replace("rho_inf: 0.9}", "rho_inf: 0.9, rotations: spatial}")
     with pytest.raises(DeckError, match="rotations: spatial"):
         api.loads_deck(spatial)
