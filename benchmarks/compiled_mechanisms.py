@@ -6,8 +6,10 @@
 - the step loop alone: ``solve_dynamic`` without ``on_step`` (interpreted) and
   ``CompiledRunner.advance`` without ``on_step`` (compiled),
 
-for a rigid double pendulum on two hinges (material rates) and a pendulum on a prismatic
-cart (spatial rates), generalized-alpha rho_inf 0.9, h = 1e-3. Medians of ``--repeats``
+for a rigid double pendulum on two hinges (material rates), a pendulum on a prismatic
+cart (spatial rates) and a crank driven at 20 rad/s (a hinge angle drive: the drive's
+values are evaluated per chunk of steps) with a pendulum on its pin (material rates),
+generalized-alpha rho_inf 0.9, h = 1e-3. Medians of ``--repeats``
 runs (wall and CPU time), after one untimed run of each (the compiled one loads, or
 compiles, the kernels: that time is reported on its own, with whether numba's cache was
 warm). ``--cold`` also measures a compile from scratch, in a child process whose numba
@@ -15,7 +17,7 @@ cache is an empty temporary folder (~40-60 s on the shared machine).
 
     python benchmarks/compiled_mechanisms.py                 # ~1 min with a warm cache
     python benchmarks/compiled_mechanisms.py --steps 4000 --repeats 7 --cold
-    options: --only pendulum,cart  --json FILE
+    options: --only pendulum,cart,crank  --json FILE
 """
 
 from __future__ import annotations
@@ -78,7 +80,34 @@ analysis:
   integrator: {scheme: generalized-alpha, rho_inf: 0.9, rotations: spatial, kernel: KERNEL}
 """
 
-CASES = {"pendulum": PENDULUM, "cart": CART}
+CRANK = """mecano: 1
+title: rigid crank driven at 20 rad/s about y (a hinge angle drive), a pendulum on its pin
+nodes:
+  a: [0, 0, 0]
+  b: [0.3, 0, -0.4]
+rigid_bodies:
+  crank: {node: a, mass: 2.0, inertia: [0.02, 0.06, 0.05], center_of_mass: [0.15, 0, 0]}
+  bob: {node: b, mass: 0.6, inertia: [0.012, 0.015, 0.004], center_of_mass: [0, 0, -0.05]}
+joints:
+  pivot: {type: hinge, nodes: [ground, a], axis: [0, 1, 0], point: [0, 0, 0]}
+  pin: {type: hinge, nodes: [a, b], axis: [0, 1, 0], point: [0.3, 0, 0]}
+functions:
+  spin: {expression: "omega * t", constants: {omega: 20}}
+motions:
+  - {joint: pivot, angle: 1, function: spin}
+initial:
+  a: {angular_velocity: [0, 20, 0]}
+  b: {velocity: [-8, 0, -6], angular_velocity: [0, 20, 0]}
+loads:
+  - {gravity: [0, 0, -9.81]}
+analysis:
+  type: dynamic
+  end: END
+  step: 0.001
+  integrator: {scheme: generalized-alpha, rho_inf: 0.9, rotations: material, kernel: KERNEL}
+"""
+
+CASES = {"pendulum": PENDULUM, "cart": CART, "crank": CRANK}
 
 
 def _deck(text: str, kernel: str, steps: int):
@@ -115,7 +144,12 @@ def measure(text: str, steps: int, repeats: int) -> dict:
         assert res.ok, res
         results[kernel] = res
     its = [r.iterations for r in results["interpreted"].records]
-    assert its == [r.iterations for r in results["compiled"].records]
+    other = [r.iterations for r in results["compiled"].records]
+    assert len(its) == len(other)
+    # steps whose extra correction of the constraint rows (16 eps) round-off decides
+    # differently (docs/theory.md, "Compiled time step"): one iteration more or less
+    out["steps_with_other_iterations"] = sum(a != b for a, b in zip(its, other, strict=True))
+    assert all(abs(a - b) <= 1 for a, b in zip(its, other, strict=True))
     out["iterations_per_step"] = sum(its) / max(len(its) - 1, 1)
 
     def solve(kernel):
@@ -175,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{'load' if r['cache_warm_before'] else 'compile'}) {first:.2f} s wall, "
                   "not in the times below")
         print(f"{name}: {args.steps} steps, {r['iterations_per_step']:.2f} Newton iterations "
-              f"per step; {loaded}")
+              f"per step ({r['steps_with_other_iterations']} steps with one more or less "
+              f"compiled); {loaded}")
         print(f"  {'ms/step, median (wall / CPU)':30s} {'interpreted':>17s} {'compiled':>17s}"
               f" {'ratio':>6s}")
         for what, label in (("solve", "api.solve (no file)"), ("loop", "step loop alone")):

@@ -11,8 +11,11 @@ The model class (anything else runs interpreted; :func:`ineligible` names why):
 - every node carries a rigid body (mass > 0, inertia about the node positive definite; a
   centre-of-mass offset is allowed), and nothing else: no beams, springs, attached nodes;
 - loads: constant gravity only (no nodal loads, no time functions on gravity);
-- supports, and joints of every kind to the ground or between nodes (no drives, no
-  motions, no frames fixed in the global frame);
+- supports, and joints of every kind to the ground or between nodes; drives of a joint's
+  hinge angle or travel, node displacement and node rotation motions (their time functions
+  are evaluated here, vectorised over a chunk's step times, and handed to the kernel: the
+  drive values amplitude f(t_{n+1}) per row, the rotations exp(f v) of turning grounds); no
+  `equal` motions (frames fixed in the global frame);
 - fixed steps of the generalized-alpha family (``IntegratorParams``), material or spatial
   rate relations; Newton with ``jacobian: full``; a dense iteration matrix (small models).
 
@@ -44,6 +47,11 @@ CHUNK = 256          # steps per kernel call (the per-step outputs of one chunk 
 #: the joint kinds the kernel runs, by name: every kind of constraints/joints.py KINDS (each
 #: tested against the interpreted path in tests/unit/test_compiled_step.py)
 COMPILED_JOINTS = ("rigid", "spherical", "hinge", "cylindrical", "prismatic", "universal")
+#: the hidden joints of node motions the kernel runs (model.py, _joints): (locked
+#: translations, rotation mode) of a `displacement` (its travel driven) and of a `rotation`
+#: (a turning ground frame, all rotations locked)
+MOTION_JOINTS = {"displacement": ((False, False, False), 0),
+                 "rotation": ((False, False, False), 2)}
 
 
 def ineligible(system, settings) -> str | None:
@@ -87,17 +95,11 @@ def ineligible(system, settings) -> str | None:
             return "gravity acts on nodes without a rigid body"
     g = model.joints
     if g is not None and g.size:
-        if model.drive_function is not None and np.any(model.drive_function >= 0):
-            return "the model has drives or imposed motions"
-        if model.turn_function is not None and np.any(model.turn_function >= 0):
-            return "the model has rotation motions"
         if g.global_frame is not None and np.any(g.global_frame):
-            return "a joint frame is fixed in the global frame"
-        if np.any(system.rows[:, 1] >= 6):
-            return "a constraint row is a driven hinge angle"
+            return "a joint frame is fixed in the global frame (an `equal` motion)"
         from mecano_py.constraints.joints import KINDS  # here: only models with joints
 
-        known = {KINDS[name] for name in COMPILED_JOINTS}
+        known = {KINDS[name] for name in COMPILED_JOINTS} | set(MOTION_JOINTS.values())
         kinds = {(tuple(bool(b) for b in lock), int(mode))
                  for lock, mode in zip(g.lock_u, g.rot_mode, strict=True)}
         if not kinds <= known:
@@ -271,14 +273,17 @@ class CompiledRunner:
                                  np.ascontiguousarray(g.frame_b, dtype=float),
                                  np.ascontiguousarray(g.offset_a, dtype=float),
                                  np.ascontiguousarray(g.offset_b, dtype=float), phi0, rows,
-                                 np.ascontiguousarray(g.rot_mode, dtype=np.int64))
+                                 np.ascontiguousarray(g.rot_mode, dtype=np.int64),
+                                 np.zeros(rows.shape[0]),
+                                 np.repeat(np.eye(3)[None], g.size, axis=0))
             self.nj = g.size
         else:
             e = np.zeros(0, dtype=np.int64)
             self.joint_arrays = (e, e.copy(), np.zeros((0, 3, 3)), np.zeros((0, 3, 3)),
                                  np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), rows,
-                                 e.copy())
+                                 e.copy(), np.zeros(0), np.zeros((0, 3, 3)))
             self.nj = 0
+        self._motions(system, rows)
         self.joints = g is not None
         self.nc = int(rows.shape[0])
         nw = settings.newton
@@ -296,6 +301,57 @@ class CompiledRunner:
         self._empty = (np.zeros((m, 6)), np.zeros((m, 6)), np.zeros(m))
         self.steps = 0          # steps the kernel took
         self.handed_back = 0    # steps it handed back to the interpreted path
+
+    def _motions(self, system, rows: np.ndarray) -> None:
+        """The drives (constraint row, amplitude, function) and rotation motions (joint,
+        rotation vector, function) whose values the kernel takes per step."""
+        model = system.model
+        self.drives = []
+        self.turns = []
+        if model.joints is None or not model.joints.size:
+            return
+        if model.drive_function is not None:
+            where = {(int(j), int(r)): i for i, (j, r) in enumerate(rows)}
+            for j, r in np.argwhere(model.drive_function >= 0):
+                if (int(j), int(r)) in where:       # (a row dropped as redundant: not solved)
+                    self.drives.append((where[(int(j), int(r))],
+                                        float(model.drive_amplitude[j, r]),
+                                        model.functions[model.drive_function[j, r]]))
+        if model.turn_function is not None:
+            for j in np.flatnonzero(model.turn_function >= 0):
+                self.turns.append((int(j), np.asarray(model.turn_vector[j], dtype=float),
+                                   model.functions[model.turn_function[j]]))
+
+    def motion_values(self, t: float, done: int, count: int) -> tuple:
+        """(times, drive values, ground rotations) at the ends of the next ``count`` steps
+        from time ``t`` (step ``done``), for run_steps: the times as the step loop makes
+        them (t_prev + min(h, target - t_prev)); the drives' amplitude f(t) per constraint
+        row (the interpreted System._constraints' values) and exp(f(t) v) of the rotation
+        motions' grounds (System.joint_group's), each function evaluated on all the times
+        at once. Empty arrays where the model has none."""
+        if not self.drives and not self.turns:
+            return self._no_motion
+        h = float(self.settings.step)
+        # every step but the first starts on the grid (the loop sets t = target): the same
+        # float operations as run_steps', elementwise
+        target = np.arange(done + 1, done + count + 1, dtype=np.int64) * h
+        start = np.concatenate([[float(t)], target[:-1]])
+        times = start + np.minimum(h, target - start)
+        values = np.zeros((count if self.drives else 0, self.nc))
+        for r, amplitude, func in self.drives:
+            values[:, r] = amplitude * _on_times(func, times)
+        turned = np.zeros((count if self.turns else 0, self.nj, 3, 3))
+        if self.turns:
+            from mecano_py.rotations import exp as so3_exp
+
+            turned[:] = np.eye(3)
+            for j, vector, func in self.turns:
+                turned[:, j] = so3_exp(vector[None, :] * _on_times(func, times)[:, None])
+        return times, values, turned
+
+    @property
+    def _no_motion(self) -> tuple:
+        return np.zeros(0), np.zeros((0, self.nc)), np.zeros((0, self.nj, 3, 3))
 
     def _new_rec(self, c: int) -> tuple:
         """Per-step outputs of a chunk of ``c`` steps (fresh arrays: the States and
@@ -340,7 +396,7 @@ class CompiledRunner:
                 count, float(settings.step), n_steps, done, t, force_scale,
                 (x, q, v, vd, a, lam, jang), self.params0, self.model_arrays,
                 self.joint_arrays, self.newton, self.free, self.fixed, *self.weights,
-                self.divisor, rec)
+                self.divisor, rec, self.motion_values(t, done, count))
             took = int(took)
             self.steps += took
             moved = moved or took > 0
@@ -393,6 +449,15 @@ class CompiledRunner:
             st.step, st.carry = done, {"force_scale": force_scale}
             state = st
         return state, done, index, force_scale, unreported
+
+
+def _on_times(func, times: np.ndarray) -> np.ndarray:
+    """f(t) for every time of ``times`` (one vectorised call; one call per time where the
+    function does not keep the shape)."""
+    out = np.asarray(func.value(times), dtype=float)
+    if out.shape != times.shape:
+        out = np.array([float(func.value(float(t))) for t in times])
+    return out
 
 
 class StepBlock:

@@ -2,9 +2,12 @@
 when a run qualifies: ``import numba`` costs ~250 ms).
 
 The model class: rigid bodies on every node (mass, first moment s = m c and inertia J_o about
-the node, body frame), constant gravity, supports, joints without drives (to the ground or
-between nodes: translation rows, and the rotation rows of constraints/joints.py, _PAIRS; the
-kinds run are those of solvers/compiled.py COMPILED_JOINTS), fixed steps of the
+the node, body frame), constant gravity, supports, joints (to the ground or between nodes:
+translation rows, the rotation rows of constraints/joints.py, _PAIRS, and the driven hinge
+angle, row 6; the kinds run are those of solvers/compiled.py COMPILED_JOINTS and the hidden
+joints of node motions, MOTION_JOINTS) with drives (Phi - amplitude f(t), the values given
+per step) and turning grounds (rotation motions: the ground end's rotation given per
+step), fixed steps of the
 generalized-alpha family with material or spatial rate relations, full Newton. Every formula
 is that of the interpreted path (solvers/dynamic.py, spatial.py, newton.py,
 elements/inertia.py, constraints/joints.py, rotations.py), written out per node on 3-vectors,
@@ -489,7 +492,7 @@ def _scale3(c, a):
 def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, jangle):
     """Joints (translation rows, and the rotation rows of hinges and prismatic joints):
     rows Phi, B (c, 6n), forces B^T lambda and their Hessian."""
-    ja, jb, la, lb, ca, cb, phi0, rows, mode = jm
+    ja, jb, la, lb, ca, cb, phi0, rows, mode, dval, gturn = jm
     nj = ja.size
     nc = rows.shape[0]
     if nj == 0:
@@ -501,6 +504,8 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
         l0 = 0.0
         l1 = 0.0
         l2 = 0.0
+        l6 = 0.0
+        r6 = -1          # the row of the driven hinge angle (-1: the angle is no row)
         for r in range(nc):
             if rows[r, 0] == j:
                 c = rows[r, 1]
@@ -510,18 +515,23 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
                     l1 = lam[r]
                 elif c == 2:
                     l2 = lam[r]
+                elif c == 6:
+                    l6 = lam[r]
+                    r6 = r
         lamv = (l0, l1, l2)
+        # the ground end: identity at 0, or turned by a rotation motion (gturn[j], the
+        # rotation of joint j's ground at the step's time; identity where it does not turn)
         if na >= 0:
             ra = _get3(rot, na)
             xa = _vec(x, na, 0)
         else:
-            ra = _EYE3
+            ra = _get3(gturn, j)
             xa = (0.0, 0.0, 0.0)
         if nb >= 0:
             rb = _get3(rot, nb)
             xb = _vec(x, nb, 0)
         else:
-            rb = _EYE3
+            rb = _get3(gturn, j)
             xb = (0.0, 0.0, 0.0)
         laj = _get3(la, j)
         caj = _vec(ca, j, 0)
@@ -627,6 +637,13 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
                     _addblk(ktan, ob + 3, ob + 3, hrb)
                     if na >= 0:
                         _addblk(ktan, ob + 3, oa + 3, _neg3(_mmt3(hrb, qq)))
+        # the driven hinge angle theta = atan2(s, c), s = e3A.e2B, c = e2A.e2B, as a row
+        # (constraints/joints.py, _angle_row and angle_hessian): gradient (c s' - s c') / r2
+        # on th_A, th_B; Hessian of lam theta, (h + s' c'^T - c' s'^T - theta' r2'^T) lam / r2
+        # with h the dots' Hessians c s'' - s c'' (blocks AA, -AA Q; -BB Q^T, BB)
+        if r6 >= 0:
+            _angle_row(j, r6, l6, na, nb, laj, _get3(lb, j), fa, fb, ra, rb, qq, sv, cv,
+                       jangle, phi, bmat, jforce, ktan)
         # assemble the forces
         if na >= 0:
             for i in range(6):
@@ -648,6 +665,78 @@ def _joints(x, rot, lam, jref, jm, internal, ktan, phi, bmat, jforce, travel, ja
                 for i in range(3):
                     bmat[r, ob + i] += bxb[e + i]
                     bmat[r, ob + 3 + i] += btb[e + i]
+        # drives and imposed motions: Phi - amplitude f(t) (the values at the step's time)
+        for r in range(nc):
+            if rows[r, 0] == j:
+                phi[r] -= dval[r]
+
+
+@njit(inline='always', **_OPTS)
+def _angle_row(j, r6, l6, na, nb, laj, lbj, fa, fb, ra, rb, qq, s, c, jangle, phi, bmat,
+               jforce, ktan):
+    """The hinge angle of joint ``j`` as constraint row ``r6`` (multiplier ``l6``): Phi (the
+    continuous angle; the drive is subtracted with the other rows), its B on the rotations,
+    the forces l6 theta' and the Hessian of l6 theta, on the ends that carry dofs."""
+    a1 = (laj[1], laj[4], laj[7])
+    a2 = (laj[2], laj[5], laj[8])
+    b1 = (lbj[1], lbj[4], lbj[7])
+    v = _mtv3(ra, (fb[1], fb[4], fb[7]))              # R_A^T e2B
+    sa = _cross3(a2, v)
+    ca = _cross3(a1, v)
+    ws = _mtv3(rb, (fa[2], fa[5], fa[8]))             # R_B^T e3A
+    wc = _mtv3(rb, (fa[1], fa[4], fa[7]))             # R_B^T e2A
+    sb = _cross3(b1, ws)
+    cb = _cross3(b1, wc)
+    r2 = s * s + c * c
+    ga = ((c * sa[0] - s * ca[0]) / r2, (c * sa[1] - s * ca[1]) / r2,
+          (c * sa[2] - s * ca[2]) / r2)
+    gb = ((c * sb[0] - s * cb[0]) / r2, (c * sb[1] - s * cb[1]) / r2,
+          (c * sb[2] - s * cb[2]) / r2)
+    phi[r6] = jangle[j]
+    oa = 6 * na
+    ob = 6 * nb
+    if na >= 0:
+        for i in range(3):
+            bmat[r6, oa + 3 + i] += ga[i]
+            jforce[j, 3 + i] += l6 * ga[i]
+    if nb >= 0:
+        for i in range(3):
+            bmat[r6, ob + 3 + i] += gb[i]
+            jforce[j, 9 + i] += l6 * gb[i]
+    if l6 == 0.0:
+        return
+    aa = _hathat3((c * a2[0] - s * a1[0], c * a2[1] - s * a1[1], c * a2[2] - s * a1[2]), v)
+    bb = _hathat3(b1, (c * ws[0] - s * wc[0], c * ws[1] - s * wc[1], c * ws[2] - s * wc[2]))
+    dra = (2.0 * (s * sa[0] + c * ca[0]), 2.0 * (s * sa[1] + c * ca[1]),
+           2.0 * (s * sa[2] + c * ca[2]))
+    drb = (2.0 * (s * sb[0] + c * cb[0]), 2.0 * (s * sb[1] + c * cb[1]),
+           2.0 * (s * sb[2] + c * cb[2]))
+    if na >= 0:
+        _addblk(ktan, oa + 3, oa + 3, _angle_block(aa, sa, ca, ga, sa, ca, dra, r2, l6))
+        if nb >= 0:
+            _addblk(ktan, oa + 3, ob + 3,
+                    _angle_block(_neg3(_mm3(aa, qq)), sa, ca, ga, sb, cb, drb, r2, l6))
+    if nb >= 0:
+        _addblk(ktan, ob + 3, ob + 3, _angle_block(bb, sb, cb, gb, sb, cb, drb, r2, l6))
+        if na >= 0:
+            _addblk(ktan, ob + 3, oa + 3,
+                    _angle_block(_neg3(_mmt3(bb, qq)), sb, cb, gb, sa, ca, dra, r2, l6))
+
+
+@njit(inline='always', **_OPTS)
+def _angle_block(h, sx, cx, gx, sy, cy, dry, r2, lam):
+    """(h + s'_X c'_Y^T - c'_X s'_Y^T - theta'_X r2'_Y^T) / r2 lam: one 3x3 block (rows X,
+    columns Y) of the Hessian of lam theta."""
+    return (
+        ((h[0] + sx[0] * cy[0] - cx[0] * sy[0] - gx[0] * dry[0]) / r2) * lam,
+        ((h[1] + sx[0] * cy[1] - cx[0] * sy[1] - gx[0] * dry[1]) / r2) * lam,
+        ((h[2] + sx[0] * cy[2] - cx[0] * sy[2] - gx[0] * dry[2]) / r2) * lam,
+        ((h[3] + sx[1] * cy[0] - cx[1] * sy[0] - gx[1] * dry[0]) / r2) * lam,
+        ((h[4] + sx[1] * cy[1] - cx[1] * sy[1] - gx[1] * dry[1]) / r2) * lam,
+        ((h[5] + sx[1] * cy[2] - cx[1] * sy[2] - gx[1] * dry[2]) / r2) * lam,
+        ((h[6] + sx[2] * cy[0] - cx[2] * sy[0] - gx[2] * dry[0]) / r2) * lam,
+        ((h[7] + sx[2] * cy[1] - cx[2] * sy[1] - gx[2] * dry[1]) / r2) * lam,
+        ((h[8] + sx[2] * cy[2] - cx[2] * sy[2] - gx[2] * dry[2]) / r2) * lam)
 
 
 @njit(**_OPTS)
@@ -1025,12 +1114,18 @@ def iterate_terms(d, lam, jref, x, q, v, vd, a, hh, params0, model, jm):
 
 @njit(**_OPTS)
 def run_steps(count, step, n_steps, done, t, force_scale, state, params0, model, jm,
-              settings, free, fixed, r_w, d_w, d_scale, divisor, rec):
+              settings, free, fixed, r_w, d_w, d_scale, divisor, rec, motion):
     """Up to ``count`` fixed steps from the state (x, q, v, vd, a, lam, jangle), in place.
 
     Returns (steps done, all converged?). ``rec`` holds per-step outputs: time, force scale,
-    iterations, ratio, increment, residual history (and its length), and the evaluation."""
+    iterations, ratio, increment, residual history (and its length), and the evaluation.
+    ``motion`` = (times (m,), drive values (m, c), ground rotations (m, k, 3, 3)) of the
+    drives and motions at the end of the chunk's steps (m = 0: the model has none; else
+    m = count): copied into ``jm``'s ``dval`` and ``gturn`` before each step, whose end time
+    must equal times[s] bitwise (else the step is handed back)."""
     x, q, v, vd, a, lam, jang = state
+    m_time, m_dval, m_turn = motion
+    dval, gturn = jm[9], jm[10]
     am, af, beta, gamma, spatial = params0
     (r_time, r_fs, r_it, r_res, r_inc, r_hist, r_nh, r_x, r_q, r_v, r_vd, r_a, r_lam,
      r_jang, r_int, r_ext, r_jf, r_phi, r_trav, r_gf, r_rot) = rec
@@ -1061,6 +1156,17 @@ def run_steps(count, step, n_steps, done, t, force_scale, state, params0, model,
         c_gyro = gamma / (beta * hh)
         params = (am, af, beta, gamma, spatial, c_mass, c_gyro)
         _step_setup(q, v, vd, a, hh, beta, gamma, spat, brn, sw, spa, sal, sth0, sminv)
+        if m_time.size:
+            if m_time[s_] != t + hh:
+                return s_, False      # not the time the drives were evaluated at
+            if m_dval.shape[0]:
+                for r in range(m_dval.shape[1]):
+                    dval[r] = m_dval[s_, r]
+            if m_turn.shape[0]:
+                for j in range(m_turn.shape[1]):
+                    for i in range(3):
+                        for k in range(3):
+                            gturn[j, i, k] = m_turn[s_, j, i, k]
         # predictor: constant true acceleration over the step
         for k in range(n):
             for i in range(6):

@@ -724,8 +724,9 @@ def test_mechanism_tangent_against_central_differences(mechanism, rotations):
 
 
 def test_which_joint_models_the_kernel_runs():
-    """Every joint kind runs compiled; drives and imposed motions (of a joint or a node)
-    stay interpreted, with the reason named."""
+    """Every joint kind runs compiled, and so do driven angles, node displacements and
+    rotation motions (tests/unit/test_compiled_drives.py); `equal` motions stay interpreted,
+    with the reason named."""
     text = PENDULUM.replace("ROT", "material").replace("KERNEL", "auto")
 
     def why(deck_text):
@@ -736,7 +737,9 @@ def test_which_joint_models_the_kernel_runs():
     for kind in ("cylindrical", "universal, axis_b: [1, 0, 0]", "rigid", "prismatic"):
         assert why(text.replace("elbow: {type: hinge", f"elbow: {{type: {kind}")) is None
     for motion in ("{joint: pivot, angle: 1.0}", "{node: b, displacement: [0.1, 0, 0]}"):
-        assert "drives or imposed motions" in why(text + f"motions:\n  - {motion}\n")
+        assert why(text + f"motions:\n  - {motion}\n") is None
+    assert why(text + "motions:\n  - {node: b, rotation: [0, 0, 1]}\n") is None
+    assert "global frame" in why(text + "motions:\n  - {equal: [a, b], direction: [0, 0, 1]}\n")
 
 
 
