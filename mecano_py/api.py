@@ -267,6 +267,11 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         from mecano_py.solvers.diagnose import BranchMonitor
 
         branches = BranchMonitor(system)
+    stability = None
+    if not dynamic and model.joints is None:       # buckled branches of structures in statics
+        from mecano_py.solvers.stability import StabilityMonitor
+
+        stability = StabilityMonitor(system)
 
     pending: list = []   # no file: the energy monitor's inputs not yet read (ENERGY_BLOCK)
     blocked = model.n_nodes <= ENERGY_BLOCK_NODES
@@ -299,6 +304,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
                 monitor.observe(recorder.energies(st, ev, record))
         if branches is not None:
             branches.observe(ev, record)
+        if stability is not None:
+            stability.observe(st, ev, record)
         if progress is not None:
             progress(record)
         log.info("t = %.6g: %d iterations, residual %.2e", record.time, record.iterations,
@@ -398,6 +405,8 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     warnings = monitor.warnings() if monitor is not None else []
     if branches is not None:
         warnings += branches.warnings()
+    if stability is not None:
+        warnings += stability.warnings()
     scheme = deck.analysis.integrator
     if dynamic and model.n_constraints and scheme.scheme == "newmark" \
             and scheme.gamma in (None, 0.5):
