@@ -96,6 +96,11 @@ class StepRecorder:
         self._previous = None
         self.external_work = 0.0
         self.drive_work = 0.0       # work of the joints' forces on the nodes (imposed motions)
+        # the change of the gravity potential that a gravity changing in time makes at fixed
+        # positions, -int c . dg with c = sum (m x + R s): by the trapezoidal rule; `total`
+        # subtracts it, so that it stays a balance (0 for a constant gravity, to the bit)
+        self.field_work = 0.0
+        self._field = None          # (c, g) of the last step
         self._supported = model.supported_nodes          # the model never changes
         self._fixed = model.fixed[self._supported]
 
@@ -111,7 +116,8 @@ class StepRecorder:
                 "nodes/angular_velocity": np.einsum("nij,nj->ni", rot, v[:, 3:]),
                 "nodes/angular_velocity_body": v[:, 3:],
                 "energy/kinetic": kinetic,
-                "energy/total": kinetic + strain + potential - self.external_work,
+                "energy/total": kinetic + strain + potential - self.external_work
+                - self.field_work,
                 "momentum/linear": p,
                 "momentum/angular": h,
                 "steps/error_estimate": getattr(record, "error", 0.0),
@@ -152,7 +158,8 @@ class StepRecorder:
         if self.dynamic:
             kinetic = self._kinetic(state, rot)
             out["energy/kinetic"] = kinetic
-            out["energy/total"] = kinetic + strain + potential - self.external_work
+            out["energy/total"] = kinetic + strain + potential - self.external_work \
+                - self.field_work
         if self.model.joints is not None:
             out["energy/drive_work"] = self.drive_work
         return out
@@ -200,6 +207,7 @@ class StepRecorder:
         ext = np.array(external, dtype=float).reshape(k, -1, 6)   # a copy: changed below
         w = model.weight
         potential = np.zeros(k)
+        field = np.full(k, self.field_work)
         if model.gravity and w.size:
             f_g = gravity_force
             if f_g is None:   # gravity_forces' arithmetic, every step at once
@@ -210,6 +218,15 @@ class StepRecorder:
             ext[:, w.node] -= f_g              # work of the applied loads only
             rs = np.einsum("kwij,wj->kwi", rot[:, w.node], w.first_moment)
             potential = -np.einsum("kwi,ki->k", w.mass[None, :, None] * x[:, w.node] + rs, g)
+            # the field's change at fixed positions (see __init__), step by step
+            c = np.sum(w.mass[None, :, None] * x[:, w.node] + rs, axis=1)     # (k, 3)
+            c0, g0 = self._field if self._field is not None else (c[0], g[0])
+            c_prev = np.concatenate([np.asarray(c0)[None], c[:-1]])
+            g_prev = np.concatenate([np.asarray(g0, dtype=float)[None], g[:-1]])
+            field = self.field_work - np.cumsum(
+                0.5 * np.einsum("ki,ki->k", c + c_prev, g - g_prev))
+            self.field_work = float(field[-1])
+            self._field = (c[-1].copy(), np.array(g[-1], dtype=float))
         joint = None
         if model.joints is not None and joint_force is not None:
             f_j = joint_force                                   # (k, joints, 12)
@@ -267,7 +284,7 @@ class StepRecorder:
                 ve = v[:, model.element_nodes].reshape(k, -1, 12)
                 kinetic = kinetic + 0.5 * np.einsum("kmi,mij,kmj->k", ve, model.element_mass, ve)
             out["energy/kinetic"] = kinetic
-            out["energy/total"] = kinetic + strain + potential - external_work
+            out["energy/total"] = kinetic + strain + potential - external_work - field
         if model.joints is not None:
             out["energy/drive_work"] = drive_work
         return out
@@ -299,7 +316,19 @@ class StepRecorder:
         if model.gravity and model.weight.size:
             w = model.weight
             potential = gravity_potential(w, state.x[w.node], rot[w.node], evaluation.gravity)
+            self._field_step(w, state.x, rot, evaluation.gravity)
         return rot, strain, potential
+
+    def _field_step(self, w, x, rot, g) -> None:
+        """Add the step's change of the gravity potential at fixed positions, -c . dg by the
+        trapezoidal rule (c = sum (m x + R s), global; J), to ``field_work``."""
+        c = np.sum(w.mass[:, None] * x[w.node]
+                   + np.einsum("kij,kj->ki", rot[w.node], w.first_moment), axis=0)
+        g = np.array(g, dtype=float)
+        if self._field is not None:
+            c0, g0 = self._field
+            self.field_work -= float(0.5 * np.dot(c + c0, g - g0))
+        self._field = (c, g)
 
     def joint_node_forces(self, evaluation) -> np.ndarray | None:
         """(n, 6) forces and material moments the joints exert on the nodes (-B^T lambda at

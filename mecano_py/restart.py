@@ -349,6 +349,17 @@ def restore_recorder(recorder, system, point: RestartPoint) -> None:
     recorder._previous = (state.copy(), ext.copy(), None if joint is None else joint.copy())
     recorder.external_work = point.external_work
     recorder.drive_work = point.drive_work
+    model = system.model
+    if model.gravity and model.weight.size:
+        # the gravity field's sum (recording.py): what `total` left out at K, 0 to the bit
+        # for a constant gravity (the same sums in the same order), else to round-off
+        rows, k = point.rows, point.step
+        if "energy/total" in rows:
+            recorder.field_work = float(
+                rows["energy/kinetic"][k] + rows["energy/strain"][k]
+                + rows["energy/potential"][k] - rows["energy/external_work"][k]
+                - rows["energy/total"][k])
+        recorder._field_step(model.weight, state.x, state.rotation_matrices(), ev.gravity)
 
 
 def copy_rows(writer, point: RestartPoint) -> int:
