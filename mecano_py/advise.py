@@ -5,7 +5,8 @@
 
 - ``rigid-beam``: a beam whose deformation under the deck's loads is at most ``rtol``: as a
   cantilever of its length carrying at its tip every force of the deck (and for dynamics
-  an inertia estimate) and the moment of those forces over the model's size, its tip
+  an inertia estimate) and the moment of those forces over the model's size, plus (dynamics)
+  the tip force that would store all the initial kinetic energy in its bending, its tip
   deflection over its length and its end rotation are both <= rtol; or a beam in series
   with springs whose compliance is <= rtol times the stiffest spring's. Decks with imposed
   motions skip the load estimate (a drive's inertia loads are not known without solving).
@@ -160,6 +161,18 @@ def load_scale(deck, model) -> tuple[float, float]:
     return force, moment
 
 
+def initial_kinetic_bound(deck, model) -> float:
+    """An upper bound of the initial kinetic energy of a dynamic deck (J): the whole mass at
+    the largest initial linear speed plus the largest angular speed times the model's size;
+    0 without initial velocities (or in statics)."""
+    if deck.analysis.type != "dynamic" or not deck.initial:
+        return 0.0
+    mass = float(model.weight.mass.sum()) if model.weight.size else 0.0
+    w = max(float(np.linalg.norm(i.angular_velocity)) for i in deck.initial.values())
+    v = max(float(np.linalg.norm(i.velocity)) for i in deck.initial.values())
+    return 0.5 * mass * (v * v + (w * model.length_scale) ** 2)
+
+
 def beam_deformation(section, length: float, force: float, moment: float) -> float:
     """max(tip deflection / L, end rotation) of a cantilever of length L, tip force F and
     moment M, with the section's smallest bending, shear and axial stiffnesses:
@@ -198,6 +211,7 @@ def _beam_checks(deck, model, rtol: float, study: dict | None) -> list[Finding]:
     out: list[Finding] = []
     force, moment = load_scale(deck, model)
     moment += force * model.length_scale
+    kinetic = initial_kinetic_bound(deck, model)
     distributed = {ld.beam for ld in deck.loads if isinstance(ld, DistributedLoad)}
     gravity = any(isinstance(ld, GravityLoad) for ld in deck.loads)
     static = deck.analysis.type == "static"
@@ -208,12 +222,16 @@ def _beam_checks(deck, model, rtol: float, study: dict | None) -> list[Finding]:
         sec = deck.sections[bdef.section]
         length = float(model.element_length[b.first_element:b.first_element
                                              + b.element_count].sum())
-        d = beam_deformation(sec, length, force, moment)
+        # a beam started vibrating (initial velocities that are no rigid motion) carries
+        # inertia loads ~ m v omega, not m v^2 / size: bound them by the energy, all of the
+        # initial kinetic energy T stored in its cantilever bending, F = sqrt(2 T 3 EI / L^3)
+        f_vib = math.sqrt(2 * kinetic * 3 * min(sec.EI2, sec.EI3) / length**3)
+        d = beam_deformation(sec, length, force + f_vib, moment)
         where = f"beams.{b.name}"
         if d <= rtol and not deck.motions:     # drives load a beam by unknown inertia
             out.append(Finding("rigid-beam", where, (
                 f"deforms by at most {d:.2g} of its length under all the deck's loads "
-                f"(cantilever estimate, F = {force:.3g}, M = {moment:.3g}): a rigid body "
+                f"(cantilever estimate, F = {force + f_vib:.3g}, M = {moment:.3g}): a rigid body "
                 f"(rigid_bodies with attached nodes) would do within {rtol:g}")))
         else:
             k_bend = 3 * min(sec.EI2, sec.EI3) / length**3
