@@ -173,7 +173,7 @@ class _JacobianCache:
     """What one system keeps between Newton solves: the last factorisation and counters."""
 
     __slots__ = ("__weakref__", "lu", "scale", "diag", "size", "factorizations", "weights",
-                 "converged_at", "last_count")
+                 "converged_at", "last_count", "keep_tangent", "last_tangent")
 
     def __init__(self) -> None:
         self.lu = None
@@ -186,6 +186,10 @@ class _JacobianCache:
         # and the iteration at which the last solve converged without the round-off floor
         self.converged_at = 0      # (no trial is iteration 0: none skipped)
         self.last_count = -1
+        # the last assembled tangent, kept for a caller that asks (solvers/stability.py: the
+        # converged state's is often skipped, and the one an iteration before will do)
+        self.keep_tangent = False
+        self.last_tangent = None
 
 
 _CACHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -393,6 +397,8 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
         # this iterate's matrices (and, in full Newton, the factors) are done with: freed
         # before the line search evaluates the next iterate (peak memory of large models)
         matrix = lu = None
+        if cache.keep_tangent and ev.tangent is not None:
+            cache.last_tangent = ev.tangent
         _release_matrices(ev)
         dq_free = solution[:free.size]
         dlam = scale * solution[free.size:] if constrained else None

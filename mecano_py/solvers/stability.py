@@ -78,6 +78,10 @@ class StabilityMonitor:
         self.system = system
         self.active = watched(system.model) and system.pattern.n_free <= MAX_DOFS
         self.reference: int | None = None    # negative eigenvalues of the first increment
+        if self.active:       # Newton keeps its last tangent for us (newton._JacobianCache)
+            from mecano_py.solvers.newton import _cache
+
+            _cache(system).keep_tangent = True
         self.first_unstable: tuple[float, int, int] | None = None   # (time, index, count)
 
     def observe(self, state, ev, record) -> None:
@@ -93,6 +97,14 @@ class StabilityMonitor:
 
     def _observe(self, state, ev, record) -> None:
         tangent = getattr(ev, "tangent", None)
+        if tangent is None:
+            # the tangent of the iteration before convergence, where Newton skipped the
+            # converged state's (its inertia is the same unless an eigenvalue is within the
+            # last correction of zero); assembled here only where there is none
+            from mecano_py.solvers.newton import _cache
+
+            tangent = _cache(self.system).last_tangent
+            _cache(self.system).last_tangent = None
         if tangent is None:
             tangent = self.system.evaluate(state, state.time, with_tangent=True).tangent
         k = tangent.toarray() if hasattr(tangent, "toarray") else np.asarray(tangent)
