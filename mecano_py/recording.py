@@ -355,7 +355,7 @@ class StepRecorder:
         out: dict[str, np.ndarray | float] = {}
         from mecano_py.solvers.newton import _violation
 
-        out["steps/constraint_violation"] = _violation(model, evaluation)
+        out["steps/constraint_violation"] = _violation(model, evaluation)[0]
         force = evaluation.joint_force
         for j, (name, kind) in enumerate(zip(model.joint_names, model.joint_kinds, strict=True)):
             if name.startswith("motions["):

@@ -296,7 +296,11 @@ class CompiledRunner:
         r_w, d_w, d_scale = _model_weights(model)
         self.weights = (np.array(r_w, dtype=float), np.array(d_w, dtype=float),
                         np.array(d_scale, dtype=float))
-        self.divisor = np.where(rows[:, 1] < 3, model.length_scale, 1.0).astype(float)
+        # per constraint row: the violation's divisor, and the joint of a driven hinge-angle
+        # row (-1 elsewhere), whose round-off test is relative to the angle (newton.py)
+        self.divisor = np.array([np.where(rows[:, 1] < 3, model.length_scale, 1.0),
+                                 np.where(rows[:, 1] == 6, rows[:, 0], -1)], dtype=float
+                                ).reshape(2, -1)
         m = model.n_elements
         self._empty = (np.zeros((m, 6)), np.zeros((m, 6)), np.zeros(m))
         self.steps = 0          # steps the kernel took

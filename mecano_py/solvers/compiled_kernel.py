@@ -918,15 +918,25 @@ def newton_step(d, lam, jref, h, params, model, jm, base, settings, free, r_w, d
             ext = _norm_w(r_w, external, free)
             if res > 0.5 * ext and 0.5 * ext > 0.0:
                 floor = 0.0
+        # divisor[0]: the model size (translation rows) or 1; divisor[1]: the joint of a
+        # driven angle row (else -1), whose round-off test divides by max(1, |angle|) too
+        # (newton._violation)
+        jangle = out[15]
         violation = 0.0
+        roundoff = 0.0
         for r in range(nc):
-            violation = max(violation, abs(phi[r]) / divisor[r])
+            v_r = abs(phi[r]) / divisor[0, r]
+            violation = max(violation, v_r)
+            jr = int(divisor[1, r])
+            if jr >= 0:
+                v_r = v_r / max(1.0, abs(jangle[jr]))
+            roundoff = max(roundoff, v_r)
         hist[nh] = ratio
         nh += 1
         iters = it
         if (ratio <= tol or res <= floor) and (it == 0 or last_inc <= inc_tol) and (
                 violation <= ctol):
-            if violation > CONSTRAINT_ROUNDOFF and not polished and it < max_it:
+            if roundoff > CONSTRAINT_ROUNDOFF and not polished and it < max_it:
                 polished = True
             else:
                 converged = True

@@ -88,41 +88,55 @@ def _saddle_point(k, b, scale: float):
 _SADDLE: dict = {}    # sparsity structures of K and B -> (order, indices, indptr) of the CSC
 
 
-def _violation(model, ev) -> float:
-    """max |Phi|: translational rows divided by the model size, angular rows as they are."""
+def _violation(model, ev) -> tuple[float, float]:
+    """(max |Phi|: translational rows divided by the model size, angular rows as they are;
+    the same with driven hinge-angle rows also divided by max(1, |angle|)): the second is
+    the round-off test's. A driven angle's row theta - f(t) is a difference of two numbers
+    of the angle's size, so its round-off is a few ulps of the angle, which past ~16 rad is
+    more than the absolute CONSTRAINT_ROUNDOFF: every step then took one more correction
+    that could not lower it (the spin-up's hub at 20-90 rad: 2.0-2.2 iterations a step
+    instead of 1.2)."""
     if ev.constraint is None or ev.constraint.size == 0:
-        return 0.0
+        return 0.0, 0.0
     rows, length = ev.constraint_rows, model.length_scale
     kept = _DIVISOR[0]
     if kept is None or kept[0] is not rows or kept[1] != length:
-        # per row: the model size for translations, 1 for angles (phi / 1 is phi)
-        kept = _DIVISOR[0] = (rows, length, np.where(rows[:, 1] < 3, length, 1.0))
-    return float((np.abs(ev.constraint) / kept[2]).max())
+        # per row: the model size for translations, 1 for angles (phi / 1 is phi); the
+        # driven angle rows' joints
+        angle = np.flatnonzero(rows[:, 1] == 6)
+        kept = _DIVISOR[0] = (rows, length, np.where(rows[:, 1] < 3, length, 1.0), angle,
+                              rows[angle, 0])
+    scaled = np.abs(ev.constraint) / kept[2]
+    violation = float(scaled.max())
+    if kept[3].size == 0 or ev.joint_angle is None:
+        return violation, violation
+    scaled[kept[3]] /= np.maximum(1.0, np.abs(ev.joint_angle[kept[4]]))
+    return violation, float(scaled.max())
 
 
 _DIVISOR: list = [None]    # (constraint rows, model size, divisors) of the last call
 
 
 def _verdict(ratio: float, res: float, floor: float, it: int, last_inc: float,
-             violation: float, polished: bool, settings: NewtonSettings) -> str:
+             violation: tuple[float, float], polished: bool, settings: NewtonSettings) -> str:
     """Newton's convergence tests at iteration ``it``: "converged", "polish" (within the
     tolerances, but constraint rows above round-off get one more correction) or "" (go on).
     ``floor``: the residual below which round-off excuses the ratio test (0: none)."""
     if not ((ratio <= settings.tolerance or res <= floor)
             and (it == 0 or last_inc <= settings.increment_tolerance)
-            and violation <= settings.constraint_tolerance):
+            and violation[0] <= settings.constraint_tolerance):
         return ""
     # rows within the tolerance but not at round-off get one more correction (Newton takes
     # them from <= 1e-10 to round-off): in dynamics a residual Phi is an acceleration error
     # Phi / (beta h^2), which made the reactions ripple step to step, growing as h shrinks
     # (m Phi L / (beta h^2): 0.12 m g at h = 1e-4)
-    if violation > CONSTRAINT_ROUNDOFF and not polished and it < settings.max_iterations:
+    if violation[1] > CONSTRAINT_ROUNDOFF and not polished and it < settings.max_iterations:
         return "polish"
     return "converged"
 
 
 def _converges_without_floor(ratio: float, res: float, it: int, last_inc: float,
-                             violation: float, polished: bool,
+                             violation: tuple[float, float], polished: bool,
                              settings: NewtonSettings) -> bool:
     """Whether the tests pass with no round-off floor: the floor (from the tangent's
     diagonal, >= 0) only widens them, so a trial evaluated without its tangent is then the
@@ -328,7 +342,7 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
                 floor = 0.0
         report.residuals.append(ratio)
         report.iterations, report.residual, report.increment = it, ratio, last_inc
-        report.violation = violation
+        report.violation = violation[0]
         verdict = _verdict(ratio, res, floor, it, last_inc, violation, polished, settings)
         if verdict:
             if verdict == "polish":
