@@ -453,7 +453,9 @@ class NodeHistory(History):
     """One node's stored motion, global frame unless said otherwise:
     ``position`` (s, 3), ``displacement`` (s, 3) = position - x0, ``rotation`` (s, 4) unit
     quaternions (w, x, y, z) body to global; dynamics only: ``velocity`` (s, 3),
-    ``angular_velocity`` (s, 3) spatial ω, ``angular_velocity_body`` (s, 3) material Ω."""
+    ``angular_velocity`` (s, 3) spatial ω, ``angular_velocity_body`` (s, 3) material Ω;
+    with ``analysis.global_error``: ``position_error`` (s, 3) the estimated error of the
+    position (computed minus exact, global frame)."""
 
     kind = "node"
     COLUMNS = {
@@ -463,10 +465,12 @@ class NodeHistory(History):
         "velocity": ("vx", "vy", "vz"),
         "angular_velocity": ("wx", "wy", "wz"),
         "angular_velocity_body": ("wbx", "wby", "wbz"),
+        "position_error": ("ex", "ey", "ez"),
     }
     FIELDS = {"position": "nodes/position", "rotation": "nodes/rotation",
               "velocity": "nodes/velocity", "angular_velocity": "nodes/angular_velocity",
-              "angular_velocity_body": "nodes/angular_velocity_body"}
+              "angular_velocity_body": "nodes/angular_velocity_body",
+              "position_error": "nodes/position_error"}
 
     position = property(lambda self: self.get("position"), doc="(s, 3) global frame")
     displacement = property(lambda self: self.get("displacement"), doc="(s, 3) x - x0")
@@ -476,6 +480,8 @@ class NodeHistory(History):
                                 doc="(s, 3) spatial angular velocity, global frame")
     angular_velocity_body = property(lambda self: self.get("angular_velocity_body"),
                                      doc="(s, 3) material angular velocity, body frame")
+    position_error = property(lambda self: self.get("position_error"),
+                              doc="(s, 3) estimated position error, global frame")
 
     @property
     def final_position(self) -> np.ndarray:

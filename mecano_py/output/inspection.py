@@ -210,6 +210,11 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
             lines.append(f"steps:    {steps} stored, {axis} {times[0]:.6g} .. {times[-1]:.6g}")
         else:
             lines.append(f"steps:    {steps} stored")
+        if steps and "steps/global_error" in result:     # analysis.global_error
+            estimate = result.group("steps")["global_error"]
+            lines.append(f"estimate: global error {estimate[-1]:.3g} at the end, "
+                         f"{estimate.max():.3g} at most (max over nodes of |dx| / L and "
+                         "|dtheta| rad)")
         sizes = result.model_groups()
         if sizes:
             lines.append("model:    " + ", ".join(f"{count} {_singular(group, count)}"
@@ -234,6 +239,9 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
             angle = 2.0 * math.atan2(float(np.linalg.norm(quaternion[1:])), float(quaternion[0]))
             lines.append(f"  final rotation: {_format_vector(quaternion)} (w, x, y, z), "
                          f"angle {math.degrees(angle):.6g} deg")
+            if "position_error" in history.quantities:
+                lines.append("  estimated position error: "
+                             f"{_format_vector(history.position_error[-1])} (computed - exact)")
             if tables:
                 lines.append(format_table(history_columns(result, "node", name), every))
         for name in joints:

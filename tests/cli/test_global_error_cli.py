@@ -25,6 +25,17 @@ def test_run_prints_the_estimated_global_error(mecano, tmp_path):
         values = f["steps/global_error"][:]
     assert last.startswith(f"estimated global error: {values[-1]:.3g} at the end, "
                            f"{values.max():.3g} at most"), last
+    # `mecano inspect` says it too, and the node's table carries the estimated error
+    shown = mecano("inspect", out, "--node", "tip")
+    assert shown.exit_code == 0, shown.stderr
+    assert f"estimate: global error {values[-1]:.3g} at the end" in shown.stdout
+    with h5py.File(out) as f:
+        tip = list(f["model/nodes/name"].asstr()[:]).index("tip")
+        error = f["nodes/position_error"][-1, tip]
+    assert f"estimated position error: ({error[0]:g}, {error[1]:g}, {error[2]:g})" in \
+        shown.stdout
+    header = [line for line in shown.stdout.splitlines() if " ex " in f" {line} "]
+    assert header and "ey" in header[0] and "ez" in header[0]
 
 
 def test_global_error_in_a_static_deck_is_a_clear_error(mecano, tmp_path):
