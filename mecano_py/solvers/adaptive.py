@@ -301,6 +301,12 @@ def increment(system, base, new) -> np.ndarray:
     return d.reshape(-1)[system.pattern.free]
 
 
+def third_difference(g1, g2, g3, h1: float, h2: float, h3: float):
+    """The third divided difference of four values from their three first divided
+    differences ``g1, g2, g3`` over consecutive spans ``h1, h2, h3``."""
+    return ((g3 - g2) / (h2 + h3) - (g2 - g1) / (h1 + h2)) / (h1 + h2 + h3)
+
+
 def position_error(d: np.ndarray, h: float, history, p: IntegratorParams,
                    inv_w: np.ndarray, n_nodes: int, free) -> float:
     """Weighted norm of e = 6 C h^3 q[t_{n-2}, t_{n-1}, t_n, t_{n+1}] (third divided difference
@@ -309,8 +315,7 @@ def position_error(d: np.ndarray, h: float, history, p: IntegratorParams,
     which the high, numerically damped modes (small position amplitude a / omega^2) and the
     period-2 oscillation of index-3 accelerations barely touch."""
     (d1, h1), (d2, h2) = history
-    g1, g2, g3 = d1 / h1, d2 / h2, d / h
-    f3 = ((g3 - g2) / (h2 + h) - (g2 - g1) / (h1 + h2)) / (h1 + h2 + h)
+    f3 = third_difference(d1 / h1, d2 / h2, d / h, h1, h2, h)
     e = np.zeros(n_nodes * 6)
     e[free] = 6.0 * error_coefficient(p) * h ** 3 * f3 * inv_w
     return error_norm(e.reshape(-1, 3))

@@ -39,6 +39,7 @@ import numpy as np
 
 from mecano_py import rotations as so3
 from mecano_py.assembly import DynamicTerms, factorize
+from mecano_py.solvers.adaptive import error_coefficient, third_difference
 
 #: ``state.carry`` keys of the estimate (restart.py stores them): xi (4, 6 n) over all node
 #: dofs, the last two increments with their steps (2, 6 n + 1), the last three velocities
@@ -70,8 +71,6 @@ class GlobalErrorEstimate:
 
     def __init__(self, system, p, state, local_errors: bool = True) -> None:
         """``local_errors`` False: xi is only carried (tests set it to a perturbation)."""
-        from mecano_py.solvers.adaptive import error_coefficient
-
         self.system, self.p = system, p
         self.free = system.pattern.free
         m = system.model
@@ -158,8 +157,10 @@ class GlobalErrorEstimate:
             rp, cp = self._residual(base, new, args, eps * q0, eps * dv0, eps * dvd0)
             rm, cm = self._residual(base, new, args, -eps * q0, -eps * dv0, -eps * dvd0)
             rhs = -(rp - rm) / (2 * eps)
-            at = new.moved(np.zeros(self.n6), "additive")
-            at.histories = base.histories
+            # the converged state with the step's beam histories (those of the last step)
+            at = type(new)(new.time, new.x, new.q, base.histories, new.velocity,
+                           new.acceleration, new.pseudo, multipliers=new.multipliers,
+                           joint_angle=new.joint_angle)
             ev = system.evaluate(at, new.time, with_tangent=True,
                                  dynamics=DynamicTerms(new.velocity, new.acceleration,
                                                        c_mass, c_gyro, tinv))
@@ -185,8 +186,7 @@ class GlobalErrorEstimate:
         mid = base.time + 0.5 * h
         if len(self.increments) == 2:
             (d1, h1), (d2, h2) = self.increments
-            g1, g2, g3 = d1 / h1, d2 / h2, d / h
-            f3 = ((g3 - g2) / (h2 + h) - (g2 - g1) / (h1 + h2)) / (h1 + h2 + h)
+            f3 = third_difference(d1 / h1, d2 / h2, d / h, h1, h2, h)
             jerk = 6.0 * self._centred("x", f3, base.time - h1 - h2, new.time, mid)
             xq = xq + self.c_x * h ** 3 * jerk
             # first-order schemes (gamma != 1/2 + alpha_f - alpha_m: the paper's damped
@@ -202,8 +202,8 @@ class GlobalErrorEstimate:
             xq[:, 3:] += h ** 3 / 12.0 * np.cross(om_dot, om)
         if len(self.velocities) == 4:
             (t0, v0), (t1, v1), (t2, v2), (t3, v3) = self.velocities
-            f01, f12, f23 = (v1 - v0) / (t1 - t0), (v2 - v1) / (t2 - t1), (v3 - v2) / (t3 - t2)
-            f3v = ((f23 - f12) / (t3 - t1) - (f12 - f01) / (t2 - t0)) / (t3 - t0)
+            s1, s2, s3 = t1 - t0, t2 - t1, t3 - t2
+            f3v = third_difference((v1 - v0) / s1, (v2 - v1) / s2, (v3 - v2) / s3, s1, s2, s3)
             xv = xv + 6.0 * self.c_v * h ** 3 * self._centred("v", f3v, t0, t3, mid)
         fixed = self.system.model.fixed
         for arr in (xq, xv, xa, xvd):        # supported dofs carry no error
