@@ -138,7 +138,7 @@ def dynamic_settings(deck: Deck):
                                 start=c.start, **extra,
                                 initial_step=c.initial_step if c.initial_step else a.step,
                                 min_step=c.min_step, max_step=c.max_step,
-                                output_every=a.output_every)
+                                output_every=a.output_every, global_error=a.global_error)
     return DynamicSettings(step=a.step, end=a.end,
                            integrator=IntegratorParams.from_deck(a.integrator), newton=newton,
                            max_cuts=a.max_cuts, output_every=a.output_every,

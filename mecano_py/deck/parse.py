@@ -1874,12 +1874,12 @@ class _Reader:
             kw["accuracy"] = self.read_accuracy(n_, _join(p, "accuracy"), kw)
         if (n_ := m.get("global_error")) is not None:   # solvers/global_error.py
             kw["global_error"] = self.boolean(n_, _join(p, "global_error"))
-            if kw["global_error"] and "accuracy" in kw:
-                # measured: 0.4-6x the true error with error-controlled steps (the start's
-                # uneven steps, the few long steps of a coarse tolerance): not offered
-                raise self.error("`global_error` estimates the error of fixed steps; with "
-                                 "`accuracy` (error-controlled steps) leave it out",
-                                 m.key_node("global_error"), p)
+            if kw["global_error"] and "accuracy" in kw and kw["accuracy"].start != "jerk":
+                # measured: 6.4x the true error on the joint top after the guessed start's
+                # long second step (0.99x from the jerk; docs/theory.md)
+                raise self.error("`global_error` with `accuracy` needs `start: jerk` in "
+                                 "`accuracy`: the guessed start's first steps are too uneven "
+                                 "for the estimate", m.key_node("global_error"), p)
             if kw["global_error"] and "integrator" in kw and \
                     kw["integrator"].rotations == "spatial":
                 raise self.error("`global_error` linearises the material rate relations; it "

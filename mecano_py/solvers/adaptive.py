@@ -31,23 +31,28 @@ structure held against every motion, whose errors oscillate in its modes instead
 drifting (the spin-up's cantilever: 0.26 s). A step with
 E <= ``accept`` (1.2) is accepted; the next step is about h (safety / E)^(1/k), k = 3 - kappa
 (the PI control of Hairer's DOPRI5, settling at E = 0.71), between ``min_shrink`` and
-``max_growth`` times h, not larger right after a rejection. Start: the first step is a
-guess (1e-2 sqrt(rtol) T unless given) that only measures the scale; the second is sized
-from its estimate alone (no PI memory, growth up to ``first_growth``) and is not grown
-before the position estimate has measured it (the acceleration estimate of the second step
-can be far off with index-3 joints). End: the steps before ``end`` are evened out, each at
-most ``stretch`` times the proposed one, so none is short. A step whose Newton iteration
-fails is retried at a quarter of its size; below ``min_step`` the run stops with a
-ConvergenceError.
+``max_growth`` times h, not larger right after a rejection. Start (``start``): by default
+("guess") the first step is a guess (1e-2 sqrt(rtol) T unless given) that only measures the
+scale, and the second is sized from its estimate alone (no PI memory, growth up to
+``first_growth``); that estimate (from the accelerations) can be far off with index-3 joints
+(the top on a spherical joint to t = 0.2 at rtol 1e-3: a second step 8.5x the next ones, and
+9.5x rtol at the end). "jerk" sizes the first step from the jerk (vdot(eps) - vdot_0) / eps
+at a Taylor-advanced state (starting_step, Hairer's starting step for d3q/dt3; at most the
+horizon) and keeps it for the second step (that top: 1.3x rtol). Either way no step
+is grown before the position estimate has measured one. End: the steps before ``end`` are
+evened out, each at most ``stretch`` times the proposed one, so none is short. A step whose
+Newton iteration fails is retried at a quarter of its size; below ``min_step`` the run stops
+with a ConvergenceError.
 
 Propagation (``propagation``, opt-in): a local error made at t grows by G(t) = 1 + (end - t)
 / tau until the end (tau = the horizon T for "linear", or a time); the steps that minimise
 sum G(t_n) |e_n| (|e_n| ~ h_n^3) at a given number of steps go as G^(-1/3) (a Lagrange
 multiplier: 3 G h^2 = const), so E is multiplied by r(t)^k, r = G^(1/3) / mean G^(1/3)
 over the run (the mean keeps the number of steps). 1 / tau is the motion's rate: no step
-is longer than tau. Start (``start``, opt-in "jerk"): the first step is sized from the
-jerk (vdot(eps) - vdot_0) / eps at a Taylor-advanced state (starting_step, Hairer's
-starting step for d3q/dt3; at most the horizon), and kept for the second step.
+is longer than tau.
+
+Global error (``global_error``): the accepted steps carry the linearised error equation of
+solvers/global_error.py (its a_n error rescaled with a_n); recorded per stored step.
 
 Variable steps and the pseudo-acceleration a_n: a_n approximates vdot(t_n + (alpha_m -
 alpha_f) h_prev), so before a step of a new size h it is rescaled to
@@ -117,6 +122,7 @@ class AdaptiveSettings:
     #                                  horizon T) or tau (s); steps h ~ G^(-1/3)
     start: str = "guess"             # first step: "guess" (initial_step, measures the
     #                                  scale) or "jerk" (sized from the initial jerk)
+    global_error: bool = False       # carry a global error estimate (solvers/global_error.py)
     rejected: list = field(default_factory=list, compare=False)  # (t, h, E, reason) filled in
 
 
@@ -428,6 +434,17 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
     max_step = min(max_step, tau)
     if settings.start not in ("guess", "jerk"):
         raise OptionError(f"start must be `guess` or `jerk`, not {settings.start!r}")
+    estimate = None
+    if settings.global_error:
+        if settings.start != "jerk":
+            # measured: 6.4x the true error on the top on a spherical joint at rtol 1e-3 after
+            # the guessed start's long second step (0.99x from the jerk)
+            raise OptionError("`global_error` with error-controlled steps needs `start: jerk`:"
+                              " the guessed start's first steps are too uneven for the "
+                              "estimate")
+        from mecano_py.solvers.global_error import GlobalErrorEstimate
+
+        estimate = GlobalErrorEstimate(system, p, state)   # a restart: from state.carry
     if settings.start == "jerk" and resume is None:   # at most the horizon (1 / omega_min)
         h = starting_step(system, state, p, inv_w, horizon, kappa, h, min(max_step, horizon))
     h = min(max(h, min_step), max_step)
@@ -513,6 +530,9 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
             history = (history + [(d_new, h)])[-2:]
         previous_rate = ((new.velocity - state.velocity).reshape(-1)[system.pattern.free] / h,
                          h)
+        if estimate is not None:
+            estimate.advance(state, new, taken / h_prev if h_prev is not None
+                             and settings.rescale_pseudo else 1.0)
         state = new
         if end - state.time <= tiny:
             state.time = end
@@ -544,11 +564,16 @@ def solve_dynamic_adaptive(system, state, settings: AdaptiveSettings,
             index += 1
             state.carry = {"force_scale": force_scale, "index": index} | _controller_carry(
                 system, h, h_prev, e_prev, accepted, t0, horizon, history, previous_rate)
+            extra = {}
+            if estimate is not None:
+                state.carry |= estimate.carry()
+                extra = {"global_error": estimate.norm(),
+                         "position_error": estimate.node_errors()[0]}
             on_step(state, ev, StepRecord(index, state.time, taken, report.iterations,
                                           report.residual, report.increment, True, cuts,
                                           tuple(report.residuals), unreported, error=err,
                                           rejected=rejected,
-                                          factorizations=report.factorizations))
+                                          factorizations=report.factorizations, **extra))
             unreported = 0
     log.info("error-controlled run: %d steps accepted, %d rejected, %d factorisations",
              accepted, len(settings.rejected), factorization_count(system))

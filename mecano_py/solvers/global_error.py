@@ -1,5 +1,7 @@
-"""An estimate of the global error of a fixed-step dynamic run, carried along it
-(``analysis: {global_error: true}``; docs/theory.md, "Global error estimate").
+"""An estimate of the global error of a dynamic run, carried along it (``analysis:
+{global_error: true}``; fixed steps, or error-controlled ones started from the jerk, whose
+step changes rescale the a_n error as the scheme rescales a_n; docs/theory.md, "Global error
+estimate").
 
 The error vector xi = (dq, dv, da, dvd) over every node's dofs (translations global,
 rotations material vectors at each node, as the scheme's unknowns; the positions of nodes
@@ -30,7 +32,9 @@ position error of the spin-up within 13 % of the largest true error at h = 0.02 
 0.01), 1.3-2.9x the true error in its steady spin, 0.95-1.00x the heavy top's on a
 spherical joint and 0.97-1.06x the pivot top's under damped Newmark, HHT and
 generalized-alpha; too high (4-30x) on the flexible slider-crank, whose stiff rod rings
-between index-3 joints.
+between index-3 joints. Under error-controlled steps: 0.95-1.03x on that top at rtol 1e-3
+and 1e-4; on the spin-up at its coarse steps (omega_1 h up to 1) only the size (1.15-1.26x
+the largest true error).
 """
 
 from __future__ import annotations
@@ -125,8 +129,11 @@ class GlobalErrorEstimate:
         c = ev.constraint if ev.constraint is not None else np.zeros(0)
         return ev.residual[self.free], c
 
-    def advance(self, base, new) -> None:
-        """Carry xi over the converged step ``base`` -> ``new`` and add its local errors."""
+    def advance(self, base, new, pseudo_ratio: float = 1.0) -> None:
+        """Carry xi over the converged step ``base`` -> ``new`` and add its local errors.
+
+        ``pseudo_ratio``: the step rescaled a_n to vdot_n + ratio (a_n - vdot_n) before it
+        (solvers/adaptive.py, a step of a new size); the error of a_n is rescaled alike."""
         from mecano_py.solvers.newton import _saddle_point
 
         p, system = self.p, self.system
@@ -138,6 +145,8 @@ class GlobalErrorEstimate:
                                 new.rotation_matrices()))
         tinv = so3.tangent_inv(psi)
         xq, xv, xa, xvd = self.xi
+        if pseudo_ratio != 1.0:
+            xa = xvd + pseudo_ratio * (xa - xvd)
         xq = xq.copy()
         xq[:, 3:] = np.einsum("nji,nj->ni", so3.exp(psi), xq[:, 3:])   # to the new frames
         # the configuration's error at t_{n+1} before the increment changes: the free dofs'

@@ -47,3 +47,26 @@ def test_global_error_in_a_static_deck_is_a_clear_error(mecano, tmp_path):
     assert "static.yaml" in result.stderr and "global_error" in result.stderr
     assert "only for dynamic" in result.stderr
     assert not (tmp_path / "static.h5").exists()
+
+
+def test_run_prints_the_estimate_of_an_error_controlled_run(mecano, tmp_path):
+    """`accuracy` with `start: jerk` carries the estimate too; the guessed start is refused
+    (exit 2, the deck named, no file)."""
+    text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text().replace("end: 1.0",
+                                                                          "end: 0.05")
+    deck = tmp_path / "top.yaml"
+    deck.write_text(text.replace("rho_inf: 0.9}", "rho_inf: 0.9}\n  global_error: true\n"
+                                 "  accuracy: {rtol: 1.0e-3, start: jerk}"), encoding="utf-8")
+    out = tmp_path / "top.h5"
+    result = mecano("run", deck, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    with h5py.File(out) as f:
+        values = f["steps/global_error"][:]
+        assert "steps/error_estimate" in f and values[-1] > 0
+    assert result.stdout.splitlines()[-1].startswith(
+        f"estimated global error: {values[-1]:.3g} at the end")
+    deck.write_text(deck.read_text().replace("start: jerk", "start: guess"), encoding="utf-8")
+    refused = mecano("run", deck, "-o", tmp_path / "guess.h5")
+    assert refused.exit_code == 2
+    assert "top.yaml" in refused.stderr and "start: jerk" in refused.stderr
+    assert not (tmp_path / "guess.h5").exists()

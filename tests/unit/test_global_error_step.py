@@ -67,3 +67,49 @@ def test_linearised_step_follows_a_twin_run(case):
         text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text()
         worst = twin_runs(text, 1e-3, 200, 4, 1e-6)
         assert worst < 1e-5, worst
+
+
+def test_linearised_step_follows_a_twin_run_over_changing_steps():
+    """Error-controlled steps change size, and the step rescales a_n first (a_n <- vdot_n +
+    (h / h_prev)(a_n - vdot_n), solvers/adaptive.py); the carried error of a_n must be
+    rescaled alike (``pseudo_ratio``). The top on its spherical joint, 120 steps cycling
+    through 1e-3, 2e-3, 0.5e-3, both twins rescaled as the controller does: measured largest
+    relative difference 7.8e-8 with the ratio (as at fixed steps), 4.6e-5 without it;
+    allowed 1e-6, and without the ratio it must be off by more than 1e-5 (so the check can
+    tell the two apart)."""
+    from mecano_py.solvers.adaptive import _rescaled
+
+    text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text()
+    deck = api.loads_deck(text)
+    model = api.build_model(deck)
+    system = System(model)
+    ds = api.dynamic_settings(deck)
+    worst = {}
+    for with_ratio in (True, False):
+        st, _ = initial_dynamic_state(system, system.initial_state())
+        other = st.copy()
+        dv = np.zeros(model.n_nodes * 6)
+        dv[4] = 1e-6
+        other.velocity = other.velocity + dv.reshape(-1, 6)
+        est = GlobalErrorEstimate(system, ds.integrator, st, local_errors=False)
+        est.xi[1] = dv.reshape(-1, 6)
+        h_prev, w = None, 0.0
+        for k in range(120):
+            h = (1e-3, 2e-3, 0.5e-3)[k % 3]
+            ratio = 1.0 if h_prev is None else h / h_prev
+            base, base2 = _rescaled(st, ratio), _rescaled(other, ratio)
+            new, _, rep = time_step(system, base, h, ds.integrator, ds.newton, 1.0)
+            new2, _, rep2 = time_step(system, base2, h, ds.integrator, ds.newton, 1.0)
+            assert rep.converged and rep2.converged
+            est.advance(st, new, ratio if with_ratio else 1.0)
+            st, other, h_prev = new, new2, h
+            dx_est, dth_est = est.node_errors()
+            dx = other.x - st.x
+            dth = so3.log(np.einsum("nji,njk->nik", st.rotation_matrices(),
+                                    other.rotation_matrices()))
+            lc = model.length_scale
+            scale = max(np.abs(dx).max(), np.abs(dth).max() * lc)
+            w = max(w, max(np.abs(dx_est - dx).max(), np.abs(dth_est - dth).max() * lc) / scale)
+        worst[with_ratio] = w
+    print(f"with the ratio {worst[True]:.2e}, without {worst[False]:.2e}")
+    assert worst[True] < 1e-6 and worst[False] > 1e-5, worst

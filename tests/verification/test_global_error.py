@@ -143,7 +143,7 @@ def test_restart_continues_the_estimate(tmp_path):
 
 
 @pytest.mark.parametrize("edit, words", [
-    ("\n  global_error: true\n  accuracy: {rtol: 1.0e-3}", "fixed steps"),
+    ("\n  global_error: true\n  accuracy: {rtol: 1.0e-3, start: guess}", "start: jerk"),
     ("\n  global_error: yes please", "global_error"),
 ])
 def test_bad_global_error_keys(edit, words):
@@ -200,3 +200,106 @@ def test_global_error_is_for_dynamic_analyses():
     text = "nodes: {a: [0, 0, 0]}\nanalysis: {type: static, global_error: true}\n"
     with pytest.raises(DeckError, match="only for dynamic"):
         api.loads_deck(text)
+
+
+# --- the estimate under error-controlled steps (`accuracy` with `start: jerk`) ---------------
+
+def interpolated(fine: Path, times: np.ndarray):
+    """The fine run's positions (cubic Hermite in its velocities) and rotations (geodesic,
+    R_k exp(s log(R_k^T R_k+1))) at ``times``: (s, n, 3), (s, n, 3, 3). Its own error at a
+    fine step h_f is O(h_f^4 d4x/dt4) and O(h_f^2 dOmega/dt) (below 1e-6 of the checked
+    errors here)."""
+    from mecano_py import rotations as so3
+
+    with h5py.File(fine) as g:
+        t, x, v = g["steps/time"][:], g["nodes/position"][:], g["nodes/velocity"][:]
+        r = so3.quat_to_matrix(g["nodes/rotation"][:].reshape(-1, 4)).reshape(
+            len(t), -1, 3, 3)
+    k = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
+    h = t[k + 1] - t[k]
+    s = ((times - t[k]) / h)[:, None, None]
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    hh = h[:, None, None]
+    xs = h00 * x[k] + h10 * hh * v[k] + h01 * x[k + 1] + h11 * hh * v[k + 1]
+    rel = so3.log(np.einsum("knji,knjl->knil", r[k], r[k + 1]).reshape(-1, 3, 3))
+    step = so3.exp((rel.reshape(xs.shape) * s).reshape(-1, 3)).reshape(r[k].shape)
+    return xs, np.einsum("knij,knjl->knil", r[k], step)
+
+
+def controlled_errors(coarse: Path, fine: Path, length: float):
+    """(times, true scalar errors, estimates) of an error-controlled run against a fine
+    fixed-step one: max over nodes of |dx| / L and |dtheta| (rad), as steps/global_error."""
+    from mecano_py import rotations as so3
+
+    with h5py.File(coarse) as f:
+        t, x = f["steps/time"][:], f["nodes/position"][:]
+        r = so3.quat_to_matrix(f["nodes/rotation"][:].reshape(-1, 4)).reshape(
+            len(t), -1, 3, 3)
+        est = f["steps/global_error"][:]
+    xr, rr = interpolated(fine, t)
+    dx = np.linalg.norm(x - xr, axis=2).max(axis=1) / length
+    rel = np.einsum("knji,knjl->knil", rr, r).reshape(-1, 3, 3)
+    dth = np.linalg.norm(so3.log(rel), axis=1).reshape(len(t), -1).max(axis=1)
+    return t, np.maximum(dx, dth), est
+
+
+def accuracy_text(text: str, rtol: float) -> str:
+    return text.replace("rho_inf: 0.9}", "rho_inf: 0.9}\n  global_error: true\n"
+                        f"  accuracy: {{rtol: {rtol:g}, start: jerk}}")
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-4])
+def test_estimate_under_error_controlled_steps_on_the_top(tmp_path, rtol):
+    """The top on a spherical joint to t = 0.2 with `accuracy` (start: jerk; 238 and 711
+    steps), reference h = 5e-5 (its error ~ 3 % of the 1e-4 run's): the scalar estimate
+    against the true error at every step from t = 0.05 on. Measured 0.95-1.00 (1e-3) and
+    0.99-1.03 (1e-4); checked within [0.85, 1.15]. (The guessed start's long second step
+    gave 6.4x at 1e-3: refused, test_bad_global_error_keys.)"""
+    text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text().replace("end: 1.0", "end: 0.2")
+    assert run(accuracy_text(text, rtol), tmp_path / "coarse.h5").ok
+    assert run(text.replace("step: 0.001", "step: 0.00005"), tmp_path / "fine.h5").ok
+    length = api.build_model(api.loads_deck(text)).length_scale
+    t, true, est = controlled_errors(tmp_path / "coarse.h5", tmp_path / "fine.h5", length)
+    late = t >= 0.05
+    ratio = est[late] / true[late]
+    print(f"top, rtol {rtol:g}: estimate / true error from t = 0.05: {ratio.min():.3f} ... "
+          f"{ratio.max():.3f}")
+    assert late.sum() > 100 and 0.85 <= ratio.min() and ratio.max() <= 1.15, ratio
+
+
+def test_estimate_under_error_controlled_steps_on_the_spin_up(tmp_path):
+    """The spin-up to t = 3 with `accuracy` rtol 1e-4 and 1e-5 (start: jerk; 13 and 36 steps
+    of up to 0.26 s, omega_1 h up to 1), reference h = 0.002: the largest estimate over the
+    run against the largest true error. Measured 1.26 and 1.15 (1.97 at rtol 1e-3, 7 steps
+    of up to 0.74 s); checked within [0.8, 1.6]. Step by step it does not follow the true
+    error, whose vibration it puts out of phase at such steps (pointwise differences up to
+    0.6-1.0 of the largest true error; at fixed h = 0.02, 13 %:
+    test_spin_up_estimate_follows_the_true_error) -- so only the size is checked."""
+    assert run(spin_up_text(0.002, 3, estimate=False), tmp_path / "fine.h5").ok
+    for rtol in (1e-4, 1e-5):
+        coarse = tmp_path / f"coarse_{rtol:g}.h5"
+        assert run(accuracy_text(spin_up_text(0.01, 3, estimate=False), rtol), coarse).ok
+        _, true, est = controlled_errors(coarse, tmp_path / "fine.h5", 10.0)
+        print(f"spin-up, rtol {rtol:g}: max estimate / max true error "
+              f"{est.max() / true.max():.3f}")
+        assert 0.8 <= est.max() / true.max() <= 1.6, (rtol, est.max(), true.max())
+
+
+def test_restart_continues_the_estimate_under_error_control(tmp_path):
+    """A restart of an error-controlled run carries the estimate on (with the controller):
+    the same steps and estimates as the uninterrupted run, to round-off."""
+    text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text().replace("end: 1.0",
+                                                                          "end: 0.05")
+    text = accuracy_text(text, 1e-3)
+    assert run(text, tmp_path / "full.h5").ok
+    deck = api.loads_deck(text)
+    again = api.solve(api.build_model(deck), deck, output=tmp_path / "again.h5",
+                      restart=(tmp_path / "full.h5", 12))
+    assert again.ok
+    with h5py.File(tmp_path / "full.h5") as f, h5py.File(tmp_path / "again.h5") as g:
+        assert f["steps/time"].shape == g["steps/time"].shape
+        assert np.allclose(f["steps/time"][:], g["steps/time"][:], rtol=1e-12, atol=0)
+        for key in ("steps/global_error", "nodes/position_error"):
+            assert np.allclose(f[key][:], g[key][:], rtol=1e-9, atol=1e-18), key
+        assert f["steps/global_error"][-1] > 0
