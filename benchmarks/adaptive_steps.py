@@ -26,6 +26,9 @@ angular velocities), 1e-12 accurate on a 1e-3 grid of the spin-up.
 
 Options --propagation, --start, --accumulation, --estimate, --max-step and --stretch set
 the AdaptiveSettings of every adaptive run (docs/theory.md, "Propagation", "Start").
+``--global-error`` (needs ``--start jerk``) carries the global error estimate along every
+adaptive run and adds its value at the end / the true error at the end ("est/true") and
+its maximum over the run / the true maximum ("est/true max").
 """
 
 from __future__ import annotations
@@ -85,9 +88,16 @@ def adaptive(model, deck, rtol, end, **options):
     s = AdaptiveSettings(end=end, integrator=ds.integrator, rtol=rtol, newton=ds.newton,
                          **options)
     samples = [_sample(st)]
+    estimates = [0.0]
+
+    def on_step(a, _b, r):
+        samples.append(_sample(a))
+        estimates.append(r.global_error)
+
     t0 = time.perf_counter()
-    out = solve_dynamic_adaptive(system, st, s, lambda a, _b, _r: samples.append(_sample(a)))
+    out = solve_dynamic_adaptive(system, st, s, on_step)
     wall = time.perf_counter() - t0
+    adaptive.estimates = np.array(estimates)     # steps' global error estimates (0 if off)
     return out, samples, len(samples) - 1, len(samples) - 1 + len(s.rejected), wall
 
 
@@ -182,7 +192,8 @@ def study(name, model, deck, end, ref, rtols, **options):
           f"at {n1} steps, {cache[2 * n1][0]:.3e} / {cache[2 * n1][1]:.3e} at {2 * n1} "
           f"(order {np.log2(cache[n1][0] / cache[2 * n1][0]):.2f})")
     print(f"{'rtol':>7} {'end/rtol':>8} {'max/rtol':>8} {'attempts':>8} {'rejected':>8} "
-          f"{'wall s':>6} | {'fixed, end':>10} {'ratio':>5} | {'fixed, max':>10} {'ratio':>5}")
+          f"{'wall s':>6} | {'fixed, end':>10} {'ratio':>5} | {'fixed, max':>10} {'ratio':>5}"
+          + (" | est/true  est/true max" if options.get("global_error") else ""))
     rows = []
     for rtol in rtols:
         out, samples, accepted, attempts, wall = adaptive(model, deck, rtol, end, **options)
@@ -191,9 +202,12 @@ def study(name, model, deck, end, ref, rtols, **options):
                              round(end / np.sqrt(e_end / c_end)), cache)
         n_max = fewest_fixed(model, deck, end, ref, e_max, 1,
                              round(end / np.sqrt(e_max / c_max)), cache)
+        est = adaptive.estimates
         print(f"{rtol:7.0e} {e_end / rtol:8.3f} {e_max / rtol:8.3f} {attempts:8d} "
               f"{attempts - accepted:8d} {wall:6.2f} | {n_end:10d} {attempts / n_end:5.2f} | "
-              f"{n_max:10d} {attempts / n_max:5.2f}", flush=True)
+              f"{n_max:10d} {attempts / n_max:5.2f}" + (
+                  f" | {est[-1] / e_end:8.2f} {est.max() / e_max:13.2f}"
+                  if options.get("global_error") else ""), flush=True)
         rows.append((rtol, e_end / rtol, e_max / rtol, attempts, n_end, n_max))
     return rows
 
@@ -245,6 +259,8 @@ def main() -> None:
     ap.add_argument("--max-step", type=float, default=None, help="max_step (s) of every run")
     ap.add_argument("--stretch", type=float, default=None,
                     help="how much longer than proposed the steps before the end may be")
+    ap.add_argument("--global-error", action="store_true",
+                    help="carry the global error estimate (needs --start jerk) and compare it")
     ap.add_argument("--rho-inf", type=float, default=None,
                     help="rho_inf of the spin-up's generalized-alpha (the deck's: 0.9)")
     args = ap.parse_args()
@@ -260,6 +276,8 @@ def main() -> None:
             else float(args.propagation)
     if args.start is not None:
         options["start"] = args.start
+    if args.global_error:
+        options["global_error"] = True
     d = AdaptiveSettings(end=1.0, integrator=None, rtol=1.0)
     print(f"options: {options}; controller: {d.controller}, safety {d.safety}, accept "
           f"{d.accept}, growth {d.min_shrink} ... {d.max_growth} (first {d.first_growth}), "
