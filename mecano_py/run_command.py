@@ -329,6 +329,20 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
             echo(f"estimated global error: {errors[-1]:.3g} at the end, {max(errors):.3g} at "
                  "most (max over nodes of |dx| / L and |dtheta| rad; per node: "
                  "nodes/position_error)")
+            accuracy = d.analysis.accuracy
+            if accuracy is not None and max(errors) > 0:
+                from mecano_py.solvers.adaptive import (
+                    ACCUMULATION,
+                    accumulation_exponent,
+                    rtol_for_global_error,
+                )
+
+                kappa = accumulation_exponent(ACCUMULATION if accuracy.accumulation is None
+                                              else accuracy.accumulation)
+                again = rtol_for_global_error(accuracy.rtol, max(errors), accumulation=kappa)
+                echo(f"to reach a global error of {accuracy.rtol:g} (this run's rtol; it is "
+                     f"{max(errors) / accuracy.rtol:.3g} x that at most), set accuracy.rtol = "
+                     f"{again:.3g} (the global error goes as rtol^{2.0 / (3.0 - kappa):.3g})")
 
 
 class DynamicProgress:

@@ -63,8 +63,13 @@ def test_run_prints_the_estimate_of_an_error_controlled_run(mecano, tmp_path):
     with h5py.File(out) as f:
         values = f["steps/global_error"][:]
         assert "steps/error_estimate" in f and values[-1] > 0
-    assert result.stdout.splitlines()[-1].startswith(
-        f"estimated global error: {values[-1]:.3g} at the end")
+    estimate, advice = result.stdout.splitlines()[-2:]
+    assert estimate.startswith(f"estimated global error: {values[-1]:.3g} at the end")
+    from mecano_py.solvers.adaptive import rtol_for_global_error
+
+    assert advice.startswith("to reach a global error of 0.001 (this run's rtol; it is "
+                             f"{values.max() / 1e-3:.3g} x that at most), set accuracy.rtol = "
+                             f"{rtol_for_global_error(1e-3, values.max()):.3g}"), advice
     deck.write_text(deck.read_text().replace("start: jerk", "start: guess"), encoding="utf-8")
     refused = mecano("run", deck, "-o", tmp_path / "guess.h5")
     assert refused.exit_code == 2

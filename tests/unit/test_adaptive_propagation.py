@@ -197,3 +197,25 @@ def test_spin_up_with_propagation_and_jerk_start():
             n = len(records) + len(s.rejected)
             fixed_end, _ = _spin_errors(_sampled(model, deck, 3.0 / n, 3.0), ref, length)
             assert fixed_end > end, (rtol, n, fixed_end, end)
+
+
+def test_rtol_for_a_global_error():
+    """rtol' = rtol (target / G)^(k / 2), k = 3 - kappa: under the model G = c rtol^(2 / k)
+    (steps ~ rtol^(1 / k), global error ~ h^2) the run at rtol' reaches the target."""
+    from mecano_py.solvers.adaptive import rtol_for_global_error
+
+    for kappa in (0.0, 0.9, 1.0):
+        k = 3.0 - kappa
+        c = 4.2
+
+        def global_error(r, c=c, k=k):
+            return c * r ** (2.0 / k)
+
+        for rtol in (1e-3, 1e-6):
+            again = rtol_for_global_error(rtol, global_error(rtol), accumulation=kappa)
+            assert global_error(again) == pytest.approx(rtol, rel=1e-12)
+            other = rtol_for_global_error(rtol, global_error(rtol), 3e-5, accumulation=kappa)
+            assert global_error(other) == pytest.approx(3e-5, rel=1e-12)
+    assert rtol_for_global_error(1e-3, 1e-3) == 1e-3
+    with pytest.raises(ValueError):
+        rtol_for_global_error(1e-3, 0.0)

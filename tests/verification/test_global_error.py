@@ -284,6 +284,42 @@ def test_estimate_under_error_controlled_steps_on_the_spin_up(tmp_path):
         print(f"spin-up, rtol {rtol:g}: max estimate / max true error "
               f"{est.max() / true.max():.3f}")
         assert 0.8 <= est.max() / true.max() <= 1.6, (rtol, est.max(), true.max())
+        if rtol == 1e-4:
+            # rerun at the advised rtol (rtol_for_global_error): measured largest error
+            # 0.81 x rtol (5.1 x in the first run; 30 attempts against 14); the estimate
+            # being too high by its 1.15, the rerun lands below rtol. Checked in [0.5, 1.2].
+            from mecano_py.solvers.adaptive import rtol_for_global_error
+
+            again = tmp_path / "again.h5"
+            assert run(accuracy_text(spin_up_text(0.01, 3, estimate=False),
+                                     rtol_for_global_error(rtol, est.max())), again).ok
+            _, true, _ = controlled_errors(again, tmp_path / "fine.h5", 10.0)
+            print(f"spin-up rerun: largest error {true.max() / rtol:.3f} x rtol")
+            assert 0.5 * rtol <= true.max() <= 1.2 * rtol, true.max()
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-4])
+def test_one_rerun_at_the_advised_rtol_reaches_the_global_error_asked(tmp_path, rtol):
+    """`mecano run` advises, from the estimate of an error-controlled run, the rtol whose
+    global error is rtol (solvers/adaptive.py, rtol_for_global_error). The top on a
+    spherical joint to t = 0.05 (reference h = 5e-5, its error ~ 0.3 % of the checked
+    ones): the first run's largest true error is 0.28 and 0.32 x rtol (the estimate 0.26,
+    0.31); rerun at the advised rtol, measured 1.04 and 1.03 x rtol at most (17 and 53
+    attempts against the first run's 32 and 95). Checked within [0.85, 1.2] x rtol."""
+    from mecano_py.solvers.adaptive import rtol_for_global_error
+
+    text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text().replace("end: 1.0",
+                                                                          "end: 0.05")
+    assert run(text.replace("step: 0.001", "step: 0.00005"), tmp_path / "fine.h5").ok
+    length = api.build_model(api.loads_deck(text)).length_scale
+    assert run(accuracy_text(text, rtol), tmp_path / "first.h5").ok
+    _, true, est = controlled_errors(tmp_path / "first.h5", tmp_path / "fine.h5", length)
+    assert true.max() < 0.5 * rtol            # the first run is off the rtol asked
+    again = rtol_for_global_error(rtol, est.max())
+    assert run(accuracy_text(text, again), tmp_path / "again.h5").ok
+    _, true, _ = controlled_errors(tmp_path / "again.h5", tmp_path / "fine.h5", length)
+    print(f"rtol {rtol:g}: rerun at {again:.3g}: largest error {true.max() / rtol:.3f} x rtol")
+    assert 0.85 * rtol <= true.max() <= 1.2 * rtol, (again, true.max())
 
 
 def test_restart_continues_the_estimate_under_error_control(tmp_path):
