@@ -28,7 +28,10 @@ Options --propagation, --start, --accumulation, --estimate, --max-step and --str
 the AdaptiveSettings of every adaptive run (docs/theory.md, "Propagation", "Start").
 ``--global-error`` (needs ``--start jerk``) carries the global error estimate along every
 adaptive run and adds its value at the end / the true error at the end ("est/true") and
-its maximum over the run / the true maximum ("est/true max").
+its maximum over the run / the true maximum ("est/true max"); with ``--rerun`` each run is
+repeated once at the rtol that its largest estimate advises for a global error of rtol
+(``rtol_for_global_error``, as ``mecano run`` prints it), and that rerun's errors / rtol and
+attempts are printed below its row.
 """
 
 from __future__ import annotations
@@ -53,10 +56,15 @@ from mecano_py import api  # noqa: E402
 from mecano_py import rotations as so3  # noqa: E402
 from mecano_py.assembly import System  # noqa: E402
 from mecano_py.errors import ConvergenceError  # noqa: E402
-from mecano_py.solvers.adaptive import AdaptiveSettings, solve_dynamic_adaptive  # noqa: E402
+from mecano_py.solvers.adaptive import (  # noqa: E402
+    AdaptiveSettings,
+    rtol_for_global_error,
+    solve_dynamic_adaptive,
+)
 from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic  # noqa: E402
 
 GA = "{scheme: generalized-alpha, rho_inf: 0.9}"
+RERUN = False     # --rerun: each adaptive run once more at the rtol its estimate advises
 
 
 def start(model):
@@ -208,6 +216,14 @@ def study(name, model, deck, end, ref, rtols, **options):
               f"{n_max:10d} {attempts / n_max:5.2f}" + (
                   f" | {est[-1] / e_end:8.2f} {est.max() / e_max:13.2f}"
                   if options.get("global_error") else ""), flush=True)
+        if RERUN and options.get("global_error"):
+            # one rerun at the rtol advised for a global error of rtol (mecano run's line)
+            again = rtol_for_global_error(rtol, float(est.max()))
+            _, samples2, accepted2, attempts2, _ = adaptive(model, deck, again, end, **options)
+            f_end, f_max = errors(samples2, ref, lc)
+            print(f"         rerun at rtol {again:.3g}: end/rtol {f_end / rtol:.3f}, max/rtol "
+                  f"{f_max / rtol:.3f}, {attempts2} attempts ({attempts2 - accepted2} "
+                  "rejected)", flush=True)
         rows.append((rtol, e_end / rtol, e_max / rtol, attempts, n_end, n_max))
     return rows
 
@@ -261,6 +277,9 @@ def main() -> None:
                     help="how much longer than proposed the steps before the end may be")
     ap.add_argument("--global-error", action="store_true",
                     help="carry the global error estimate (needs --start jerk) and compare it")
+    ap.add_argument("--rerun", action="store_true",
+                    help="with --global-error: rerun each at the rtol advised for a global "
+                    "error of rtol (rtol_for_global_error) and print its errors")
     ap.add_argument("--rho-inf", type=float, default=None,
                     help="rho_inf of the spin-up's generalized-alpha (the deck's: 0.9)")
     args = ap.parse_args()
@@ -278,6 +297,8 @@ def main() -> None:
         options["start"] = args.start
     if args.global_error:
         options["global_error"] = True
+    global RERUN
+    RERUN = args.rerun
     d = AdaptiveSettings(end=1.0, integrator=None, rtol=1.0)
     print(f"options: {options}; controller: {d.controller}, safety {d.safety}, accept "
           f"{d.accept}, growth {d.min_shrink} ... {d.max_growth} (first {d.first_growth}), "

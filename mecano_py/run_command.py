@@ -340,9 +340,10 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
                 kappa = accumulation_exponent(ACCUMULATION if accuracy.accumulation is None
                                               else accuracy.accumulation)
                 again = rtol_for_global_error(accuracy.rtol, max(errors), accumulation=kappa)
-                echo(f"to reach a global error of {accuracy.rtol:g} (this run's rtol; it is "
-                     f"{max(errors) / accuracy.rtol:.3g} x that at most), set accuracy.rtol = "
-                     f"{again:.3g} (the global error goes as rtol^{2.0 / (3.0 - kappa):.3g})")
+                echo(f"to reach a global error of {accuracy.rtol:g} (this run's rtol; the "
+                     f"largest estimate is {max(errors) / accuracy.rtol:.3g} x that), set "
+                     f"analysis.accuracy.rtol = {again:.3g} (the global error goes as "
+                     f"rtol^{2.0 / (3.0 - kappa):.3g})")
 
 
 class DynamicProgress:

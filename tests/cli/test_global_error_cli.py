@@ -67,9 +67,16 @@ def test_run_prints_the_estimate_of_an_error_controlled_run(mecano, tmp_path):
     assert estimate.startswith(f"estimated global error: {values[-1]:.3g} at the end")
     from mecano_py.solvers.adaptive import rtol_for_global_error
 
-    assert advice.startswith("to reach a global error of 0.001 (this run's rtol; it is "
-                             f"{values.max() / 1e-3:.3g} x that at most), set accuracy.rtol = "
-                             f"{rtol_for_global_error(1e-3, values.max()):.3g}"), advice
+    again = rtol_for_global_error(1e-3, values.max())
+    assert advice.startswith("to reach a global error of 0.001 (this run's rtol; the largest "
+                             f"estimate is {values.max() / 1e-3:.3g} x that), set "
+                             f"analysis.accuracy.rtol = {again:.3g}"), advice
+    # the line's key works as written with --set, and the rerun lands near 1e-3
+    rerun = mecano("run", deck, "-o", tmp_path / "again.h5", "--set",
+                   f"analysis.accuracy.rtol={again:.3g}")
+    assert rerun.exit_code == 0, rerun.stderr
+    with h5py.File(tmp_path / "again.h5") as f:
+        assert 0.8e-3 <= f["steps/global_error"][:].max() <= 1.2e-3   # measured 0.97e-3
     deck.write_text(deck.read_text().replace("start: jerk", "start: guess"), encoding="utf-8")
     refused = mecano("run", deck, "-o", tmp_path / "guess.h5")
     assert refused.exit_code == 2
