@@ -221,8 +221,8 @@ def rtol_for_global_error(rtol: float, global_error: float, target: float | None
     ``global_error`` (same measure: max over nodes of |dx| / L and |dtheta| rad). The steps
     go as rtol^(1 / k), k = 3 - kappa (E ~ h^k), and the global error as h^2, so it goes as
     rtol^(2 / k) (0.95 at kappa 0.9): rtol' = rtol (target / global_error)^(k / 2).
-    Measured (docs/theory.md, "Global error estimate"): one rerun brings the tops' global
-    error to 1.01-1.04 x rtol from 0.26-5.2 x, the spin-up's largest to 0.55-0.81 x."""
+    Measured (docs/theory.md, "Global error estimate"): one rerun brings the tops' largest
+    global error to 1.00-1.04 x rtol from 0.28-5.8 x, the spin-up's to 0.55-0.81 x."""
     if not (rtol > 0 and global_error > 0):
         raise ValueError("rtol and the global error must be > 0")
     k = 3.0 - accumulation_exponent(accumulation)
