@@ -162,10 +162,36 @@ def _integrator_shown(value: Any) -> Any:
 
 def settings_lines(settings: dict[str, Any], width: int = 96) -> list[str]:
     """The analysis settings as ``key = value`` lines, long lists shortened, the integrator
-    with only its scheme's parameters; a line cut at ``width`` ends with `...` (``--json``
+    with only its scheme's parameters; a mapping longer than ``width`` goes on over
+    continuation lines, any other line is cut at ``width`` and ends with `...` (``--json``
     has them all, whole)."""
-    lines = [f"  {key} = {_short(_integrator_shown(value) if key == 'integrator' else value)}"
-             for key, value in settings.items()]
+    lines = []
+    for key, value in settings.items():
+        shown = _integrator_shown(value) if key == "integrator" else value
+        line = f"  {key} = {_short(shown)}"
+        if len(line) <= width:
+            lines.append(line)
+        elif isinstance(shown, dict) and shown:
+            lines.extend(_wrapped(f"  {key} = ", [f"{k}: {_short(v)}" for k, v in shown.items()],
+                                  width))
+        else:
+            lines.append(line[:width - 3] + "...")
+    return lines
+
+
+def _wrapped(prefix: str, items: list[str], width: int) -> list[str]:
+    """``prefix{item, item, ...}`` over lines of at most ``width`` (an item longer than a
+    line is cut with `...`), the continuations indented under the first item."""
+    first, indent = prefix + "{", " " * (len(prefix) + 1)
+    lines, current = [], first
+    for i, item in enumerate(items):
+        piece = item + ("}" if i == len(items) - 1 else ",")
+        fresh = current in (first, indent)         # nothing on this line yet
+        if not fresh and len(current) + 1 + len(piece) > width:
+            lines.append(current)
+            current, fresh = indent, True
+        current += piece if fresh else " " + piece
+    lines.append(current)
     return [line if len(line) <= width else line[:width - 3] + "..." for line in lines]
 
 

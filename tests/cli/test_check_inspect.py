@@ -135,3 +135,29 @@ def test_inspect_shows_the_integrator_parameters_its_scheme_reads(mecano, tmp_pa
     assert "model:    1 node, " in text
     shown = json.loads(mecano("inspect", out, "--json").stdout)
     assert shown["settings"]["integrator"]["alpha"] == 0.05   # --json keeps every field
+
+
+def test_inspect_shows_a_long_settings_mapping_whole(mecano, tmp_path):
+    """An error-controlled run's `accuracy` settings (ten keys) were cut at the line's
+    width (`... estim...`, found by a helper's audit), hiding `start` and `horizon`: a long
+    mapping now goes on over continuation lines, each within the width, every key shown."""
+    deck = tmp_path / "point.yaml"
+    deck.write_text("mecano: 1\nnodes:\n  c: [0, 0, 0]\nmasses:\n  p: {node: c, mass: 1, "
+                    "inertia: [1, 1, 1]}\nloads:\n  - {gravity: [0, 0, -9.81]}\n"
+                    "analysis: {type: dynamic, end: 0.01, step: 0.001, "
+                    "accuracy: {rtol: 1.0e-3, start: jerk, horizon: run}}\n", encoding="utf-8")
+    out = tmp_path / "point.h5"
+    assert mecano("run", deck, "-q", "-o", out).exit_code == 0
+    lines = mecano("inspect", out, "--no-deck").stdout.splitlines()
+    first = next(i for i, x in enumerate(lines) if x.startswith("  accuracy = {"))
+    block = [lines[first]]
+    while not block[-1].endswith("}"):
+        block.append(lines[first + len(block)])
+    assert len(block) > 1 and all(len(x) <= 96 for x in block), block
+    assert all(x.startswith(" " * 14) for x in block[1:]), block
+    text = " ".join(x.strip() for x in block)
+    for key in ("rtol: 0.001", "atol: 0", "initial_step: null", "min_step: null",
+                "max_step: null", "estimate: position", "accumulation: null", "horizon: run",
+                "propagation: none", "start: jerk}"):
+        assert key in text, (key, text)
+    assert "..." not in text
