@@ -15,6 +15,8 @@ import pytest
 
 numba = pytest.importorskip("numba")
 
+from test_compiled_step import kernel_differences  # noqa: E402  (the same folder)
+
 from mecano_py import api  # noqa: E402
 from mecano_py.assembly import System  # noqa: E402
 from mecano_py.errors import OptionError  # noqa: E402
@@ -327,27 +329,7 @@ def test_driven_row_in_the_iteration_matrix_against_central_differences(name, jo
     ro, so, *_ = kernel.iterate_terms(d, only, jref, *args)
     free = system.pattern.free
 
-    def at(dof, step):
-        e = np.zeros(6 * n)
-        e[dof] = step
-        e = e.reshape(-1, 6)
-        dd = d.copy()
-        dd[:, :3] += e[:, :3]
-        dd[:, 3:] += np.einsum("nij,nj->ni", tinv, e[:, 3:])
-        r, _, phi, _, _ = kernel.iterate_terms(dd, lam, jref, *args)
-        rr, *_ = kernel.iterate_terms(dd, zero, jref, *args)
-        rl, *_ = kernel.iterate_terms(dd, only, jref, *args)
-        return r[free], phi, (rl - rr)[free]
-
-    num = np.zeros((free.size, free.size))
-    bnum = np.zeros((lam.size, free.size))
-    anum = np.zeros((free.size, free.size))
-    for col, dof in enumerate(free):
-        (rp, pp, _), (rm, pm, _) = at(dof, 1e-6), at(dof, -1e-6)
-        num[:, col] = (rp - rm) / 2e-6
-        bnum[:, col] = (pp - pm) / 2e-6
-        (_, _, ap), (_, _, am) = at(dof, 1e-4), at(dof, -1e-4)
-        anum[:, col] = (ap - am) / 2e-4
+    num, bnum, anum = kernel_differences(kernel, d, tinv, lam, (only, zero), jref, args, free)
     s_free = s0[np.ix_(free, free)]
     assert np.abs(s_free - num).max() <= 1e-6 * np.abs(s_free).max()
     assert np.abs(b0[:, free] - bnum).max() <= 1e-7

@@ -626,6 +626,38 @@ OTHER_KINDS = MECHANISM.replace(
 MECHANISMS = {"hinge_prismatic": MECHANISM, "other_kinds": OTHER_KINDS}
 
 
+def kernel_differences(kernel, d, tinv, lam, pair, jref, args, free):
+    """Central differences over the free dofs of the compiled kernel's ``iterate_terms`` at
+    the increment ``d`` (a rotation dof moved through T^-1, as the kernel's spin): (dr/dq
+    and dPhi/dq at multipliers ``lam``, step 1e-6; d(r(pair[0]) - r(pair[1]))/dq, step
+    1e-4: a part of the iteration matrix in which the inertia cancels exactly, so round-off
+    allows the larger step)."""
+    n6 = d.size
+
+    def at(dof, step):
+        e = np.zeros(n6)
+        e[dof] = step
+        e = e.reshape(-1, 6)
+        dd = d.copy()
+        dd[:, :3] += e[:, :3]
+        dd[:, 3:] += np.einsum("nij,nj->ni", tinv, e[:, 3:])
+        r, _, phi, _, _ = kernel.iterate_terms(dd, lam, jref, *args)
+        ra, *_ = kernel.iterate_terms(dd, pair[0], jref, *args)
+        rb, *_ = kernel.iterate_terms(dd, pair[1], jref, *args)
+        return r[free], phi, (ra - rb)[free]
+
+    num = np.zeros((free.size, free.size))
+    bnum = np.zeros((lam.size, free.size))
+    pnum = np.zeros((free.size, free.size))
+    for col, dof in enumerate(free):
+        (rp, pp, _), (rm, pm, _) = at(dof, 1e-6), at(dof, -1e-6)
+        num[:, col] = (rp - rm) / 2e-6
+        bnum[:, col] = (pp - pm) / 2e-6
+        (_, _, ap), (_, _, am) = at(dof, 1e-4), at(dof, -1e-4)
+        pnum[:, col] = (ap - am) / 2e-4
+    return num, bnum, pnum
+
+
 @pytest.mark.parametrize("rotations", ["material", "spatial"])
 @pytest.mark.parametrize("mechanism", list(MECHANISMS))
 def test_mechanism_tangent_against_central_differences(mechanism, rotations):
@@ -670,26 +702,7 @@ def test_mechanism_tangent_against_central_differences(mechanism, rotations):
     rz, sz, *_ = kernel.iterate_terms(d, zero, jref, *args)
     free = system.pattern.free
 
-    def at(dof, step):
-        e = np.zeros(6 * n)
-        e[dof] = step
-        e = e.reshape(-1, 6)
-        dd = d.copy()
-        dd[:, :3] += e[:, :3]
-        dd[:, 3:] += np.einsum("nij,nj->ni", tinv, e[:, 3:])
-        r, _, phi, _, _ = kernel.iterate_terms(dd, lam, jref, *args)
-        rr, *_ = kernel.iterate_terms(dd, zero, jref, *args)
-        return r[free], phi, (r - rr)[free]
-
-    num = np.zeros((free.size, free.size))
-    bnum = np.zeros((lam.size, free.size))
-    jnum = np.zeros((free.size, free.size))
-    for col, dof in enumerate(free):
-        (rp, pp, _), (rm, pm, _) = at(dof, 1e-6), at(dof, -1e-6)
-        num[:, col] = (rp - rm) / 2e-6
-        bnum[:, col] = (pp - pm) / 2e-6
-        (_, _, jp), (_, _, jm) = at(dof, 1e-4), at(dof, -1e-4)
-        jnum[:, col] = (jp - jm) / 2e-4
+    num, bnum, jnum = kernel_differences(kernel, d, tinv, lam, (lam, zero), jref, args, free)
     s_free = s0[np.ix_(free, free)]
     assert np.abs(s_free - num).max() <= 1e-6 * np.abs(s_free).max()
     assert np.abs(b0[:, free] - bnum).max() <= 1e-7
