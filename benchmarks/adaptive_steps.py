@@ -31,7 +31,10 @@ adaptive run and adds its value at the end / the true error at the end ("est/tru
 its maximum over the run / the true maximum ("est/true max"); with ``--rerun`` each run is
 repeated once at the rtol that its largest estimate advises for a global error of rtol
 (``rtol_for_global_error``, as ``mecano run`` prints it), and that rerun's errors / rtol and
-attempts are printed below its row.
+attempts are printed below its row; with ``--target-global`` what ``accuracy: {target:
+global}`` does (mecano_py/two_pass.py: a second pass, aimed at 0.9 rtol, only where the first
+run's largest estimate exceeds rtol): passes, attempts of both, errors / rtol, and the
+fewest fixed steps of no larger maximum error with the ratio.
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ from mecano_py.solvers.dynamic import initial_dynamic_state, solve_dynamic  # no
 
 GA = "{scheme: generalized-alpha, rho_inf: 0.9}"
 RERUN = False     # --rerun: each adaptive run once more at the rtol its estimate advises
+TARGET_GLOBAL = False   # --target-global: as `accuracy: {target: global}` (two_pass.py)
 
 
 def start(model):
@@ -224,6 +228,22 @@ def study(name, model, deck, end, ref, rtols, **options):
             print(f"         rerun at rtol {again:.3g}: end/rtol {f_end / rtol:.3f}, max/rtol "
                   f"{f_max / rtol:.3f}, {attempts2} attempts ({attempts2 - accepted2} "
                   "rejected)", flush=True)
+        if TARGET_GLOBAL and options.get("global_error"):
+            # `accuracy: {target: global}` (mecano_py/two_pass.py): this run is the first
+            # pass; a second one at the advised rtol only where its largest estimate > rtol
+            from mecano_py.two_pass import second_rtol
+
+            passes, total, g_end, g_max = 1, attempts, e_end, e_max
+            if est.max() > rtol:
+                again, _ = second_rtol(rtol, float(est.max()), options.get("accumulation"))
+                _, samples2, _, attempts2, _ = adaptive(model, deck, again, end, **options)
+                g_end, g_max = errors(samples2, ref, lc)
+                passes, total = 2, attempts + attempts2
+            n_g = fewest_fixed(model, deck, end, ref, g_max, 1,
+                               round(end / np.sqrt(g_max / c_max)), cache)
+            print(f"         target global: {passes} pass{'es' if passes > 1 else ''}, "
+                  f"{total} attempts, end/rtol {g_end / rtol:.3f}, max/rtol {g_max / rtol:.3f};"
+                  f" fixed, max {n_g} ({total / n_g:.2f})", flush=True)
         rows.append((rtol, e_end / rtol, e_max / rtol, attempts, n_end, n_max))
     return rows
 
@@ -280,6 +300,11 @@ def main() -> None:
     ap.add_argument("--rerun", action="store_true",
                     help="with --global-error: rerun each at the rtol advised for a global "
                     "error of rtol (rtol_for_global_error) and print its errors")
+    ap.add_argument("--target-global", action="store_true",
+                    help="with --global-error: what `accuracy: {target: global}` does (a "
+                    "second pass where the first's largest estimate exceeds rtol): its "
+                    "passes, attempts of both, errors / rtol and the fixed steps of equal "
+                    "maximum error")
     ap.add_argument("--rho-inf", type=float, default=None,
                     help="rho_inf of the spin-up's generalized-alpha (the deck's: 0.9)")
     args = ap.parse_args()
@@ -297,8 +322,8 @@ def main() -> None:
         options["start"] = args.start
     if args.global_error:
         options["global_error"] = True
-    global RERUN
-    RERUN = args.rerun
+    global RERUN, TARGET_GLOBAL
+    RERUN, TARGET_GLOBAL = args.rerun, args.target_global
     d = AdaptiveSettings(end=1.0, integrator=None, rtol=1.0)
     print(f"options: {options}; controller: {d.controller}, safety {d.safety}, accept "
           f"{d.accept}, growth {d.min_shrink} ... {d.max_growth} (first {d.first_growth}), "

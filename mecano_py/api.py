@@ -59,6 +59,7 @@ class RunResult:
     records: list = field(default_factory=list)   # StepRecord of every converged increment
     redundant: list = field(default_factory=list)  # constraint rows dropped as redundant
     warnings: list = field(default_factory=list)   # doubts about a completed run (monitor.py)
+    passes: list = field(default_factory=list)     # `target: global`: each pass's figures
 
     @property
     def ok(self) -> bool:
@@ -166,7 +167,9 @@ def _preload(system, state, deck: Deck):
 def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
           progress: Callable[[object], None] | None = None,
           restart: tuple[str | Path, int | None] | None = None,
-          open_writer: Callable[..., Any] | None = None) -> RunResult:
+          open_writer: Callable[..., Any] | None = None,
+          on_pass: Callable[[int, float, float], None] | None = None,
+          passes: dict | None = None) -> RunResult:
     """Run the deck's analysis on ``model``; write every converged step to ``output`` if given.
 
     The file's status is set last: ``completed``, ``diverged`` (ConvergenceError: the
@@ -180,6 +183,11 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
 
     ``open_writer``: what makes the result writer, with ``ResultWriter``'s signature (None:
     ``ResultWriter`` itself, in this process; the CLI's writer process gives its ``open``).
+
+    ``accuracy: {target: global}`` (mecano_py/two_pass.py): one or two passes, ``progress``
+    seeing each from its step 0, ``on_pass(2, rtol, largest estimate)`` called before a
+    second; the result's ``passes`` has each pass's figures. ``passes`` (internal) is the
+    one pass to run, stored as the file's ``accuracy_passes``.
     """
     from mecano_py.assembly import System
     from mecano_py.memory import configure_malloc
@@ -189,6 +197,16 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
 
     configure_malloc()      # MECANO_MALLOC: glibc's thresholds, once (mecano_py/memory.py)
     dynamic = deck.analysis.type == "dynamic"
+    as_given = deck             # what a restart checks against the stored deck
+    if passes is None and dynamic and deck.analysis.accuracy is not None and \
+            deck.analysis.accuracy.target == "global":
+        from mecano_py import two_pass
+
+        if restart is None:
+            return two_pass.solve_to_global_error(model, deck, output=output,
+                                                  progress=progress, open_writer=open_writer,
+                                                  on_pass=on_pass)
+        deck, passes = two_pass.restarted(deck, restart[0])   # on, at the rtol it ran at
     settings = dynamic_settings(deck) if dynamic else static_settings(deck)
     system = System(model)
     state = system.initial_state()
@@ -211,7 +229,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
 
         if output is not None and deck.path and _same_file(output, deck.path):
             raise OptionError(f"output file {output} is the deck itself; choose another name")
-        point = load_restart(restart[0], restart[1], deck, model, system, fields)
+        point = load_restart(restart[0], restart[1], as_given, model, system, fields)
         state = point.state
         restore_recorder(recorder, system, point)
         if output is not None and same_file(output, point.source):
@@ -230,6 +248,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
                  "redundant_constraints": "; ".join(system.redundant)}
         if point is not None:
             attrs |= {"restart_of": _path_text(point.source), "restart_step": point.step}
+        if passes is not None:
+            from mecano_py.two_pass import PASSES_ATTR
+
+            attrs[PASSES_ATTR] = json.dumps(passes)
         # buffer the steps of half a second of wall time per write (HDF5 costs ~0.3 ms per
         # dataset and step otherwise, more than a small model's step; statics too: the
         # 45-degree bend's 7 stored steps cost more to write one by one than to solve)

@@ -276,13 +276,26 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         collector.resume()
         logger, lines = _warning_lines()
         logger.addHandler(lines)
+        shown = [progress]      # a second pass (`target: global`) gets a progress of its own
+
+        def second_pass(number: int, rtol: float, largest: float) -> None:
+            if not quiet:
+                if isinstance(shown[0], DynamicProgress):
+                    shown[0].finish()
+                    shown[0] = DynamicProgress(d.analysis.end, tty)
+                target_rtol = d.analysis.accuracy.rtol
+                echo(f"pass {number}: rtol {rtol:.3g} (the first pass's largest global error "
+                     f"estimate is {largest / target_rtol:.3g} x the target {target_rtol:g})")
+
         try:
-            result = api.solve(model, d, output=target, progress=None if quiet else progress,
+            result = api.solve(model, d, output=target,
+                               progress=None if quiet else (lambda r: shown[0](r)),
                                **({} if restart is None else {"restart": (restart, from_step)}),
                                open_writer=None if writer_process is None else
-                               writer_process.open)
+                               writer_process.open, on_pass=second_pass)
         finally:
             logger.removeHandler(lines)
+        progress = shown[0]
         for name in result.redundant:
             echo(f"warning: redundant constraint dropped (the others carry its "
                  f"reaction): {name}", err=True)
@@ -330,7 +343,19 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
                  "most (max over nodes of |dx| / L and |dtheta| rad; per node: "
                  "nodes/position_error)")
             accuracy = d.analysis.accuracy
-            if accuracy is not None and max(errors) > 0:
+            if result.passes:
+                first = result.passes[0]
+                line = (f"global error target {accuracy.rtol:g}: pass 1 at rtol "
+                        f"{first['rtol']:.3g}, {first['accepted']} steps, largest estimate "
+                        f"{first['largest_estimate'] / accuracy.rtol:.3g} x the target")
+                if len(result.passes) > 1:
+                    second = result.passes[1]
+                    line += (f"; pass 2 at rtol {second['rtol']:.3g}, {second['accepted']} "
+                             f"steps, {second['largest_estimate'] / accuracy.rtol:.3g} x")
+                else:
+                    line += " (no second pass needed)"
+                echo(line)
+            elif accuracy is not None and max(errors) > 0:
                 from mecano_py.solvers.adaptive import (
                     ACCUMULATION,
                     accumulation_exponent,

@@ -1767,7 +1767,7 @@ class _Reader:
             kw["max_iterations"] = self.integer(n, _join(np_, "max_iterations"), ge=1)
 
     ACCURACY_KEYS = ("rtol", "atol", "initial_step", "min_step", "max_step", "estimate",
-                     "accumulation", "horizon", "propagation", "start")
+                     "accumulation", "horizon", "propagation", "start", "target")
 
     def read_accuracy(self, node: Node, path: str, kw: dict[str, Any]) -> AccuracyDef:
         """``analysis.accuracy``: error-controlled steps (second-order integrators only)."""
@@ -1797,6 +1797,15 @@ class _Reader:
                 self.bounded(n, _join(path, "propagation"), gt=0)
         if (n := am.get("start")) is not None:
             a["start"] = self.choice(n, _join(path, "start"), ("guess", "jerk"))
+        if (n := am.get("target")) is not None:
+            a["target"] = self.choice(n, _join(path, "target"), ("local", "global"))
+        if a.get("target") == "global":
+            # the passes carry the global error estimate, which needs the jerk's start
+            if a.get("start", "jerk") != "jerk":
+                raise self.error("`target: global` needs `start: jerk` (its default there): "
+                                 "the global error estimate cannot follow the guessed start's "
+                                 "uneven first steps", am.key_node("start"), path)
+            a["start"] = "jerk"
         lo, hi = a.get("min_step"), a.get("max_step")
         if lo is not None and hi is not None and lo > hi:
             raise self.error(f"min_step {lo:g} exceeds max_step {hi:g}", node, path)
@@ -1872,24 +1881,32 @@ class _Reader:
             self.at_most(kw["preload_steps"], MAX_INCREMENTS, n_, _join(p, "preload_steps"))
         if (n_ := m.get("accuracy")) is not None:
             kw["accuracy"] = self.read_accuracy(n_, _join(p, "accuracy"), kw)
+        two_pass = "accuracy" in kw and kw["accuracy"].target == "global"
         if (n_ := m.get("global_error")) is not None:   # solvers/global_error.py
             kw["global_error"] = self.boolean(n_, _join(p, "global_error"))
-            if kw["global_error"] and "accuracy" in kw and kw["accuracy"].start != "jerk":
+            if two_pass and not kw["global_error"]:
+                raise self.error("`accuracy: {target: global}` carries the global error "
+                                 "estimate: drop `global_error: false`",
+                                 m.key_node("global_error"), p)
+            where = m.key_node("global_error")
+        elif two_pass:
+            kw["global_error"] = True     # implied: the passes are sized on the estimate
+            where = m.key_node("accuracy")
+        if kw.get("global_error"):
+            what = "`global_error`" if n_ is not None else "`accuracy: {target: global}` " \
+                "(the global error estimate)"
+            if "accuracy" in kw and kw["accuracy"].start != "jerk":
                 # measured: 6.4x the true error on the joint top after the guessed start's
                 # long second step (0.99x from the jerk; docs/theory.md)
                 raise self.error("`global_error` with `accuracy` needs `start: jerk` in "
                                  "`accuracy`: the guessed start's first steps are too uneven "
-                                 "for the estimate", m.key_node("global_error"), p)
-            if kw["global_error"] and "integrator" in kw and \
-                    kw["integrator"].rotations == "spatial":
-                raise self.error("`global_error` linearises the material rate relations; it "
-                                 "cannot run with `integrator: {rotations: spatial}`",
-                                 m.key_node("global_error"), p)
-            if kw["global_error"] and "integrator" in kw and kw["integrator"].kernel == \
-                    "compiled":
-                raise self.error("`global_error` is carried by the interpreted steps; it "
-                                 "cannot run with `integrator: {kernel: compiled}`",
-                                 m.key_node("global_error"), p)
+                                 "for the estimate", where, p)
+            if "integrator" in kw and kw["integrator"].rotations == "spatial":
+                raise self.error(f"{what} linearises the material rate relations; it "
+                                 "cannot run with `integrator: {rotations: spatial}`", where, p)
+            if "integrator" in kw and kw["integrator"].kernel == "compiled":
+                raise self.error(f"{what} is carried by the interpreted steps; it "
+                                 "cannot run with `integrator: {kernel: compiled}`", where, p)
 
     def read_integrator(self, node: Node, path: str) -> IntegratorDef:
         schemes = tuple(INTEGRATOR_KEYS)

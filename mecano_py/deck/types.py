@@ -279,6 +279,9 @@ class AccuracyDef:
     horizon: float | str = "auto"       # T of E: auto (run, or 1 / omega_min if held), run, s
     propagation: float | str = "none"   # growth 1 + (end - t) / tau: none, linear (tau = T), s
     start: str = "guess"                # first step: guess (`step`) or jerk (from vdot')
+    target: str = "local"               # what rtol bounds: local (E <= 1 per step) or global
+    #                                     (the run's largest global error estimate: a second
+    #                                     pass at the rtol the first one advises)
 
 
 @dataclass(frozen=True)

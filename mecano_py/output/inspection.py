@@ -241,6 +241,17 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
             lines.append(f"estimate: global error {estimate[-1]:.3g} at the end, "
                          f"{estimate.max():.3g} at most (max over nodes of |dx| / L and "
                          "|dtheta| rad)")
+        passes = _passes(attrs)
+        if passes:                  # accuracy: {target: global} (mecano_py/two_pass.py)
+            line = f"passes:   global error target {passes['target']:g}: "
+            first = passes.get("first")
+            if first:
+                line += (f"pass 2 at rtol {passes['rtol']:.3g} (pass 1 at rtol "
+                         f"{first['rtol']:.3g}: {first['accepted']} steps, largest estimate "
+                         f"{first['largest_estimate'] / passes['target']:.3g} x the target)")
+            else:
+                line += f"pass 1 at rtol {passes['rtol']:.3g}"
+            lines.append(line)
         sizes = result.model_groups()
         if sizes:
             lines.append("model:    " + ", ".join(f"{count} {_singular(group, count)}"
@@ -292,6 +303,18 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
     return "\n".join(lines)
 
 
+def _passes(attrs) -> dict[str, Any] | None:
+    """The file's ``accuracy_passes`` (a run with a global error target), None without."""
+    text = attrs.get("accuracy_passes")
+    if not text:
+        return None
+    try:
+        out = json.loads(text)
+    except ValueError:
+        return None
+    return out if isinstance(out, dict) and "target" in out and "rtol" in out else None
+
+
 def _columns_json(columns: dict[str, np.ndarray]) -> dict[str, list[Any]]:
     return {name: np.asarray(values).tolist() for name, values in columns.items()}
 
@@ -316,6 +339,7 @@ def summary_dict(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
             "deck_file": result.deck_file,
             "analysis": result.analysis_type,
             "settings": result.settings,
+            "accuracy_passes": _passes(attrs),
             "steps": steps,
             "time_range": [float(times[0]), float(times[-1])] if len(times) else None,
             "model": result.model_groups(),

@@ -158,6 +158,6 @@ def test_inspect_shows_a_long_settings_mapping_whole(mecano, tmp_path):
     text = " ".join(x.strip() for x in block)
     for key in ("rtol: 0.001", "atol: 0", "initial_step: null", "min_step: null",
                 "max_step: null", "estimate: position", "accumulation: null", "horizon: run",
-                "propagation: none", "start: jerk}"):
+                "propagation: none", "start: jerk", "target: local}"):
         assert key in text, (key, text)
     assert "..." not in text

@@ -82,3 +82,63 @@ def test_run_prints_the_estimate_of_an_error_controlled_run(mecano, tmp_path):
     assert refused.exit_code == 2
     assert "top.yaml" in refused.stderr and "start: jerk" in refused.stderr
     assert not (tmp_path / "guess.h5").exists()
+
+
+def _pivot_top(tmp_path: Path, accuracy: str) -> Path:
+    text = (ROOT / "inputs" / "heavy_top.yaml").read_text()
+    text = text.replace("end: 5.0", "end: 0.05").replace("step: 0.05", "step: 0.001").replace(
+        "integrator: {scheme: damped-newmark, alpha: 0.05}",
+        "integrator: {scheme: generalized-alpha, rho_inf: 0.9}\n  accuracy: " + accuracy)
+    deck = tmp_path / "pivot.yaml"
+    deck.write_text(text, encoding="utf-8")
+    return deck
+
+
+def f_steps(path: Path):
+    with h5py.File(path) as f:
+        return f["steps/time"][:]
+
+
+def test_run_with_a_global_error_target_says_what_each_pass_did(mecano, tmp_path):
+    """`accuracy: {target: global}`: a line when the second pass starts, one closing line
+    with both passes (the rtols and steps those of the file's `accuracy_passes`), and the
+    same in `mecano inspect`; the key also works through --set."""
+    import json
+
+    deck = _pivot_top(tmp_path, "{rtol: 1.0e-3}")
+    out = tmp_path / "pivot.h5"
+    result = mecano("run", deck, "-o", out, "--set", "analysis.accuracy.target=global")
+    assert result.exit_code == 0, result.stderr
+    with h5py.File(out) as f:
+        passes = json.loads(f.attrs["accuracy_passes"])
+        largest = f["steps/global_error"][:].max()
+    first = passes["first"]
+    lines = result.stdout.splitlines()
+    start = [line for line in lines if line.startswith("pass 2: ")]
+    assert start == [f"pass 2: rtol {passes['rtol']:.3g} (the first pass's largest global "
+                     f"error estimate is {first['largest_estimate'] / 1e-3:.3g} x the target "
+                     "0.001)"], lines
+    assert lines[-1] == (f"global error target 0.001: pass 1 at rtol 0.001, "
+                         f"{first['accepted']} steps, largest estimate "
+                         f"{first['largest_estimate'] / 1e-3:.3g} x the target; pass 2 at rtol "
+                         f"{passes['rtol']:.3g}, {len(f_steps(out)) - 1} steps, "
+                         f"{largest / 1e-3:.3g} x"), lines[-1]
+    shown = mecano("inspect", out)
+    assert shown.exit_code == 0, shown.stderr
+    assert (f"passes:   global error target 0.001: pass 2 at rtol {passes['rtol']:.3g} (pass 1 "
+            f"at rtol 0.001: {first['accepted']} steps") in shown.stdout
+    as_json = json.loads(mecano("inspect", out, "--json").stdout)
+    assert as_json["accuracy_passes"] == passes
+
+
+def test_a_second_pass_that_stops_exits_1_naming_both_files(mecano, tmp_path):
+    deck = _pivot_top(tmp_path, "{rtol: 1.0e-3, target: global, min_step: 1.0e-3}")
+    out = tmp_path / "pivot.h5"
+    result = mecano("run", deck, "-o", out)
+    assert result.exit_code == 1
+    kept = tmp_path / "pivot.second-pass.h5"
+    assert "diverged: second pass (rtol" in result.stderr and "below min_step" in result.stderr
+    assert f"{out} holds the completed first pass" in result.stderr
+    assert f"steps stored in {kept}" in result.stderr
+    with h5py.File(out) as f:
+        assert f.attrs["status"] == "completed"

@@ -1,0 +1,210 @@
+"""`accuracy: {rtol, target: global}` (mecano_py/two_pass.py): rtol bounds the run's global
+error. A first pass carries the global error estimate; where its largest value exceeds rtol
+a second pass runs at the rtol it advises. Checked against the true error (a fine fixed-step
+run, interpolated), and for what the files say, a restart, and a second pass that stops."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from mecano_py import api
+from mecano_py.errors import DeckError
+
+ROOT = Path(__file__).resolve().parents[2]
+GA = "{scheme: generalized-alpha, rho_inf: 0.9}"
+
+from test_global_error import controlled_errors, run  # noqa: E402
+
+
+def top_text(name: str, accuracy: str | None, step: float = 0.001, end: float = 0.05) -> str:
+    """inputs/NAME.yaml (a heavy top) to ``end`` under generalized-alpha 0.9, with fixed
+    ``step`` or, given ``accuracy`` (YAML mapping text), error-controlled steps."""
+    text = (ROOT / "inputs" / f"{name}.yaml").read_text()
+    text = re.sub(r"\n  end: [0-9.]+\n", f"\n  end: {end}\n", text, count=1)
+    text = re.sub(r"\n  step: [0-9.]+\n", f"\n  step: {step}\n", text, count=1)
+    extra = "" if accuracy is None else f"\n  accuracy: {accuracy}"
+    return re.sub(r"\n  integrator: .*\n", f"\n  integrator: {GA}{extra}\n", text, count=1)
+
+
+def passes_attr(path: Path) -> dict:
+    with h5py.File(path) as f:
+        return json.loads(f.attrs["accuracy_passes"])
+
+
+@pytest.fixture(scope="module")
+def pivot_reference(tmp_path_factory):
+    """The pivot top to t = 0.05 with h = 5e-5 (its error ~ (5e-5 / 2.3e-4)^2 = 5 % of the
+    1e-4 target's run at most, 0.5 % of the 1e-3 one's)."""
+    fine = tmp_path_factory.mktemp("reference") / "fine.h5"
+    assert run(top_text("heavy_top", None, step=5e-5), fine).ok
+    return fine
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-4])
+def test_global_target_bounds_the_true_error_of_the_pivot_top(tmp_path, pivot_reference,
+                                                              rtol):
+    """The pivot top (its first pass's largest true error 4.0 and 4.6 x rtol) gets a second
+    pass at the advised rtol, aimed at 0.9 rtol: measured largest true error 0.93 and
+    0.88 x rtol (32 + 67 and 95 + 213 steps), the estimate 0.92 and 0.91 x. Checked
+    within [0.7, 1.0] x rtol: below the target, and not bought by far too many steps."""
+    out = tmp_path / "top.h5"
+    result = run(top_text("heavy_top", f"{{rtol: {rtol:g}, target: global}}"), out)
+    assert result.ok, result.message
+    first, second = result.passes
+    assert first["largest_estimate"] > 3 * rtol             # the first pass misses it
+    assert second["rtol"] < rtol and second["accepted"] > first["accepted"]
+    length = api.build_model(api.loads_deck(top_text("heavy_top", None))).length_scale
+    _, true, est = controlled_errors(out, pivot_reference, length)
+    print(f"rtol {rtol:g}: largest true error {true.max() / rtol:.3f} x rtol "
+          f"({first['accepted']} + {second['accepted']} steps)")
+    assert 0.7 * rtol <= true.max() <= 1.0 * rtol, true.max()
+    assert est.max() == pytest.approx(second["largest_estimate"], rel=1e-12)
+    stored = passes_attr(out)
+    assert stored["pass"] == 2 and stored["target"] == rtol
+    assert stored["rtol"] == pytest.approx(second["rtol"], rel=1e-15)
+    assert stored["first"]["largest_estimate"] == pytest.approx(first["largest_estimate"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5"]   # no file left over
+
+
+def test_a_first_pass_within_the_target_is_kept(tmp_path):
+    """The top on a spherical joint: its first pass at 1e-3 has a largest estimate of
+    0.26 x rtol (true error 0.28 x): one pass, no second file."""
+    out = tmp_path / "joint.h5"
+    result = run(top_text("heavy_top_joint", "{rtol: 1.0e-3, target: global}"), out)
+    assert result.ok and len(result.passes) == 1
+    assert result.passes[0]["largest_estimate"] < 1e-3
+    assert passes_attr(out) == {"target": 1e-3, "rtol": 1e-3, "pass": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["joint.h5"]
+
+
+def test_without_a_file_both_passes_run_in_memory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    deck = api.loads_deck(top_text("heavy_top", "{rtol: 1.0e-3, target: global}"))
+    seen = []
+    result = api.solve(api.build_model(deck), deck, output=None,
+                       on_pass=lambda *args: seen.append(args))
+    assert result.ok and result.output is None and len(result.passes) == 2
+    assert seen == [(2, result.passes[1]["rtol"], result.passes[0]["largest_estimate"])]
+    assert result.iterations == sum(p["iterations"] for p in result.passes)
+    assert not list(tmp_path.iterdir())
+
+
+def test_restart_goes_on_at_the_rtol_of_the_stored_pass(tmp_path):
+    """A restart of the two-pass run from its step 20 takes the second pass's rtol from the
+    file and makes the same steps as the run itself (one pass): to round-off."""
+    text = top_text("heavy_top", "{rtol: 1.0e-3, target: global}")
+    full = tmp_path / "full.h5"
+    assert run(text, full).ok
+    deck = api.loads_deck(text)
+    again = api.solve(api.build_model(deck), deck, output=tmp_path / "again.h5",
+                      restart=(full, 20))
+    assert again.ok and not again.passes
+    with h5py.File(full) as f, h5py.File(tmp_path / "again.h5") as g:
+        assert f["steps/time"].shape == g["steps/time"].shape
+        assert np.allclose(f["steps/time"][:], g["steps/time"][:], rtol=1e-12, atol=0)
+        assert np.allclose(f["nodes/position"][:], g["nodes/position"][:], rtol=1e-10,
+                           atol=1e-15)
+    assert passes_attr(tmp_path / "again.h5") == passes_attr(full)
+
+
+def test_restart_of_a_file_without_passes_is_a_clear_error(tmp_path):
+    from mecano_py.errors import OptionError
+
+    text = top_text("heavy_top", "{rtol: 1.0e-3, target: global}")
+    plain = tmp_path / "plain.h5"
+    assert run(text.replace(", target: global}", ", start: jerk}\n  global_error: true"),
+               plain).ok
+    with h5py.File(plain) as f:            # a file of a run without the passes
+        assert "accuracy_passes" not in f.attrs
+    deck = api.loads_deck(text)
+    with pytest.raises(OptionError, match="accuracy_passes"):
+        api.solve(api.build_model(deck), deck, output=tmp_path / "x.h5", restart=(plain, 5))
+
+
+def test_a_second_pass_that_stops_keeps_the_first_pass_file(tmp_path):
+    """min_step 1e-3 lets the first pass (rtol 1e-3) through but not the second: the run is
+    `diverged`, OUT keeps the completed first pass, OUT.second-pass.h5 the second's steps
+    with status `diverged`, and the message names both."""
+    out = tmp_path / "top.h5"
+    result = run(top_text("heavy_top", "{rtol: 1.0e-3, target: global, min_step: 1.0e-3}"),
+                 out)
+    assert result.status == "diverged"
+    kept = tmp_path / "top.second-pass.h5"
+    assert result.output == kept
+    assert "second pass" in result.message and str(kept) in result.message
+    assert f"{out} holds the completed first pass" in result.message
+    with h5py.File(out) as f:
+        assert f.attrs["status"] == "completed" and f["steps/time"][-1] == pytest.approx(0.05)
+    with h5py.File(kept) as f:
+        assert f.attrs["status"] == "diverged"
+    assert passes_attr(kept)["pass"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5", "top.second-pass.h5"]
+
+
+def test_ctrl_c_in_the_second_pass_keeps_both(tmp_path):
+    """KeyboardInterrupt from the progress callback in the second pass's 10th step: OUT is
+    the completed first pass, OUT.second-pass.h5 holds the second's converged steps with
+    status `interrupted`, and the exception's note says where each is."""
+    out = tmp_path / "top.h5"
+    deck = api.loads_deck(top_text("heavy_top", "{rtol: 1.0e-3, target: global}"))
+    passes = []
+
+    def progress(record):
+        if record.index == 0:
+            passes.append(0)
+        if len(passes) == 2 and record.index == 10:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as caught:
+        api.solve(api.build_model(deck), deck, output=out, progress=progress)
+    kept = tmp_path / "top.second-pass.h5"
+    assert any(str(kept) in note for note in caught.value.__notes__)
+    with h5py.File(out) as f:
+        assert f.attrs["status"] == "completed"
+    with h5py.File(kept) as f:
+        assert f.attrs["status"] == "interrupted" and f["steps/time"].shape[0] >= 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5", "top.second-pass.h5"]
+
+
+@pytest.mark.parametrize("accuracy, extra, words", [
+    ("{rtol: 1.0e-3, target: global, start: guess}", "", "needs `start: jerk`"),
+    ("{rtol: 1.0e-3, target: global}", "\n  global_error: false", "drop `global_error: false`"),
+    ("{rtol: 1.0e-3, target: both}", "", "target"),
+])
+def test_bad_target_keys(accuracy, extra, words):
+    text = top_text("heavy_top", accuracy).replace("\n  accuracy:", extra + "\n  accuracy:")
+    with pytest.raises(DeckError, match=re.escape(words)):
+        api.loads_deck(text)
+
+
+def test_target_global_refuses_the_compiled_kernel():
+    text = top_text("heavy_top", "{rtol: 1.0e-3, target: global}").replace(
+        "rho_inf: 0.9}", "rho_inf: 0.9, kernel: compiled}")
+    with pytest.raises(DeckError, match="target: global.*kernel: compiled"):
+        api.loads_deck(text)
+
+
+def test_the_second_pass_rtol_is_bounded_and_says_so(tmp_path, monkeypatch):
+    """second_rtol: rtol (0.9 rtol / G)^(k / 2), at most MAX_TIGHTENING below rtol; a run
+    whose second pass hits the bound ends with a warning (the bound lowered to 2 here: the
+    pivot top's advice is 4.75 x tighter)."""
+    from mecano_py import two_pass
+    from mecano_py.solvers.adaptive import ACCUMULATION
+
+    k = 3.0 - ACCUMULATION
+    rtol, bounded = two_pass.second_rtol(1e-3, 4e-3, None)
+    assert rtol == pytest.approx(1e-3 * (0.9e-3 / 4e-3) ** (k / 2), rel=1e-12)
+    assert not bounded
+    assert two_pass.second_rtol(1e-3, 1.0, None) == (1e-5, True)
+    monkeypatch.setattr(two_pass, "MAX_TIGHTENING", 2.0)
+    result = run(top_text("heavy_top", "{rtol: 1.0e-3, target: global}"), tmp_path / "t.h5")
+    assert result.ok and result.passes[1]["rtol"] == 5e-4
+    assert any("the tightest allowed (2 x below the target)" in w for w in result.warnings), \
+        result.warnings
+    assert any("still" in w and "x the target 0.001" in w for w in result.warnings)
