@@ -450,6 +450,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         warnings += rejection_warnings(
             settings, accepted(final) - (0 if point is None else accepted(point.state)),
             scheme.rho_inf if scheme.scheme == "generalized-alpha" else None)
+    if passes is not None and status == "completed":    # `target: global` (two_pass.py)
+        from mecano_py.two_pass import pass_warnings
+
+        warnings += pass_warnings(passes, records)
     for text in warnings:   # marked: `mecano run` prints them itself, after its progress
         log.warning("%s", text, extra={"run_warning": True})
     if status == "diverged" and monitor is not None and warnings:

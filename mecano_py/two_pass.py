@@ -102,7 +102,7 @@ def solve_to_global_error(model, deck, *, output: str | Path | None,
     rtol, bounded = second_rtol(target, largest, acc.accumulation)
     if on_pass is not None:
         on_pass(2, rtol, largest)
-    passes = {"target": target, "rtol": rtol, "pass": 2,
+    passes = {"target": target, "rtol": rtol, "pass": 2, "bounded": bounded,
               "first": {k: one[k] for k in ("rtol", "accepted", "rejected",
                                             "largest_estimate")}}
     second_deck = with_rtol(deck, rtol)
@@ -131,22 +131,32 @@ def solve_to_global_error(model, deck, *, output: str | Path | None,
                               f"in {kept}; {out} holds the completed first pass (rtol "
                               f"{target:g}, largest global error estimate {largest:.3g})")
             second.output = kept
-    two = pass_summary(second, rtol, 2)
-    if second.ok and bounded:
-        second.warnings.append(
-            f"the first pass's largest global error estimate was {largest / target:.3g} x "
-            f"the target {target:g}; the second pass ran at rtol {rtol:g}, the tightest "
-            f"allowed ({MAX_TIGHTENING:g} x below the target): the estimate is too high "
-            "where stiff members ring between joints (docs/deck.md, \"Global error "
-            "estimate\")")
-    if second.ok and two["largest_estimate"] > 1.5 * target:
-        second.warnings.append(
-            f"the second pass's largest global error estimate is still "
-            f"{two['largest_estimate'] / target:.3g} x the target {target:g}")
-    second.passes = [one, two]
+    second.passes = [one, pass_summary(second, rtol, 2)]
     second.iterations += first.iterations
     second.wall_time += first.wall_time
     return second
+
+
+def pass_warnings(passes: dict[str, Any], records) -> list[str]:
+    """What a completed second pass (``passes``: its file's attribute; ``records``: its
+    steps) warns of: an rtol at the MAX_TIGHTENING bound, an estimate still over 1.5 x the
+    target."""
+    if passes.get("pass") != 2:
+        return []
+    target, first = passes["target"], passes["first"]
+    out = []
+    if passes.get("bounded"):
+        out.append(f"the first pass's largest global error estimate was "
+                   f"{first['largest_estimate'] / target:.3g} x the target {target:g}; the "
+                   f"second pass ran at rtol {passes['rtol']:.3g}, the tightest allowed "
+                   f"({MAX_TIGHTENING:g} x below the target): the estimate is too high where "
+                   "stiff members ring between joints (docs/deck.md, \"Global error "
+                   "estimate\")")
+    largest = max((float(r.global_error) for r in records), default=0.0)
+    if largest > 1.5 * target:
+        out.append(f"the second pass's largest global error estimate is still "
+                   f"{largest / target:.3g} x the target {target:g}")
+    return out
 
 
 def _keep(temporary: Path, output: Path) -> Path | None:

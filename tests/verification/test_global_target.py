@@ -208,3 +208,6 @@ def test_the_second_pass_rtol_is_bounded_and_says_so(tmp_path, monkeypatch):
     assert any("the tightest allowed (2 x below the target)" in w for w in result.warnings), \
         result.warnings
     assert any("still" in w and "x the target 0.001" in w for w in result.warnings)
+    with h5py.File(tmp_path / "t.h5") as f:       # and the file says it (its message)
+        assert "the tightest allowed" in f.attrs["message"]
+        assert passes_attr(tmp_path / "t.h5")["bounded"] is True
