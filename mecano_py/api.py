@@ -168,7 +168,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
           progress: Callable[[object], None] | None = None,
           restart: tuple[str | Path, int | None] | None = None,
           open_writer: Callable[..., Any] | None = None,
-          on_pass: Callable[[int, float, float], None] | None = None,
+          on_pass: Callable[[dict[str, Any]], None] | None = None,
           passes: dict | None = None) -> RunResult:
     """Run the deck's analysis on ``model``; write every converged step to ``output`` if given.
 
@@ -185,9 +185,10 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
     ``ResultWriter`` itself, in this process; the CLI's writer process gives its ``open``).
 
     ``accuracy: {target: global}`` (mecano_py/two_pass.py): one or two passes, ``progress``
-    seeing each from its step 0, ``on_pass(2, rtol, largest estimate)`` called before a
-    second; the result's ``passes`` has each pass's figures. ``passes`` (internal) is the
-    one pass to run, stored as the file's ``accuracy_passes``.
+    seeing each from its step 0, ``on_pass(info)`` called before each (two_pass.py says
+    what info holds); the result's ``passes`` has each pass's figures (a restart: the pass
+    it continued). ``passes`` (internal) is the one pass to run, at its rtol, stored as the
+    file's ``accuracy_passes``.
     """
     from mecano_py.assembly import System
     from mecano_py.memory import configure_malloc
@@ -197,16 +198,19 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
 
     configure_malloc()      # MECANO_MALLOC: glibc's thresholds, once (mecano_py/memory.py)
     dynamic = deck.analysis.type == "dynamic"
-    as_given = deck             # what a restart checks against the stored deck
-    if passes is None and dynamic and deck.analysis.accuracy is not None and \
+    as_given = deck             # what the file stores and a restart checks: the rtol asked
+    if dynamic and deck.analysis.accuracy is not None and \
             deck.analysis.accuracy.target == "global":
         from mecano_py import two_pass
 
-        if restart is None:
+        if passes is None and restart is None:
             return two_pass.solve_to_global_error(model, deck, output=output,
                                                   progress=progress, open_writer=open_writer,
                                                   on_pass=on_pass)
-        deck, passes = two_pass.restarted(deck, restart[0])   # on, at the rtol it ran at
+        if passes is None:               # a restart goes on at the rtol the file ran at
+            passes = two_pass.stored_passes(restart[0])
+        if passes is not None:
+            deck = two_pass.with_rtol(deck, passes["rtol"])
     settings = dynamic_settings(deck) if dynamic else static_settings(deck)
     system = System(model)
     state = system.initial_state()
@@ -243,7 +247,7 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         if not out.parent.exists():
             raise OptionError(f"output folder {out.parent} does not exist")
         attrs = {"title": deck.title, "deck": deck.text, "deck_file": _path_text(deck.path or ""),
-                 "analysis": json.dumps(asdict(deck.analysis)),
+                 "analysis": json.dumps(asdict(as_given.analysis)),
                  "overrides": json.dumps(deck.overrides),
                  "redundant_constraints": "; ".join(system.redundant)}
         if point is not None:
@@ -468,11 +472,17 @@ def solve(model: Model, deck: Deck, *, output: str | Path | None = None,
         if in_place.kept is not None:   # the original holds more: it is the run's result
             message = f"{message}; {in_place.kept[0]}"
             stored = in_place.kept[1]
-    return RunResult(status=status, message=message,
-                     output=None if output is None else Path(output),
-                     steps=stored, iterations=iterations, wall_time=time.perf_counter() - start,
-                     model=model, state=final, records=records, redundant=system.redundant,
-                     warnings=warnings)
+    result = RunResult(status=status, message=message,
+                       output=None if output is None else Path(output),
+                       steps=stored, iterations=iterations,
+                       wall_time=time.perf_counter() - start, model=model, state=final,
+                       records=records, redundant=system.redundant, warnings=warnings)
+    if passes is not None and point is not None:   # a restart of a `target: global` run
+        from mecano_py.two_pass import pass_summary
+
+        result.passes = [pass_summary(result, passes["rtol"], passes["pass"])
+                         | {"continued": True}]
+    return result
 
 
 def run(deck_path: str | Path, *, output: str | Path | None = None,

@@ -278,21 +278,30 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
         logger.addHandler(lines)
         shown = [progress]      # a second pass (`target: global`) gets a progress of its own
 
-        def second_pass(number: int, rtol: float, largest: float) -> None:
-            if not quiet:
-                if isinstance(shown[0], DynamicProgress):
-                    shown[0].finish()
-                    shown[0] = DynamicProgress(d.analysis.end, tty)
-                target_rtol = d.analysis.accuracy.rtol
-                echo(f"pass {number}: rtol {rtol:.3g} (the first pass's largest global error "
-                     f"estimate is {largest / target_rtol:.3g} x the target {target_rtol:g})")
+        def next_pass(info: dict) -> None:
+            if quiet:
+                return
+            target_rtol = info["target"]
+            if info["pass"] == 1:
+                echo(f"pass 1: rtol {target_rtol:g}, with the global error estimate (a second "
+                     f"pass follows if its largest value exceeds the target {target_rtol:g})")
+                return
+            if isinstance(shown[0], DynamicProgress):
+                shown[0].finish()
+                shown[0] = DynamicProgress(d.analysis.end, tty)
+            held = (f", held at the tightest allowed: {info['tightest']:g} x below the "
+                    "target" if info["bounded"] else "")
+            echo(f"pass 2: rtol {info['rtol']:.3g}{held} (the first pass's largest global "
+                 f"error estimate is {info['largest_estimate'] / target_rtol:.3g} x the target "
+                 f"{target_rtol:g}; it took {info['accepted']} steps at an rtol "
+                 f"{target_rtol / info['rtol']:.3g} x looser)")
 
         try:
             result = api.solve(model, d, output=target,
                                progress=None if quiet else (lambda r: shown[0](r)),
                                **({} if restart is None else {"restart": (restart, from_step)}),
                                open_writer=None if writer_process is None else
-                               writer_process.open, on_pass=second_pass)
+                               writer_process.open, on_pass=next_pass)
         finally:
             logger.removeHandler(lines)
         progress = shown[0]
@@ -343,18 +352,9 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
                  "most (max over nodes of |dx| / L and |dtheta| rad; per node: "
                  "nodes/position_error)")
             accuracy = d.analysis.accuracy
-            if result.passes:
-                first = result.passes[0]
-                line = (f"global error target {accuracy.rtol:g}: pass 1 at rtol "
-                        f"{first['rtol']:.3g}, {first['accepted']} steps, largest estimate "
-                        f"{first['largest_estimate'] / accuracy.rtol:.3g} x the target")
-                if len(result.passes) > 1:
-                    second = result.passes[1]
-                    line += (f"; pass 2 at rtol {second['rtol']:.3g}, {second['accepted']} "
-                             f"steps, {second['largest_estimate'] / accuracy.rtol:.3g} x")
-                else:
-                    line += " (no second pass needed)"
-                echo(line)
+            if accuracy is not None and accuracy.target == "global":
+                if result.passes:
+                    echo(_passes_line(accuracy.rtol, result.passes))
             elif accuracy is not None and max(errors) > 0:
                 from mecano_py.solvers.adaptive import (
                     ACCUMULATION,
@@ -369,6 +369,23 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
                      f"largest estimate is {max(errors) / accuracy.rtol:.3g} x that), set "
                      f"analysis.accuracy.rtol = {again:.3g} (the global error goes as "
                      f"rtol^{2.0 / (3.0 - kappa):.3g})")
+
+
+def _passes_line(target: float, passes: list[dict]) -> str:
+    """The closing line of a run with ``accuracy: {target: global}``."""
+    first = passes[0]
+    if first.get("continued"):
+        return (f"global error target {target:g}: pass {first['pass']} continued at rtol "
+                f"{first['rtol']:.3g}, {first['accepted']} steps, largest estimate "
+                f"{first['largest_estimate'] / target:.3g} x the target")
+    line = (f"global error target {target:g}: pass 1 at rtol {first['rtol']:.3g}, "
+            f"{first['accepted']} steps, largest estimate "
+            f"{first['largest_estimate'] / target:.3g} x the target")
+    if len(passes) > 1:
+        second = passes[1]
+        return line + (f"; pass 2 at rtol {second['rtol']:.3g}, {second['accepted']} steps, "
+                       f"{second['largest_estimate'] / target:.3g} x")
+    return line + " (no second pass needed)"
 
 
 class DynamicProgress:

@@ -3,11 +3,12 @@
 A first pass runs at rtol with the global error estimate (solvers/global_error.py). Where
 its largest estimate exceeds rtol, a second pass runs at the rtol that estimate advises
 (solvers/adaptive.py, ``rtol_for_global_error``, aiming at SAFETY x rtol), written beside
-the results file and renamed over it once it completes; a second pass that does not
-complete leaves the first pass's file in place and its own steps in ``OUT.second-pass.h5``.
-Both files carry ``accuracy_passes`` (JSON: the target, the rtol that file ran at, the
-pass, and the first pass's figures), from which a restart takes the rtol to go on at.
-docs/deck.md, "Global error target".
+the results file and renamed over it once it completes. A second pass that does not
+complete leaves its own steps in ``OUT.second-pass.h5``, and the results file (the
+completed first pass) is given that pass's status and a message saying the target was not
+reached. Both files carry ``accuracy_passes`` (JSON: the target, the rtol that file ran
+at, the pass, and in the second pass's the first pass's figures), from which a restart
+takes the rtol to go on at. docs/deck.md, "Global error target".
 """
 
 from __future__ import annotations
@@ -46,18 +47,22 @@ def with_rtol(deck, rtol: float):
         a, accuracy=dataclasses.replace(a.accuracy, rtol=float(rtol)), global_error=True))
 
 
+def largest_estimate(records) -> float:
+    """The largest global error estimate over ``records`` (max over nodes of |dx| / L and
+    |dtheta| rad, as steps/global_error)."""
+    return max((float(r.global_error) for r in records), default=0.0)
+
+
 def pass_summary(result, rtol: float, number: int) -> dict[str, Any]:
     """One pass's figures: its rtol, status, accepted steps, rejected attempts (error
     rejections and Newton failures of the stored steps), largest global error estimate
-    (max over its steps of the estimate's norm: max over nodes of |dx| / L, |dtheta| rad),
-    Newton iterations and wall time (s)."""
+    (absolute, as steps/global_error), Newton iterations and wall time (s)."""
     steps = [r for r in result.records if r.index > 0]
     carry = getattr(result.state, "carry", None) or {}
     accepted = int(carry["controller"][3]) if "controller" in carry else len(steps)
-    estimates = [float(r.global_error) for r in steps]
     return {"pass": number, "rtol": float(rtol), "status": result.status,
             "accepted": accepted, "rejected": sum(r.rejected + r.cuts for r in steps),
-            "largest_estimate": max(estimates, default=0.0),
+            "largest_estimate": largest_estimate(steps),
             "iterations": int(result.iterations), "wall_time": float(result.wall_time)}
 
 
@@ -81,17 +86,24 @@ def kept_name(output: Path) -> Path:
 def solve_to_global_error(model, deck, *, output: str | Path | None,
                           progress: Callable[[object], None] | None,
                           open_writer: Callable[..., Any] | None,
-                          on_pass: Callable[[int, float, float], None] | None):
+                          on_pass: Callable[[dict[str, Any]], None] | None):
     """``api.solve`` of a deck with ``accuracy: {target: global}`` (one or two passes; see
-    the module's docstring). ``on_pass(2, rtol, largest)`` is called before a second pass.
-    The result is the last pass's, with the iterations and wall time of both, and
-    ``passes`` (pass_summary of each)."""
+    the module's docstring). ``on_pass(info)`` is called before each pass: info has
+    ``pass``, ``rtol`` and ``target``, and for the second the first pass's
+    ``largest_estimate`` and ``accepted`` steps, ``bounded`` and ``tightest``
+    (MAX_TIGHTENING). The result is the last pass's, with the iterations and wall time of
+    both, and ``passes`` (pass_summary of each)."""
     from mecano_py import api
 
     acc = deck.analysis.accuracy
     target = float(acc.rtol)
-    first = api.solve(model, with_rtol(deck, target), output=output, progress=progress,
-                      open_writer=open_writer,
+    out = None if output is None else Path(output)
+    if out is not None and kept_name(out).is_file():
+        # the companion of the results file this run replaces: it would be taken for ours
+        kept_name(out).unlink()
+    if on_pass is not None:
+        on_pass({"pass": 1, "rtol": target, "target": target})
+    first = api.solve(model, deck, output=output, progress=progress, open_writer=open_writer,
                       passes={"target": target, "rtol": target, "pass": 1})
     one = pass_summary(first, target, 1)
     largest = one["largest_estimate"]
@@ -101,35 +113,36 @@ def solve_to_global_error(model, deck, *, output: str | Path | None,
         return first
     rtol, bounded = second_rtol(target, largest, acc.accumulation)
     if on_pass is not None:
-        on_pass(2, rtol, largest)
+        on_pass({"pass": 2, "rtol": rtol, "target": target, "largest_estimate": largest,
+                 "accepted": one["accepted"], "bounded": bounded, "tightest": MAX_TIGHTENING})
     passes = {"target": target, "rtol": rtol, "pass": 2, "bounded": bounded,
               "first": {k: one[k] for k in ("rtol", "accepted", "rejected",
                                             "largest_estimate")}}
-    second_deck = with_rtol(deck, rtol)
-    if output is None:
-        second = api.solve(model, second_deck, output=None, progress=progress, passes=passes)
+    if out is None:
+        second = api.solve(model, deck, output=None, progress=progress, passes=passes)
     else:
-        out = Path(output)
+        # a hard kill from here on leaves the results file saying so
+        _mark(out, {"second_pass": "started (a run that was killed leaves it so)"})
         # beside the first pass's file (same folder: the rename is atomic), hidden until done
         temporary = out.with_name(f".{out.name}.second-pass-{os.getpid()}.h5")
         try:
-            second = api.solve(model, second_deck, output=temporary, progress=progress,
+            second = api.solve(model, deck, output=temporary, progress=progress,
                                passes=passes)
         except BaseException as exc:
+            from mecano_py.output.status import final_status
+
+            status = final_status(exc)[0]
             kept = _keep(temporary, out)
-            if kept is not None:
-                exc.add_note(f"the second pass (rtol {rtol:g}) stopped: its steps are in "
-                             f"{kept}; {out} holds the completed first pass (rtol "
-                             f"{target:g})")
+            exc.add_note(f"the second pass (rtol {rtol:.3g}) stopped: "
+                         + _not_reached(out, kept, status, target, rtol, largest))
             raise
         if second.ok:
             os.replace(temporary, out)
             second.output = out
         else:
             kept = _keep(temporary, out)
-            second.message = (f"second pass (rtol {rtol:g}): {second.message}; its steps are "
-                              f"in {kept}; {out} holds the completed first pass (rtol "
-                              f"{target:g}, largest global error estimate {largest:.3g})")
+            second.message = (f"second pass (rtol {rtol:.3g}): {second.message}; "
+                              + _not_reached(out, kept, second.status, target, rtol, largest))
             second.output = kept
     second.passes = [one, pass_summary(second, rtol, 2)]
     second.iterations += first.iterations
@@ -137,26 +150,57 @@ def solve_to_global_error(model, deck, *, output: str | Path | None,
     return second
 
 
+def _not_reached(out: Path, kept: Path | None, status: str, target: float, rtol: float,
+                 largest: float) -> str:
+    """Mark the results file (the completed first pass) with the second pass's ``status``
+    and say where each pass's steps are."""
+    where = f"its steps are in {kept}" if kept is not None else "it stored no step"
+    text = (f"{where}; {out} holds the completed first pass (rtol {target:g}), whose largest "
+            f"global error estimate is {largest / target:.3g} x the target {target:g}: not "
+            "reached")
+    _mark(out, {"second_pass": f"{status}: {where}"}, status=status,
+          message=f"global error target {target:g} not reached: the second pass (rtol "
+                  f"{rtol:.3g}) ended {status}: {text}")
+    return text
+
+
+def _mark(out: Path, extra: dict[str, Any], status: str | None = None,
+          message: str | None = None) -> None:
+    """Add ``extra`` to the first pass's ``accuracy_passes`` in ``out`` (and set its status
+    and message); nothing where the file cannot be opened (the run's own error says why)."""
+    import h5py
+
+    try:
+        with h5py.File(out, "r+") as f:
+            passes = json.loads(f.attrs.get(PASSES_ATTR, "{}")) | extra
+            f.attrs[PASSES_ATTR] = json.dumps(passes)
+            if status is not None:
+                f.attrs["status"] = status
+            if message is not None:
+                f.attrs["message"] = message
+    except (OSError, ValueError):
+        pass
+
+
 def pass_warnings(passes: dict[str, Any], records) -> list[str]:
     """What a completed second pass (``passes``: its file's attribute; ``records``: its
-    steps) warns of: an rtol at the MAX_TIGHTENING bound, an estimate still over 1.5 x the
-    target."""
+    steps) warns of: a largest estimate above the target (with why, where the rtol was held
+    at the MAX_TIGHTENING bound)."""
     if passes.get("pass") != 2:
         return []
     target, first = passes["target"], passes["first"]
-    out = []
+    largest = largest_estimate(records)
+    if not largest > target:
+        return []
+    text = (f"global error target {target:g} not reached by the estimate: the second pass's "
+            f"largest global error estimate is {largest / target:.3g} x the target")
     if passes.get("bounded"):
-        out.append(f"the first pass's largest global error estimate was "
-                   f"{first['largest_estimate'] / target:.3g} x the target {target:g}; the "
-                   f"second pass ran at rtol {passes['rtol']:.3g}, the tightest allowed "
-                   f"({MAX_TIGHTENING:g} x below the target): the estimate is too high where "
-                   "stiff members ring between joints (docs/deck.md, \"Global error "
-                   "estimate\")")
-    largest = max((float(r.global_error) for r in records), default=0.0)
-    if largest > 1.5 * target:
-        out.append(f"the second pass's largest global error estimate is still "
-                   f"{largest / target:.3g} x the target {target:g}")
-    return out
+        text += (f", at rtol {passes['rtol']:.3g}, the tightest allowed ({MAX_TIGHTENING:g} x "
+                 f"below the target; the first pass's estimate was "
+                 f"{first['largest_estimate'] / target:.3g} x). Where stiff members ring "
+                 "between joints the estimate is too high (docs/deck.md, \"Global error "
+                 "estimate\"), and the true error may be below it: `mecano study` measures it")
+    return [text]
 
 
 def _keep(temporary: Path, output: Path) -> Path | None:
@@ -168,19 +212,20 @@ def _keep(temporary: Path, output: Path) -> Path | None:
     return kept
 
 
-def restarted(deck, source: str | os.PathLike):
-    """(``deck`` at the rtol the run stored in ``source`` ran at, its passes attribute): a
-    restart goes on at that rtol, in one pass."""
+def stored_passes(source: str | os.PathLike) -> dict[str, Any] | None:
+    """The ``accuracy_passes`` of the run stored in ``source`` (a restart goes on at its
+    rtol, in one pass); OptionError where the file has none, None where it cannot be read."""
     import h5py
 
     try:
         with h5py.File(source, "r", locking=False) as f:
             text = f.attrs.get(PASSES_ATTR)
     except OSError:
-        return deck, None          # load_restart says what is wrong with the file
+        return None                       # load_restart says what is wrong with the file
     if text is None:
         raise OptionError(f"restart: {source} does not say at which rtol its run went (no "
                           f"`{PASSES_ATTR}` attribute), which `accuracy: {{target: global}}` "
                           "needs")
     passes = json.loads(text)
-    return with_rtol(deck, float(passes["rtol"])), passes
+    passes.pop("second_pass", None)       # of the run stored there, not of its continuation
+    return passes

@@ -1906,7 +1906,8 @@ class _Reader:
                                  "cannot run with `integrator: {rotations: spatial}`", where, p)
             if "integrator" in kw and kw["integrator"].kernel == "compiled":
                 raise self.error(f"{what} is carried by the interpreted steps; it "
-                                 "cannot run with `integrator: {kernel: compiled}`", where, p)
+                                 "cannot run with `integrator: {kernel: compiled}` (use "
+                                 "`kernel: auto` or `interpreted`)", where, p)
 
     def read_integrator(self, node: Node, path: str) -> IntegratorDef:
         schemes = tuple(INTEGRATOR_KEYS)

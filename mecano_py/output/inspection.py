@@ -243,14 +243,20 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
                          "|dtheta| rad)")
         passes = _passes(attrs)
         if passes:                  # accuracy: {target: global} (mecano_py/two_pass.py)
-            line = f"passes:   global error target {passes['target']:g}: "
+            target = passes["target"]
+            line = f"passes:   global error target {target:g}: pass {passes.get('pass', '?')} at "
+            line += f"rtol {passes['rtol']:.3g}"
+            if passes.get("bounded"):
+                line += " (held at the tightest allowed)"
+            if steps and "steps/global_error" in result:
+                largest = float(result.group("steps")["global_error"][:].max())
+                line += f", largest estimate {largest / target:.3g} x the target"
             first = passes.get("first")
             if first:
-                line += (f"pass 2 at rtol {passes['rtol']:.3g} (pass 1 at rtol "
-                         f"{first['rtol']:.3g}: {first['accepted']} steps, largest estimate "
-                         f"{first['largest_estimate'] / passes['target']:.3g} x the target)")
-            else:
-                line += f"pass 1 at rtol {passes['rtol']:.3g}"
+                line += (f" (pass 1 at rtol {first['rtol']:.3g}: {first['accepted']} steps, "
+                         f"largest estimate {first['largest_estimate'] / target:.3g} x)")
+            if passes.get("second_pass"):
+                line += f"; second pass {passes['second_pass']}"
             lines.append(line)
         sizes = result.model_groups()
         if sizes:

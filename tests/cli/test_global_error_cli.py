@@ -114,21 +114,37 @@ def test_run_with_a_global_error_target_says_what_each_pass_did(mecano, tmp_path
         largest = f["steps/global_error"][:].max()
     first = passes["first"]
     lines = result.stdout.splitlines()
-    start = [line for line in lines if line.startswith("pass 2: ")]
-    assert start == [f"pass 2: rtol {passes['rtol']:.3g} (the first pass's largest global "
-                     f"error estimate is {first['largest_estimate'] / 1e-3:.3g} x the target "
-                     "0.001)"], lines
+    starts = [line for line in lines if line.startswith("pass ")]
+    steps = len(f_steps(out)) - 1
+    assert starts[0] == ("pass 1: rtol 0.001, with the global error estimate (a second pass "
+                         "follows if its largest value exceeds the target 0.001)"), lines
+    assert starts[1] == (f"pass 2: rtol {passes['rtol']:.3g} (the first pass's largest global "
+                         f"error estimate is {first['largest_estimate'] / 1e-3:.3g} x the "
+                         f"target 0.001; it took {first['accepted']} steps at an rtol "
+                         f"{1e-3 / passes['rtol']:.3g} x looser)"), lines
+    assert len(starts) == 2
     assert lines[-1] == (f"global error target 0.001: pass 1 at rtol 0.001, "
                          f"{first['accepted']} steps, largest estimate "
                          f"{first['largest_estimate'] / 1e-3:.3g} x the target; pass 2 at rtol "
-                         f"{passes['rtol']:.3g}, {len(f_steps(out)) - 1} steps, "
+                         f"{passes['rtol']:.3g}, {steps} steps, "
                          f"{largest / 1e-3:.3g} x"), lines[-1]
     shown = mecano("inspect", out)
     assert shown.exit_code == 0, shown.stderr
-    assert (f"passes:   global error target 0.001: pass 2 at rtol {passes['rtol']:.3g} (pass 1 "
-            f"at rtol 0.001: {first['accepted']} steps") in shown.stdout
+    assert (f"passes:   global error target 0.001: pass 2 at rtol {passes['rtol']:.3g}, largest "
+            f"estimate {largest / 1e-3:.3g} x the target (pass 1 at rtol 0.001: "
+            f"{first['accepted']} steps, largest estimate "
+            f"{first['largest_estimate'] / 1e-3:.3g} x)") in shown.stdout, shown.stdout
     as_json = json.loads(mecano("inspect", out, "--json").stdout)
     assert as_json["accuracy_passes"] == passes
+    # a restart goes on at the second pass's rtol and says so (no rtol advice: rtol is the
+    # target here)
+    again = mecano("run", deck, "-o", tmp_path / "again.h5", "--set",
+                   "analysis.accuracy.target=global", "--restart", out, "--from-step", "10")
+    assert again.exit_code == 0, again.stderr
+    tail = again.stdout.splitlines()[-1]
+    assert tail.startswith(f"global error target 0.001: pass 2 continued at rtol "
+                           f"{passes['rtol']:.3g}, "), tail
+    assert "to reach a global error" not in again.stdout
 
 
 def test_a_second_pass_that_stops_exits_1_naming_both_files(mecano, tmp_path):
@@ -141,4 +157,6 @@ def test_a_second_pass_that_stops_exits_1_naming_both_files(mecano, tmp_path):
     assert f"{out} holds the completed first pass" in result.stderr
     assert f"steps stored in {kept}" in result.stderr
     with h5py.File(out) as f:
-        assert f.attrs["status"] == "completed"
+        assert f.attrs["status"] == "diverged"
+    shown = mecano("inspect", out)
+    assert f"; second pass diverged: its steps are in {kept}" in shown.stdout

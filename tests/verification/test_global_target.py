@@ -70,6 +70,8 @@ def test_global_target_bounds_the_true_error_of_the_pivot_top(tmp_path, pivot_re
     assert stored["rtol"] == pytest.approx(second["rtol"], rel=1e-15)
     assert stored["first"]["largest_estimate"] == pytest.approx(first["largest_estimate"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5"]   # no file left over
+    with h5py.File(out) as f:       # the settings as asked; the rtol run at: accuracy_passes
+        assert json.loads(f.attrs["analysis"])["accuracy"]["rtol"] == rtol
 
 
 def test_a_first_pass_within_the_target_is_kept(tmp_path):
@@ -87,12 +89,21 @@ def test_without_a_file_both_passes_run_in_memory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     deck = api.loads_deck(top_text("heavy_top", "{rtol: 1.0e-3, target: global}"))
     seen = []
-    result = api.solve(api.build_model(deck), deck, output=None,
-                       on_pass=lambda *args: seen.append(args))
+    result = api.solve(api.build_model(deck), deck, output=None, on_pass=seen.append)
     assert result.ok and result.output is None and len(result.passes) == 2
-    assert seen == [(2, result.passes[1]["rtol"], result.passes[0]["largest_estimate"])]
+    first, second = result.passes
+    assert seen[0] == {"pass": 1, "rtol": 1e-3, "target": 1e-3}
+    assert seen[1]["pass"] == 2 and seen[1]["rtol"] == second["rtol"]
+    assert seen[1]["largest_estimate"] == first["largest_estimate"]
+    assert not seen[1]["bounded"] and seen[1]["accepted"] == first["accepted"]
     assert result.iterations == sum(p["iterations"] for p in result.passes)
     assert not list(tmp_path.iterdir())
+
+
+def two_pass_summary(result, rtol):
+    from mecano_py.two_pass import pass_summary
+
+    return pass_summary(result, rtol, 2) | {"continued": True}
 
 
 def test_restart_goes_on_at_the_rtol_of_the_stored_pass(tmp_path):
@@ -104,7 +115,8 @@ def test_restart_goes_on_at_the_rtol_of_the_stored_pass(tmp_path):
     deck = api.loads_deck(text)
     again = api.solve(api.build_model(deck), deck, output=tmp_path / "again.h5",
                       restart=(full, 20))
-    assert again.ok and not again.passes
+    assert again.ok
+    assert again.passes == [two_pass_summary(again, passes_attr(full)["rtol"])]
     with h5py.File(full) as f, h5py.File(tmp_path / "again.h5") as g:
         assert f["steps/time"].shape == g["steps/time"].shape
         assert np.allclose(f["steps/time"][:], g["steps/time"][:], rtol=1e-12, atol=0)
@@ -129,22 +141,32 @@ def test_restart_of_a_file_without_passes_is_a_clear_error(tmp_path):
 
 def test_a_second_pass_that_stops_keeps_the_first_pass_file(tmp_path):
     """min_step 1e-3 lets the first pass (rtol 1e-3) through but not the second: the run is
-    `diverged`, OUT keeps the completed first pass, OUT.second-pass.h5 the second's steps
-    with status `diverged`, and the message names both."""
+    `diverged`; OUT keeps the completed first pass's steps (to the end) but takes the
+    status `diverged` and a message saying the target was not reached, and
+    OUT.second-pass.h5 has the second's steps, status `diverged`; the message names both.
+    A new run of the deck removes that stale companion file."""
     out = tmp_path / "top.h5"
-    result = run(top_text("heavy_top", "{rtol: 1.0e-3, target: global, min_step: 1.0e-3}"),
-                 out)
+    text = top_text("heavy_top", "{rtol: 1.0e-3, target: global, min_step: 1.0e-3}")
+    result = run(text, out)
     assert result.status == "diverged"
     kept = tmp_path / "top.second-pass.h5"
     assert result.output == kept
-    assert "second pass" in result.message and str(kept) in result.message
-    assert f"{out} holds the completed first pass" in result.message
+    assert result.message.startswith("second pass (rtol 0.00021): ") and "below min_step" in \
+        result.message
+    assert f"its steps are in {kept}; {out} holds the completed first pass" in result.message
     with h5py.File(out) as f:
-        assert f.attrs["status"] == "completed" and f["steps/time"][-1] == pytest.approx(0.05)
+        assert f["steps/time"][-1] == pytest.approx(0.05)
+        assert f.attrs["status"] == "diverged"
+        assert f.attrs["message"].startswith("global error target 0.001 not reached: the "
+                                             "second pass (rtol 0.00021) ended diverged")
+    assert passes_attr(out)["second_pass"] == f"diverged: its steps are in {kept}"
     with h5py.File(kept) as f:
         assert f.attrs["status"] == "diverged"
     assert passes_attr(kept)["pass"] == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5", "top.second-pass.h5"]
+    assert run(text.replace(", min_step: 1.0e-3", ""), out).ok
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5"]
+    assert "second_pass" not in passes_attr(out)
 
 
 def test_ctrl_c_in_the_second_pass_keeps_both(tmp_path):
@@ -164,9 +186,13 @@ def test_ctrl_c_in_the_second_pass_keeps_both(tmp_path):
     with pytest.raises(KeyboardInterrupt) as caught:
         api.solve(api.build_model(deck), deck, output=out, progress=progress)
     kept = tmp_path / "top.second-pass.h5"
-    assert any(str(kept) in note for note in caught.value.__notes__)
-    with h5py.File(out) as f:
-        assert f.attrs["status"] == "completed"
+    assert caught.value.__notes__ == [
+        f"the second pass (rtol 0.00021) stopped: its steps are in {kept}; {out} holds the "
+        "completed first pass (rtol 0.001), whose largest global error estimate is 3.97 x "
+        "the target 0.001: not reached"]
+    with h5py.File(out) as f:            # not taken for a run that met its target
+        assert f.attrs["status"] == "interrupted"
+        assert "not reached" in f.attrs["message"]
     with h5py.File(kept) as f:
         assert f.attrs["status"] == "interrupted" and f["steps/time"].shape[0] >= 10
     assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5", "top.second-pass.h5"]
@@ -205,9 +231,15 @@ def test_the_second_pass_rtol_is_bounded_and_says_so(tmp_path, monkeypatch):
     monkeypatch.setattr(two_pass, "MAX_TIGHTENING", 2.0)
     result = run(top_text("heavy_top", "{rtol: 1.0e-3, target: global}"), tmp_path / "t.h5")
     assert result.ok and result.passes[1]["rtol"] == 5e-4
-    assert any("the tightest allowed (2 x below the target)" in w for w in result.warnings), \
-        result.warnings
-    assert any("still" in w and "x the target 0.001" in w for w in result.warnings)
+    largest = result.passes[1]["largest_estimate"]
+    assert largest > 1e-3          # measured 2.1e-3: not reached at the bound
+    assert result.warnings == [
+        f"global error target 0.001 not reached by the estimate: the second pass's largest "
+        f"global error estimate is {largest / 1e-3:.3g} x the target, at rtol 0.0005, the "
+        "tightest allowed (2 x below the target; the first pass's estimate was 3.97 x). "
+        "Where stiff members ring between joints the estimate is too high (docs/deck.md, "
+        "\"Global error estimate\"), and the true error may be below it: `mecano study` "
+        "measures it"]
     with h5py.File(tmp_path / "t.h5") as f:       # and the file says it (its message)
-        assert "the tightest allowed" in f.attrs["message"]
-        assert passes_attr(tmp_path / "t.h5")["bounded"] is True
+        assert f.attrs["message"] == "warning: " + result.warnings[0]
+    assert passes_attr(tmp_path / "t.h5")["bounded"] is True
