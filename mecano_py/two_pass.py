@@ -192,14 +192,20 @@ def pass_warnings(passes: dict[str, Any], records) -> list[str]:
     largest = largest_estimate(records)
     if not largest > target:
         return []
+    from mecano_py.solvers.adaptive import rtol_for_global_error
+
     text = (f"global error target {target:g} not reached by the estimate: the second pass's "
             f"largest global error estimate is {largest / target:.3g} x the target")
     if passes.get("bounded"):
         text += (f", at rtol {passes['rtol']:.3g}, the tightest allowed ({MAX_TIGHTENING:g} x "
                  f"below the target; the first pass's estimate was "
-                 f"{first['largest_estimate'] / target:.3g} x). Where stiff members ring "
-                 "between joints the estimate is too high (docs/deck.md, \"Global error "
-                 "estimate\"), and the true error may be below it: `mecano study` measures it")
+                 f"{first['largest_estimate'] / target:.3g} x)")
+    again = rtol_for_global_error(passes["rtol"], largest, target=SAFETY * target)
+    text += (f". Either the estimate is too high (where stiff members ring between joints: "
+             f"docs/deck.md, \"Global error estimate\") or the error does not follow rtol "
+             f"as the second pass assumed (as when errors grow exponentially, in a spin about "
+             f"an intermediate axis): `mecano study` measures it; one more pass would take "
+             f"rtol {again:.3g}")
     return [text]
 
 

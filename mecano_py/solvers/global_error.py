@@ -15,8 +15,8 @@ fed, after every step, with that step's local errors:
   from the scheme's relations, r' and c' are the residual's and the constraints'
   directional derivatives along (dq, dv, dvd) at the converged state (central
   differences), and the spin ds at t_{n+1} solves [S B^T; B 0] [ds; mu] = -[r'; c'] with S
-  the iteration matrix there (that of the step's last Newton factorisation, an iterate
-  before, where the step made one); the increment changes by T(psi)^-1 ds;
+  the iteration matrix there, assembled and factorised for it; the increment changes by
+  T(psi)^-1 ds;
 - the local errors: the position's C h^3 d3q/dt3 (6 C h^3 q[t_{n-2} .. t_{n+1}], the
   third divided difference of the positions, as solvers/adaptive.py estimates it) and, for
   rotations, h^3/12 dOmega/dt x Omega (the increment's commutator term, see advance) added to
@@ -74,18 +74,9 @@ class GlobalErrorEstimate:
     dofs (n, 6): nodes attached to rigid bodies have positions that follow their bodies
     but rates of their own (the scheme integrates them from their increments)."""
 
-    def __init__(self, system, p, state, local_errors: bool = True,
-                 newton_factors: bool = True) -> None:
-        """``local_errors`` False: xi is only carried (tests set it to a perturbation).
-        ``newton_factors``: solve the linearised step with the step's last Newton
-        factorisation (an iterate before the converged state) where the step made one,
-        instead of assembling and factorising the iteration matrix at the converged state."""
-        from mecano_py.solvers.newton import _cache
-
+    def __init__(self, system, p, state, local_errors: bool = True) -> None:
+        """``local_errors`` False: xi is only carried (tests set it to a perturbation)."""
         self.system, self.p = system, p
-        self.newton_factors = newton_factors
-        if newton_factors:
-            _cache(system).keep_factors = True
         self.free = system.pattern.free
         m = system.model
         self.n6 = m.n_nodes * 6
@@ -144,7 +135,7 @@ class GlobalErrorEstimate:
 
         ``pseudo_ratio``: the step rescaled a_n to vdot_n + ratio (a_n - vdot_n) before it
         (solvers/adaptive.py, a step of a new size); the error of a_n is rescaled alike."""
-        from mecano_py.solvers.newton import _cache, _saddle_point
+        from mecano_py.solvers.newton import _saddle_point
 
         p, system = self.p, self.system
         h = new.time - base.time
@@ -177,33 +168,27 @@ class GlobalErrorEstimate:
             rm, cm = self._residual(base, new, args, -eps * q0, -eps * dv0, -eps * dvd0)
             rhs = -(rp - rm) / (2 * eps)
             dc = (cp - cm) / (2 * eps)
-            factors = _cache(system).last_factors if self.newton_factors else None
-            if factors is not None and factors[2] == self.free.size + dc.size:
-                # the step's last Newton matrix: an iterate from the converged state, i.e.
-                # S and B within that iterate's correction of the converged ones (measured:
-                # estimates within 1e-6 relative of the fresh matrix's; tests/unit/
-                # test_global_error_step.py)
-                lu, scale, _ = factors
-                if dc.size:
-                    rhs = np.concatenate([rhs, -scale * dc])
-                ds[self.free] = lu.solve(rhs)[:self.free.size]
+            # the iteration matrix at the converged state (with the step's beam histories,
+            # those of the last step). Not the step's last Newton factorisation, though it is
+            # free: a step that converges in one iteration has only the predictor's, which on
+            # the body spinning about its intermediate axis (unstable between its flips) made
+            # the carried error 75 x a twin run's difference (tests/unit/
+            # test_global_error_step.py)
+            at = type(new)(new.time, new.x, new.q, base.histories, new.velocity,
+                           new.acceleration, new.pseudo, multipliers=new.multipliers,
+                           joint_angle=new.joint_angle)
+            ev = system.evaluate(at, new.time, with_tangent=True,
+                                 dynamics=DynamicTerms(new.velocity, new.acceleration,
+                                                       c_mass, c_gyro, tinv))
+            b = ev.constraint_jacobian
+            if b is not None and b.shape[0]:
+                diag = np.abs(ev.tangent.diagonal())
+                scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
+                matrix = _saddle_point(ev.tangent, b, scale)
+                rhs = np.concatenate([rhs, -scale * dc])
             else:
-                # the converged state with the step's beam histories (those of the last step)
-                at = type(new)(new.time, new.x, new.q, base.histories, new.velocity,
-                               new.acceleration, new.pseudo, multipliers=new.multipliers,
-                               joint_angle=new.joint_angle)
-                ev = system.evaluate(at, new.time, with_tangent=True,
-                                     dynamics=DynamicTerms(new.velocity, new.acceleration,
-                                                           c_mass, c_gyro, tinv))
-                b = ev.constraint_jacobian
-                if b is not None and b.shape[0]:
-                    diag = np.abs(ev.tangent.diagonal())
-                    scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
-                    matrix = _saddle_point(ev.tangent, b, scale)
-                    rhs = np.concatenate([rhs, -scale * dc])
-                else:
-                    matrix = ev.tangent
-                ds[self.free] = factorize(matrix).solve(rhs)[:self.free.size]
+                matrix = ev.tangent
+            ds[self.free] = factorize(matrix).solve(rhs)[:self.free.size]
         ds6 = self._attach(ds.reshape(-1, 6), new)       # the spins' change, every node
         dd = dd0 + ds6
         dd[:, 3:] = np.einsum("nij,nj->ni", tinv, ds6[:, 3:])

@@ -187,8 +187,7 @@ class _JacobianCache:
     """What one system keeps between Newton solves: the last factorisation and counters."""
 
     __slots__ = ("__weakref__", "lu", "scale", "diag", "size", "factorizations", "weights",
-                 "converged_at", "last_count", "keep_tangent", "last_tangent", "keep_factors",
-                 "last_factors")
+                 "converged_at", "last_count", "keep_tangent", "last_tangent")
 
     def __init__(self) -> None:
         self.lu = None
@@ -205,11 +204,6 @@ class _JacobianCache:
         # converged state's is often skipped, and the one an iteration before will do)
         self.keep_tangent = False
         self.last_tangent = None
-        # the last solve's last fresh factorisation (lu, saddle-point scale, size), kept for a
-        # caller that asks (solvers/global_error.py: the iteration matrix an iterate before
-        # the converged state), None if that solve factorised nothing
-        self.keep_factors = False
-        self.last_factors = None
 
 
 _CACHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -306,8 +300,6 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
     r_w, d_w, d_scale = _model_weights(model, cache)
     r_w_free = r_w[free]
     reuse = settings.jacobian == "reuse"
-    if cache.keep_factors:
-        cache.last_factors = None
     # reuse: the tangent is assembled only when the kept factorisation is to be replaced
     ev = evaluate(state, not reuse or cache.lu is None)
     report = NewtonReport(False, 0, math.inf, math.inf)
@@ -405,8 +397,6 @@ def newton_solve(system, state, t: float, settings: NewtonSettings, reference: f
                 break
             report.factorizations += 1
             cache.factorizations += 1
-            if cache.keep_factors:
-                cache.last_factors = (lu, scale, size)
             if reuse:
                 cache.lu, cache.scale, cache.size = lu, scale, size
                 cache.diag = np.abs(ev.tangent.diagonal())

@@ -29,10 +29,7 @@ def twin_runs(text: str, h: float, steps: int, dof: int, bump: float):
     dv = np.zeros(model.n_nodes * 6)
     dv[dof] = bump
     other.velocity = other.velocity + dv.reshape(-1, 6)
-    # the linearised step itself, with the iteration matrix of the converged state (the
-    # Newton factorisation's effect: test_newton_factors_give_the_estimate_of_the_fresh_matrix)
-    est = GlobalErrorEstimate(system, ds.integrator, st, local_errors=False,
-                              newton_factors=False)
+    est = GlobalErrorEstimate(system, ds.integrator, st, local_errors=False)
     est.xi[1] = dv.reshape(-1, 6)
     worst = 0.0
     for _ in range(steps):
@@ -94,8 +91,7 @@ def test_linearised_step_follows_a_twin_run_over_changing_steps():
         dv = np.zeros(model.n_nodes * 6)
         dv[4] = 1e-6
         other.velocity = other.velocity + dv.reshape(-1, 6)
-        est = GlobalErrorEstimate(system, ds.integrator, st, local_errors=False,
-                              newton_factors=False)
+        est = GlobalErrorEstimate(system, ds.integrator, st, local_errors=False)
         est.xi[1] = dv.reshape(-1, 6)
         h_prev, w = None, 0.0
         for k in range(120):
@@ -119,45 +115,16 @@ def test_linearised_step_follows_a_twin_run_over_changing_steps():
     assert worst[True] < 1e-6 and worst[False] > 1e-5, worst
 
 
-@pytest.mark.parametrize("case", ["spin-up", "top"])
-def test_newton_factors_give_the_estimate_of_the_fresh_matrix(case):
-    """The linearised step solved with the step's last Newton factorisation (an iterate
-    before the converged state) instead of the iteration matrix assembled and factorised at
-    the converged state: the scalar estimates of the two over a run. Measured 6.3e-8
-    (spin-up, h = 0.02 to t = 1) and 6.2e-7 (top, h = 1e-3 to t = 0.2) of the largest
-    estimate (through solve_dynamic, spin-up to t = 2: 1.8e-4), against the estimate's own
-    error of 1-13 %; allowed 1e-3. The factorisation is reused on most steps (counted: the
-    check cannot pass by falling back)."""
-    import dataclasses
-
-    from mecano_py.solvers.newton import _cache
-
-    if case == "spin-up":
-        text = (ROOT / "inputs" / "spin_up.yaml").read_text()
-        text = re.sub(r"end: 30\n", "end: 1\n", text).replace("step: 0.01\n", "step: 0.02\n")
-    else:
-        text = (ROOT / "inputs" / "heavy_top_joint.yaml").read_text().replace("end: 1.0",
-                                                                              "end: 0.2")
-    deck = api.loads_deck(text)
-    model = api.build_model(deck)
-    values = {}
-    for reuse in (False, True):
-        system = System(model)
-        st, _ = initial_dynamic_state(system, system.initial_state())
-        settings = dataclasses.replace(api.dynamic_settings(deck), global_error=False)
-        est = GlobalErrorEstimate(system, settings.integrator, st, newton_factors=reuse)
-        out, used = [], 0
-        for _ in range(round(settings.end / settings.step)):
-            new, _, rep = time_step(system, st, settings.step, settings.integrator,
-                                    settings.newton, 1.0)
-            assert rep.converged
-            used += _cache(system).last_factors is not None
-            est.advance(st, new)
-            st = new
-            out.append(est.norm())
-        values[reuse] = np.array(out)
-        if reuse:
-            assert used >= 0.9 * len(out), (used, len(out))
-    rel = np.abs(values[True] - values[False]).max() / values[False].max()
-    print(f"{case}: largest difference {rel:.2e} of the largest estimate")
-    assert rel < 1e-3, rel
+def test_linearised_step_follows_a_twin_run_through_unstable_spins():
+    """inputs/spinning_body.yaml (a free body spinning about its intermediate axis: between
+    its flips a perturbation grows as exp(5.77 t)), 2500 steps of 2e-3 (to t = 5, past two
+    flips) from a spin 1e-6 rad/s higher about body axis 1. Measured: 2.8e-4 of the runs'
+    difference at most (to t = 8). With the step's last Newton factorisation instead of the
+    converged state's iteration matrix (steps there converge in one iteration: the
+    predictor's matrix) the same check gave 5.7 (75 to t = 8): the linearised step must use
+    the converged state's matrix. Allowed 1e-2."""
+    text = (ROOT / "inputs" / "spinning_body.yaml").read_text().replace("step: 0.004",
+                                                                        "step: 0.002")
+    worst = twin_runs(text, 2e-3, 2500, 3, 1e-6)
+    print(f"spinning body: largest difference {worst:.2e} of the runs' difference")
+    assert worst < 1e-2, worst

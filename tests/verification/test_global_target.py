@@ -233,13 +233,18 @@ def test_the_second_pass_rtol_is_bounded_and_says_so(tmp_path, monkeypatch):
     assert result.ok and result.passes[1]["rtol"] == 5e-4
     largest = result.passes[1]["largest_estimate"]
     assert largest > 1e-3          # measured 2.1e-3: not reached at the bound
+    from mecano_py.solvers.adaptive import rtol_for_global_error
+
+    again = rtol_for_global_error(5e-4, largest, target=0.9e-3)
     assert result.warnings == [
         f"global error target 0.001 not reached by the estimate: the second pass's largest "
         f"global error estimate is {largest / 1e-3:.3g} x the target, at rtol 0.0005, the "
         "tightest allowed (2 x below the target; the first pass's estimate was 3.97 x). "
-        "Where stiff members ring between joints the estimate is too high (docs/deck.md, "
-        "\"Global error estimate\"), and the true error may be below it: `mecano study` "
-        "measures it"]
+        "Either the estimate is too high (where stiff members ring between joints: "
+        "docs/deck.md, \"Global error estimate\") or the error does not follow rtol as the "
+        "second pass assumed (as when errors grow exponentially, in a spin about an "
+        f"intermediate axis): `mecano study` measures it; one more pass would take rtol "
+        f"{again:.3g}"]
     with h5py.File(tmp_path / "t.h5") as f:       # and the file says it (its message)
         assert f.attrs["message"] == "warning: " + result.warnings[0]
     assert passes_attr(tmp_path / "t.h5")["bounded"] is True
