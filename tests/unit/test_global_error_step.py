@@ -118,11 +118,12 @@ def test_linearised_step_follows_a_twin_run_over_changing_steps():
 def test_linearised_step_follows_a_twin_run_through_unstable_spins():
     """inputs/spinning_body.yaml (a free body spinning about its intermediate axis: between
     its flips a perturbation grows as exp(5.77 t)), 2500 steps of 2e-3 (to t = 5, past two
-    flips) from a spin 1e-6 rad/s higher about body axis 1. Measured: 2.8e-4 of the runs'
-    difference at most (to t = 8). With the step's last Newton factorisation instead of the
-    converged state's iteration matrix (steps there converge in one iteration: the
-    predictor's matrix) the same check gave 5.7 (75 to t = 8): the linearised step must use
-    the converged state's matrix. Allowed 1e-2."""
+    flips) from a spin 1e-6 rad/s higher about body axis 1. Measured: 1.9e-4 of the runs'
+    difference at most (2.8e-4 to t = 8). With the step's last Newton factorisation instead
+    of the converged state's iteration matrix (steps there converge in one iteration: the
+    predictor's matrix) the same check gave 5.7 (75 to t = 8); refined once (two more
+    residuals) it gave 1.9e-4 too, but cost as much as the converged state's own matrix
+    (benchmarks/global_error_cost.py): the linearised step uses the latter. Allowed 1e-2."""
     text = (ROOT / "inputs" / "spinning_body.yaml").read_text().replace("step: 0.004",
                                                                         "step: 0.002")
     worst = twin_runs(text, 2e-3, 2500, 3, 1e-6)
