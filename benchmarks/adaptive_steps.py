@@ -33,8 +33,9 @@ repeated once at the rtol that its largest estimate advises for a global error o
 (``rtol_for_global_error``, as ``mecano run`` prints it), and that rerun's errors / rtol and
 attempts are printed below its row; with ``--target-global`` what ``accuracy: {target:
 global}`` does (mecano_py/two_pass.py: a second pass, aimed at 0.9 rtol, only where the first
-run's largest estimate exceeds rtol): passes, attempts of both, errors / rtol, and the
-fewest fixed steps of no larger maximum error with the ratio.
+run's largest estimate exceeds rtol, and a third where the second's still does): passes,
+attempts of all, errors / rtol, and the fewest fixed steps of no larger maximum error with
+the ratio.
 """
 
 from __future__ import annotations
@@ -231,14 +232,19 @@ def study(name, model, deck, end, ref, rtols, **options):
         if TARGET_GLOBAL and options.get("global_error"):
             # `accuracy: {target: global}` (mecano_py/two_pass.py): this run is the first
             # pass; a second one at the advised rtol only where its largest estimate > rtol
-            from mecano_py.two_pass import second_rtol
+            from mecano_py.two_pass import MAX_PASSES, next_rtol
 
             passes, total, g_end, g_max = 1, attempts, e_end, e_max
-            if est.max() > rtol:
-                again, _ = second_rtol(rtol, float(est.max()), options.get("accumulation"))
+            done = [{"rtol": rtol, "largest_estimate": float(est.max())}]
+            bounded = False
+            while len(done) < MAX_PASSES and done[-1]["largest_estimate"] > rtol and \
+                    not bounded:
+                again, bounded = next_rtol(rtol, done, options.get("accumulation"))
                 _, samples2, _, attempts2, _ = adaptive(model, deck, again, end, **options)
                 g_end, g_max = errors(samples2, ref, lc)
-                passes, total = 2, attempts + attempts2
+                passes, total = passes + 1, total + attempts2
+                done.append({"rtol": again,
+                             "largest_estimate": float(adaptive.estimates.max())})
             n_g = fewest_fixed(model, deck, end, ref, g_max, 1,
                                round(end / np.sqrt(g_max / c_max)), cache)
             print(f"         target global: {passes} pass{'es' if passes > 1 else ''}, "

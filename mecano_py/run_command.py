@@ -282,7 +282,8 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
             if quiet:
                 return
             target_rtol = info["target"]
-            if info["pass"] == 1:
+            number = info["pass"]
+            if number == 1:
                 echo(f"pass 1: rtol {target_rtol:g}, with the global error estimate (a second "
                      f"pass follows if its largest value exceeds the target {target_rtol:g})")
                 return
@@ -291,10 +292,11 @@ def _run(deck: Path, output: Path | None, quiet: bool, settings: tuple[str, ...]
                 shown[0] = DynamicProgress(d.analysis.end, tty)
             held = (f", held at the tightest allowed: {info['tightest']:g} x below the "
                     "target" if info["bounded"] else "")
-            echo(f"pass 2: rtol {info['rtol']:.3g}{held} (the first pass's largest global "
+            before = "the first pass's" if number == 2 else f"pass {number - 1}'s"
+            echo(f"pass {number}: rtol {info['rtol']:.3g}{held} ({before} largest global "
                  f"error estimate is {info['largest_estimate'] / target_rtol:.3g} x the target "
                  f"{target_rtol:g}; it took {info['accepted']} steps at an rtol "
-                 f"{target_rtol / info['rtol']:.3g} x looser)")
+                 f"{info['last_rtol'] / info['rtol']:.3g} x looser)")
 
         try:
             result = api.solve(model, d, output=target,
@@ -381,11 +383,10 @@ def _passes_line(target: float, passes: list[dict]) -> str:
     line = (f"global error target {target:g}: pass 1 at rtol {first['rtol']:.3g}, "
             f"{first['accepted']} steps, largest estimate "
             f"{first['largest_estimate'] / target:.3g} x the target")
-    if len(passes) > 1:
-        second = passes[1]
-        return line + (f"; pass 2 at rtol {second['rtol']:.3g}, {second['accepted']} steps, "
-                       f"{second['largest_estimate'] / target:.3g} x")
-    return line + " (no second pass needed)"
+    if len(passes) == 1:
+        return line + " (no second pass needed)"
+    return line + "".join(f"; pass {p['pass']} at rtol {p['rtol']:.3g}, {p['accepted']} "
+                          f"steps, {p['largest_estimate'] / target:.3g} x" for p in passes[1:])
 
 
 class DynamicProgress:

@@ -2,13 +2,14 @@
 
 A first pass runs at rtol with the global error estimate (solvers/global_error.py). Where
 its largest estimate exceeds rtol, a second pass runs at the rtol that estimate advises
-(solvers/adaptive.py, ``rtol_for_global_error``, aiming at SAFETY x rtol), written beside
-the results file and renamed over it once it completes. A second pass that does not
-complete leaves its own steps in ``OUT.second-pass.h5``, and the results file (the
-completed first pass) is given that pass's status and a message saying the target was not
-reached. Both files carry ``accuracy_passes`` (JSON: the target, the rtol that file ran
-at, the pass, and in the second pass's the first pass's figures), from which a restart
-takes the rtol to go on at. docs/deck.md, "Global error target".
+(solvers/adaptive.py, ``rtol_for_global_error``, aiming at SAFETY x rtol), and where that
+one's still does, a third at the power the two showed (next_rtol); each is written beside
+the results file and renamed over it once it completes. A later pass that does not
+complete leaves its own steps in ``OUT.second-pass.h5`` (``OUT.third-pass.h5``), and the
+results file (the completed previous pass) is given that pass's status and a message
+saying the target was not reached. Every file carries ``accuracy_passes`` (JSON: the
+target, the rtol that file ran at, the pass, and the earlier passes' figures), from which
+a restart takes the rtol to go on at. docs/deck.md, "Global error target".
 """
 
 from __future__ import annotations
@@ -29,9 +30,12 @@ SAFETY = 0.9
 #: the second pass's rtol is at most this much tighter than the first's (an estimate far
 #: above the truth, as on stiff members ringing between joints, would otherwise ask for
 #: a run of many times the steps)
-MAX_TIGHTENING = 100.0
+MAX_TIGHTENING = 1000.0
 #: the results file's attribute naming the passes (JSON)
 PASSES_ATTR = "accuracy_passes"
+#: passes at most: a third where the second missed the target (its error did not follow rtol
+#: as assumed), sized on the power the first two showed
+MAX_PASSES = 3
 
 
 def is_two_pass(deck) -> bool:
@@ -78,89 +82,130 @@ def second_rtol(target: float, largest: float, accumulation) -> tuple[float, boo
     return (target / MAX_TIGHTENING if bounded else rtol), bounded
 
 
-def kept_name(output: Path) -> Path:
-    """Where a second pass that did not complete leaves its steps: ``OUT.second-pass.h5``."""
-    return output.with_name(f"{output.stem}.second-pass{output.suffix or '.h5'}")
+ORDINALS = {1: "first", 2: "second", 3: "third"}
+
+
+def kept_name(output: Path, number: int = 2) -> Path:
+    """Where pass ``number`` (2 or 3) leaves its steps if it does not complete:
+    ``OUT.second-pass.h5``, ``OUT.third-pass.h5``."""
+    return output.with_name(f"{output.stem}.{ORDINALS[number]}-pass{output.suffix or '.h5'}")
+
+
+def next_rtol(target: float, done: list[dict[str, Any]], accumulation) -> tuple[float, bool]:
+    """(rtol of the next pass, whether MAX_TIGHTENING bounded it) after the passes ``done``
+    (pass_summary), the last of which missed the target: from one pass, the error model
+    G ~ rtol^(2 / k) (second_rtol); from two, the power its two passes showed (G ~ rtol^s,
+    s from their rtols and largest estimates, kept in [0.3, 1.5]), aimed at SAFETY x rtol."""
+    if len(done) == 1:
+        return second_rtol(target, done[0]["largest_estimate"], accumulation)
+    a, b = done[-2], done[-1]
+    s = math.log(b["largest_estimate"] / a["largest_estimate"]) / math.log(b["rtol"] / a["rtol"])
+    s = min(max(s, 0.3), 1.5) if math.isfinite(s) else 1.0
+    rtol = b["rtol"] * (SAFETY * target / b["largest_estimate"]) ** (1.0 / s)
+    bounded = rtol < target / MAX_TIGHTENING
+    return (target / MAX_TIGHTENING if bounded else rtol), bounded
 
 
 def solve_to_global_error(model, deck, *, output: str | Path | None,
                           progress: Callable[[object], None] | None,
                           open_writer: Callable[..., Any] | None,
                           on_pass: Callable[[dict[str, Any]], None] | None):
-    """``api.solve`` of a deck with ``accuracy: {target: global}`` (one or two passes; see
-    the module's docstring). ``on_pass(info)`` is called before each pass: info has
-    ``pass``, ``rtol`` and ``target``, and for the second the first pass's
-    ``largest_estimate`` and ``accepted`` steps, ``bounded`` and ``tightest``
+    """``api.solve`` of a deck with ``accuracy: {target: global}`` (up to MAX_PASSES passes;
+    see the module's docstring). ``on_pass(info)`` is called before each pass: info has
+    ``pass``, ``rtol`` and ``target``, and for a later pass the previous pass's
+    ``largest_estimate``, ``accepted`` steps and ``last_rtol``, ``bounded`` and ``tightest``
     (MAX_TIGHTENING). The result is the last pass's, with the iterations and wall time of
-    both, and ``passes`` (pass_summary of each)."""
+    all, and ``passes`` (pass_summary of each)."""
     from mecano_py import api
 
     acc = deck.analysis.accuracy
     target = float(acc.rtol)
     out = None if output is None else Path(output)
-    if out is not None and kept_name(out).is_file():
-        # the companion of the results file this run replaces: it would be taken for ours
-        kept_name(out).unlink()
+    if out is not None:
+        for number in range(2, MAX_PASSES + 1):
+            # the companions of the results file this run replaces: taken for ours otherwise
+            if kept_name(out, number).is_file():
+                kept_name(out, number).unlink()
     if on_pass is not None:
         on_pass({"pass": 1, "rtol": target, "target": target})
-    first = api.solve(model, deck, output=output, progress=progress, open_writer=open_writer,
-                      passes={"target": target, "rtol": target, "pass": 1})
-    one = pass_summary(first, target, 1)
-    largest = one["largest_estimate"]
-    if not first.ok or not largest > target or not math.isfinite(largest):
-        # done: the first pass bounds its global error (or did not complete: its file says)
-        first.passes = [one]
-        return first
-    rtol, bounded = second_rtol(target, largest, acc.accumulation)
-    if on_pass is not None:
-        on_pass({"pass": 2, "rtol": rtol, "target": target, "largest_estimate": largest,
-                 "accepted": one["accepted"], "bounded": bounded, "tightest": MAX_TIGHTENING})
-    passes = {"target": target, "rtol": rtol, "pass": 2, "bounded": bounded,
-              "first": {k: one[k] for k in ("rtol", "accepted", "rejected",
-                                            "largest_estimate")}}
+    result = api.solve(model, deck, output=output, progress=progress, open_writer=open_writer,
+                       passes={"target": target, "rtol": target, "pass": 1})
+    done = [pass_summary(result, target, 1)]
+    iterations, wall = result.iterations, result.wall_time
+    bounded = False
+    while len(done) < MAX_PASSES:
+        last = done[-1]
+        largest = last["largest_estimate"]
+        if not result.ok or not largest > target or not math.isfinite(largest) or bounded:
+            break       # the last pass bounds its error, did not complete, or can go no finer
+        rtol, bounded = next_rtol(target, done, acc.accumulation)
+        if not rtol < last["rtol"]:
+            break       # the passes' error did not fall with rtol: a finer one would not help
+        number = len(done) + 1
+        if on_pass is not None:
+            on_pass({"pass": number, "rtol": rtol, "target": target,
+                     "largest_estimate": largest, "accepted": last["accepted"],
+                     "last_rtol": last["rtol"], "bounded": bounded,
+                     "tightest": MAX_TIGHTENING})
+        passes = {"target": target, "rtol": rtol, "pass": number, "bounded": bounded,
+                  "first": {k: done[0][k] for k in ("rtol", "accepted", "rejected",
+                                                    "largest_estimate")},
+                  "earlier": [{k: d[k] for k in ("pass", "rtol", "accepted", "rejected",
+                                                 "largest_estimate")} for d in done]}
+        result = _later_pass(api, model, deck, out, progress, passes, last, target)
+        done.append(pass_summary(result, rtol, number))
+        iterations += result.iterations
+        wall += result.wall_time
+    result.passes = done
+    result.iterations, result.wall_time = iterations, wall
+    return result
+
+
+def _later_pass(api, model, deck, out: Path | None, progress, passes: dict[str, Any],
+                last: dict[str, Any], target: float):
+    """Pass ``passes["pass"]`` at ``passes["rtol"]``: into a hidden file beside ``out``,
+    renamed over it once it completes; otherwise kept beside it (kept_name) and ``out``
+    (the completed pass ``last``) marked as not having reached the target."""
+    number, rtol = passes["pass"], passes["rtol"]
+    word = ORDINALS[number]
     if out is None:
-        second = api.solve(model, deck, output=None, progress=progress, passes=passes)
+        return api.solve(model, deck, output=None, progress=progress, passes=passes)
+    # a hard kill from here on leaves the results file saying so
+    _mark(out, {"later_pass": f"pass {number} started (a run that was killed leaves it so)"})
+    # beside the results file (same folder: the rename is atomic), hidden until done
+    temporary = out.with_name(f".{out.name}.{word}-pass-{os.getpid()}.h5")
+    try:
+        result = api.solve(model, deck, output=temporary, progress=progress, passes=passes)
+    except BaseException as exc:
+        from mecano_py.output.status import final_status
+
+        status = final_status(exc)[0]
+        kept = _keep(temporary, out, number)
+        exc.add_note(f"the {word} pass (rtol {rtol:.3g}) stopped: "
+                     + _not_reached(out, kept, number, status, target, rtol, last))
+        raise
+    if result.ok:
+        os.replace(temporary, out)
+        result.output = out
     else:
-        # a hard kill from here on leaves the results file saying so
-        _mark(out, {"second_pass": "started (a run that was killed leaves it so)"})
-        # beside the first pass's file (same folder: the rename is atomic), hidden until done
-        temporary = out.with_name(f".{out.name}.second-pass-{os.getpid()}.h5")
-        try:
-            second = api.solve(model, deck, output=temporary, progress=progress,
-                               passes=passes)
-        except BaseException as exc:
-            from mecano_py.output.status import final_status
-
-            status = final_status(exc)[0]
-            kept = _keep(temporary, out)
-            exc.add_note(f"the second pass (rtol {rtol:.3g}) stopped: "
-                         + _not_reached(out, kept, status, target, rtol, largest))
-            raise
-        if second.ok:
-            os.replace(temporary, out)
-            second.output = out
-        else:
-            kept = _keep(temporary, out)
-            second.message = (f"second pass (rtol {rtol:.3g}): {second.message}; "
-                              + _not_reached(out, kept, second.status, target, rtol, largest))
-            second.output = kept
-    second.passes = [one, pass_summary(second, rtol, 2)]
-    second.iterations += first.iterations
-    second.wall_time += first.wall_time
-    return second
+        kept = _keep(temporary, out, number)
+        result.message = (f"{word} pass (rtol {rtol:.3g}): {result.message}; "
+                          + _not_reached(out, kept, number, result.status, target, rtol, last))
+        result.output = kept
+    return result
 
 
-def _not_reached(out: Path, kept: Path | None, status: str, target: float, rtol: float,
-                 largest: float) -> str:
-    """Mark the results file (the completed first pass) with the second pass's ``status``
-    and say where each pass's steps are."""
+def _not_reached(out: Path, kept: Path | None, number: int, status: str, target: float,
+                 rtol: float, last: dict[str, Any]) -> str:
+    """Mark the results file (the completed pass ``last``) with pass ``number``'s
+    ``status`` and say where each pass's steps are."""
     where = f"its steps are in {kept}" if kept is not None else "it stored no step"
-    text = (f"{where}; {out} holds the completed first pass (rtol {target:g}), whose largest "
-            f"global error estimate is {largest / target:.3g} x the target {target:g}: not "
-            "reached")
-    _mark(out, {"second_pass": f"{status}: {where}"}, status=status,
-          message=f"global error target {target:g} not reached: the second pass (rtol "
-                  f"{rtol:.3g}) ended {status}: {text}")
+    text = (f"{where}; {out} holds the completed {ORDINALS[last['pass']]} pass (rtol "
+            f"{last['rtol']:.3g}), whose largest global error estimate is "
+            f"{last['largest_estimate'] / target:.3g} x the target {target:g}: not reached")
+    _mark(out, {"later_pass": f"pass {number} {status}: {where}"}, status=status,
+          message=f"global error target {target:g} not reached: the {ORDINALS[number]} pass "
+                  f"(rtol {rtol:.3g}) ended {status}: {text}")
     return text
 
 
@@ -186,7 +231,7 @@ def pass_warnings(passes: dict[str, Any], records) -> list[str]:
     """What a completed second pass (``passes``: its file's attribute; ``records``: its
     steps) warns of: a largest estimate above the target (with why, where the rtol was held
     at the MAX_TIGHTENING bound)."""
-    if passes.get("pass") != 2:
+    if passes.get("pass", 1) < 2:
         return []
     target, first = passes["target"], passes["first"]
     largest = largest_estimate(records)
@@ -194,7 +239,8 @@ def pass_warnings(passes: dict[str, Any], records) -> list[str]:
         return []
     from mecano_py.solvers.adaptive import rtol_for_global_error
 
-    text = (f"global error target {target:g} not reached by the estimate: the second pass's "
+    word = ORDINALS.get(passes["pass"], str(passes["pass"]))
+    text = (f"global error target {target:g} not reached by the estimate: the {word} pass's "
             f"largest global error estimate is {largest / target:.3g} x the target")
     if passes.get("bounded"):
         text += (f", at rtol {passes['rtol']:.3g}, the tightest allowed ({MAX_TIGHTENING:g} x "
@@ -203,17 +249,17 @@ def pass_warnings(passes: dict[str, Any], records) -> list[str]:
     again = rtol_for_global_error(passes["rtol"], largest, target=SAFETY * target)
     text += (f". Either the estimate is too high (where stiff members ring between joints: "
              f"docs/deck.md, \"Global error estimate\") or the error does not follow rtol "
-             f"as the second pass assumed (as when errors grow exponentially, in a spin about "
+             f"as the passes assumed (as when errors grow exponentially, in a spin about "
              f"an intermediate axis): `mecano study` measures it; one more pass would take "
              f"rtol {again:.3g}")
     return [text]
 
 
-def _keep(temporary: Path, output: Path) -> Path | None:
-    """The second pass's file renamed to kept_name(output); None if it was not made."""
+def _keep(temporary: Path, output: Path, number: int) -> Path | None:
+    """Pass ``number``'s file renamed to kept_name(output, number); None if not made."""
     if not temporary.exists():
         return None
-    kept = kept_name(output)
+    kept = kept_name(output, number)
     os.replace(temporary, kept)
     return kept
 
@@ -233,5 +279,5 @@ def stored_passes(source: str | os.PathLike) -> dict[str, Any] | None:
                           f"`{PASSES_ATTR}` attribute), which `accuracy: {{target: global}}` "
                           "needs")
     passes = json.loads(text)
-    passes.pop("second_pass", None)       # of the run stored there, not of its continuation
+    passes.pop("later_pass", None)        # of the run stored there, not of its continuation
     return passes

@@ -251,12 +251,15 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
             if steps and "steps/global_error" in result:
                 largest = float(result.group("steps")["global_error"][:].max())
                 line += f", largest estimate {largest / target:.3g} x the target"
-            first = passes.get("first")
-            if first:
-                line += (f" (pass 1 at rtol {first['rtol']:.3g}: {first['accepted']} steps, "
-                         f"largest estimate {first['largest_estimate'] / target:.3g} x)")
-            if passes.get("second_pass"):
-                line += f"; second pass {passes['second_pass']}"
+            earlier = passes.get("earlier") or ([passes["first"]] if passes.get("first")
+                                                else [])
+            if earlier:
+                line += " (" + "; ".join(
+                    f"pass {e.get('pass', 1)} at rtol {e['rtol']:.3g}: {e['accepted']} steps, "
+                    f"largest estimate {e['largest_estimate'] / target:.3g} x"
+                    for e in earlier) + ")"
+            if passes.get("later_pass"):
+                line += f"; {passes['later_pass']}"
             lines.append(line)
         sizes = result.model_groups()
         if sizes:

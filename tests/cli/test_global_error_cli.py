@@ -159,4 +159,4 @@ def test_a_second_pass_that_stops_exits_1_naming_both_files(mecano, tmp_path):
     with h5py.File(out) as f:
         assert f.attrs["status"] == "diverged"
     shown = mecano("inspect", out)
-    assert f"; second pass diverged: its steps are in {kept}" in shown.stdout
+    assert f"; pass 2 diverged: its steps are in {kept}" in shown.stdout

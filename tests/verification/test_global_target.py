@@ -159,14 +159,14 @@ def test_a_second_pass_that_stops_keeps_the_first_pass_file(tmp_path):
         assert f.attrs["status"] == "diverged"
         assert f.attrs["message"].startswith("global error target 0.001 not reached: the "
                                              "second pass (rtol 0.00021) ended diverged")
-    assert passes_attr(out)["second_pass"] == f"diverged: its steps are in {kept}"
+    assert passes_attr(out)["later_pass"] == f"pass 2 diverged: its steps are in {kept}"
     with h5py.File(kept) as f:
         assert f.attrs["status"] == "diverged"
     assert passes_attr(kept)["pass"] == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5", "top.second-pass.h5"]
     assert run(text.replace(", min_step: 1.0e-3", ""), out).ok
     assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5"]
-    assert "second_pass" not in passes_attr(out)
+    assert "later_pass" not in passes_attr(out)
 
 
 def test_ctrl_c_in_the_second_pass_keeps_both(tmp_path):
@@ -227,7 +227,7 @@ def test_the_second_pass_rtol_is_bounded_and_says_so(tmp_path, monkeypatch):
     rtol, bounded = two_pass.second_rtol(1e-3, 4e-3, None)
     assert rtol == pytest.approx(1e-3 * (0.9e-3 / 4e-3) ** (k / 2), rel=1e-12)
     assert not bounded
-    assert two_pass.second_rtol(1e-3, 1.0, None) == (1e-5, True)
+    assert two_pass.second_rtol(1e-3, 1.0, None) == (1e-6, True)
     monkeypatch.setattr(two_pass, "MAX_TIGHTENING", 2.0)
     result = run(top_text("heavy_top", "{rtol: 1.0e-3, target: global}"), tmp_path / "t.h5")
     assert result.ok and result.passes[1]["rtol"] == 5e-4
@@ -242,9 +242,52 @@ def test_the_second_pass_rtol_is_bounded_and_says_so(tmp_path, monkeypatch):
         "tightest allowed (2 x below the target; the first pass's estimate was 3.97 x). "
         "Either the estimate is too high (where stiff members ring between joints: "
         "docs/deck.md, \"Global error estimate\") or the error does not follow rtol as the "
-        "second pass assumed (as when errors grow exponentially, in a spin about an "
+        "passes assumed (as when errors grow exponentially, in a spin about an "
         f"intermediate axis): `mecano study` measures it; one more pass would take rtol "
         f"{again:.3g}"]
     with h5py.File(tmp_path / "t.h5") as f:       # and the file says it (its message)
         assert f.attrs["message"] == "warning: " + result.warnings[0]
     assert passes_attr(tmp_path / "t.h5")["bounded"] is True
+
+
+def test_next_rtol_after_two_passes_follows_their_power():
+    """From two passes the third rtol follows the power G ~ rtol^s they showed, s kept in
+    [0.3, 1.5], aimed at 0.9 x the target and bounded at MAX_TIGHTENING below it."""
+    from mecano_py import two_pass
+
+    done = [{"rtol": 1e-3, "largest_estimate": 30e-3}, {"rtol": 2.5e-5, "largest_estimate": 2.7e-3}]
+    s = np.log(2.7e-3 / 30e-3) / np.log(2.5e-5 / 1e-3)           # 0.65
+    rtol, bounded = two_pass.next_rtol(1e-3, done, None)
+    assert rtol == pytest.approx(2.5e-5 * (0.9e-3 / 2.7e-3) ** (1 / s), rel=1e-12)
+    assert not bounded
+    flat = [done[0], {"rtol": 2.5e-5, "largest_estimate": 29e-3}]   # s ~ 0: kept at 0.3
+    assert two_pass.next_rtol(1e-3, flat, None) == (1e-6, True)
+
+
+@pytest.mark.slow
+def test_a_third_pass_where_the_error_does_not_follow_rtol(tmp_path):
+    """inputs/spinning_body.yaml (~30 s): errors grow as exp(5.77 t) between its flips, and
+    its first pass (rtol 1e-3, 0.11 rad of true error at a flip) is beyond the estimate's
+    linear range: the second pass (2.5e-5) still has 2.7 x the target estimated (3.2 x
+    true), so a third runs at the power the two showed (4.6e-6). Measured: largest true
+    error 0.62 x the target (estimate 0.59), no warning. Checked within [0.3, 1.0]
+    (reference: h = 4e-4, 1/10 of the deck's step, 1/1.4 of the third pass's)."""
+    text = (ROOT / "inputs" / "spinning_body.yaml").read_text()
+    fine = tmp_path / "fine.h5"
+    assert run(text.replace("step: 0.004", "step: 0.0004"), fine).ok
+    out = tmp_path / "spin.h5"
+    result = run(text.replace("integrator: newmark\n", "integrator: newmark\n  accuracy: "
+                              "{rtol: 1.0e-3, target: global}\n"), out)
+    assert result.ok and not result.warnings, result.warnings
+    assert [p["pass"] for p in result.passes] == [1, 2, 3]
+    first, second, third = result.passes
+    assert second["largest_estimate"] > 1e-3 > third["largest_estimate"]
+    from mecano_py import two_pass
+
+    assert third["rtol"] == pytest.approx(two_pass.next_rtol(1e-3, [first, second], None)[0])
+    length = api.build_model(api.loads_deck(text)).length_scale
+    _, true, _ = controlled_errors(out, fine, length)
+    print(f"third pass at {third['rtol']:.3g}: largest true error {true.max() / 1e-3:.3f} x")
+    assert 0.3e-3 <= true.max() <= 1e-3, true.max()
+    stored = passes_attr(out)
+    assert stored["pass"] == 3 and [e["pass"] for e in stored["earlier"]] == [1, 2]
