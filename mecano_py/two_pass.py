@@ -27,21 +27,15 @@ from mecano_py.errors import OptionError
 #: the second pass aims at SAFETY x rtol: the estimate's own error is 1-13 % (measured), and
 #: one rerun at the advised rtol landed at 1.00-1.04 x the aim on the tops
 SAFETY = 0.9
-#: the second pass's rtol is at most this much tighter than the first's (an estimate far
-#: above the truth, as on stiff members ringing between joints, would otherwise ask for
-#: a run of many times the steps)
+#: a later pass's rtol is at most this much below the target (an estimate far above the
+#: truth, as on stiff members ringing between joints, would otherwise ask for a run of many
+#: times the steps)
 MAX_TIGHTENING = 1000.0
 #: the results file's attribute naming the passes (JSON)
 PASSES_ATTR = "accuracy_passes"
 #: passes at most: a third where the second missed the target (its error did not follow rtol
 #: as assumed), sized on the power the first two showed
 MAX_PASSES = 3
-
-
-def is_two_pass(deck) -> bool:
-    """Whether ``deck`` asks for a global error target (dynamic, ``accuracy.target``)."""
-    a = deck.analysis
-    return a.type == "dynamic" and a.accuracy is not None and a.accuracy.target == "global"
 
 
 def with_rtol(deck, rtol: float):
@@ -70,18 +64,6 @@ def pass_summary(result, rtol: float, number: int) -> dict[str, Any]:
             "iterations": int(result.iterations), "wall_time": float(result.wall_time)}
 
 
-def second_rtol(target: float, largest: float, accumulation) -> tuple[float, bool]:
-    """(rtol of the second pass, whether MAX_TIGHTENING bounded it) for a first pass at
-    ``target`` whose largest global error estimate was ``largest`` (> target)."""
-    from mecano_py.solvers.adaptive import ACCUMULATION, rtol_for_global_error
-
-    rtol = rtol_for_global_error(target, largest, target=SAFETY * target,
-                                 accumulation=ACCUMULATION if accumulation is None
-                                 else accumulation)
-    bounded = rtol < target / MAX_TIGHTENING
-    return (target / MAX_TIGHTENING if bounded else rtol), bounded
-
-
 ORDINALS = {1: "first", 2: "second", 3: "third"}
 
 
@@ -91,17 +73,28 @@ def kept_name(output: Path, number: int = 2) -> Path:
     return output.with_name(f"{output.stem}.{ORDINALS[number]}-pass{output.suffix or '.h5'}")
 
 
-def next_rtol(target: float, done: list[dict[str, Any]], accumulation) -> tuple[float, bool]:
-    """(rtol of the next pass, whether MAX_TIGHTENING bounded it) after the passes ``done``
-    (pass_summary), the last of which missed the target: from one pass, the error model
-    G ~ rtol^(2 / k) (second_rtol); from two, the power its two passes showed (G ~ rtol^s,
-    s from their rtols and largest estimates, kept in [0.3, 1.5]), aimed at SAFETY x rtol."""
+def advised_rtol(target: float, done: list[dict[str, Any]], accumulation) -> float:
+    """The rtol for a pass after the passes ``done`` (pass_summary: their rtol and largest
+    estimate), the last of which missed the target, aimed at SAFETY x the target: from one
+    pass, the error model G ~ rtol^(2 / k) (``rtol_for_global_error``); from two or more,
+    the power G ~ rtol^s that the last two showed (s kept in [0.3, 1.5])."""
+    from mecano_py.solvers.adaptive import ACCUMULATION, rtol_for_global_error
+
+    b = done[-1]
     if len(done) == 1:
-        return second_rtol(target, done[0]["largest_estimate"], accumulation)
-    a, b = done[-2], done[-1]
+        return rtol_for_global_error(b["rtol"], b["largest_estimate"], target=SAFETY * target,
+                                     accumulation=ACCUMULATION if accumulation is None
+                                     else accumulation)
+    a = done[-2]
     s = math.log(b["largest_estimate"] / a["largest_estimate"]) / math.log(b["rtol"] / a["rtol"])
     s = min(max(s, 0.3), 1.5) if math.isfinite(s) else 1.0
-    rtol = b["rtol"] * (SAFETY * target / b["largest_estimate"]) ** (1.0 / s)
+    return b["rtol"] * (SAFETY * target / b["largest_estimate"]) ** (1.0 / s)
+
+
+def next_rtol(target: float, done: list[dict[str, Any]], accumulation) -> tuple[float, bool]:
+    """(rtol of the next pass, whether MAX_TIGHTENING bounded it): advised_rtol, at most
+    MAX_TIGHTENING below the target."""
+    rtol = advised_rtol(target, done, accumulation)
     bounded = rtol < target / MAX_TIGHTENING
     return (target / MAX_TIGHTENING if bounded else rtol), bounded
 
@@ -148,8 +141,6 @@ def solve_to_global_error(model, deck, *, output: str | Path | None,
                      "last_rtol": last["rtol"], "bounded": bounded,
                      "tightest": MAX_TIGHTENING})
         passes = {"target": target, "rtol": rtol, "pass": number, "bounded": bounded,
-                  "first": {k: done[0][k] for k in ("rtol", "accepted", "rejected",
-                                                    "largest_estimate")},
                   "earlier": [{k: d[k] for k in ("pass", "rtol", "accepted", "rejected",
                                                  "largest_estimate")} for d in done]}
         result = _later_pass(api, model, deck, out, progress, passes, last, target)
@@ -211,8 +202,8 @@ def _not_reached(out: Path, kept: Path | None, number: int, status: str, target:
 
 def _mark(out: Path, extra: dict[str, Any], status: str | None = None,
           message: str | None = None) -> None:
-    """Add ``extra`` to the first pass's ``accuracy_passes`` in ``out`` (and set its status
-    and message); nothing where the file cannot be opened (the run's own error says why)."""
+    """Add ``extra`` to the ``accuracy_passes`` of the results file ``out`` (and set its
+    status and message); nothing where it cannot be opened (the run's own error says why)."""
     import h5py
 
     try:
@@ -228,25 +219,24 @@ def _mark(out: Path, extra: dict[str, Any], status: str | None = None,
 
 
 def pass_warnings(passes: dict[str, Any], records) -> list[str]:
-    """What a completed second pass (``passes``: its file's attribute; ``records``: its
-    steps) warns of: a largest estimate above the target (with why, where the rtol was held
-    at the MAX_TIGHTENING bound)."""
+    """What a completed later pass (``passes``: its file's attribute; ``records``: its
+    steps) warns of: a largest estimate above the target, with why, where the rtol was held
+    at the MAX_TIGHTENING bound, and the rtol one more pass would take (advised_rtol)."""
     if passes.get("pass", 1) < 2:
         return []
-    target, first = passes["target"], passes["first"]
+    target, earlier = passes["target"], passes["earlier"]
     largest = largest_estimate(records)
     if not largest > target:
         return []
-    from mecano_py.solvers.adaptive import rtol_for_global_error
-
     word = ORDINALS.get(passes["pass"], str(passes["pass"]))
     text = (f"global error target {target:g} not reached by the estimate: the {word} pass's "
             f"largest global error estimate is {largest / target:.3g} x the target")
     if passes.get("bounded"):
         text += (f", at rtol {passes['rtol']:.3g}, the tightest allowed ({MAX_TIGHTENING:g} x "
                  f"below the target; the first pass's estimate was "
-                 f"{first['largest_estimate'] / target:.3g} x)")
-    again = rtol_for_global_error(passes["rtol"], largest, target=SAFETY * target)
+                 f"{earlier[0]['largest_estimate'] / target:.3g} x)")
+    again = advised_rtol(target, earlier + [{"rtol": passes["rtol"],
+                                             "largest_estimate": largest}], None)
     text += (f". Either the estimate is too high (where stiff members ring between joints: "
              f"docs/deck.md, \"Global error estimate\") or the error does not follow rtol "
              f"as the passes assumed (as when errors grow exponentially, in a spin about "

@@ -236,23 +236,23 @@ def summary_text(path: PathLike, nodes: Iterable[str] = (), joints: Iterable[str
             lines.append(f"steps:    {steps} stored, {axis} {times[0]:.6g} .. {times[-1]:.6g}")
         else:
             lines.append(f"steps:    {steps} stored")
+        largest = None
         if steps and "steps/global_error" in result:     # analysis.global_error
             estimate = result.group("steps")["global_error"]
+            largest = float(estimate.max())
             lines.append(f"estimate: global error {estimate[-1]:.3g} at the end, "
-                         f"{estimate.max():.3g} at most (max over nodes of |dx| / L and "
+                         f"{largest:.3g} at most (max over nodes of |dx| / L and "
                          "|dtheta| rad)")
         passes = _passes(attrs)
         if passes:                  # accuracy: {target: global} (mecano_py/two_pass.py)
             target = passes["target"]
-            line = f"passes:   global error target {target:g}: pass {passes.get('pass', '?')} at "
-            line += f"rtol {passes['rtol']:.3g}"
+            line = (f"passes:   global error target {target:g}: pass {passes.get('pass', '?')} "
+                    f"at rtol {passes['rtol']:.3g}")
             if passes.get("bounded"):
                 line += " (held at the tightest allowed)"
-            if steps and "steps/global_error" in result:
-                largest = float(result.group("steps")["global_error"][:].max())
+            if largest is not None:
                 line += f", largest estimate {largest / target:.3g} x the target"
-            earlier = passes.get("earlier") or ([passes["first"]] if passes.get("first")
-                                                else [])
+            earlier = passes.get("earlier", [])
             if earlier:
                 line += " (" + "; ".join(
                     f"pass {e.get('pass', 1)} at rtol {e['rtol']:.3g}: {e['accepted']} steps, "

@@ -112,7 +112,7 @@ def test_run_with_a_global_error_target_says_what_each_pass_did(mecano, tmp_path
     with h5py.File(out) as f:
         passes = json.loads(f.attrs["accuracy_passes"])
         largest = f["steps/global_error"][:].max()
-    first = passes["first"]
+    first = passes["earlier"][0]
     lines = result.stdout.splitlines()
     starts = [line for line in lines if line.startswith("pass ")]
     steps = len(f_steps(out)) - 1

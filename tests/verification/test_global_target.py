@@ -68,7 +68,7 @@ def test_global_target_bounds_the_true_error_of_the_pivot_top(tmp_path, pivot_re
     stored = passes_attr(out)
     assert stored["pass"] == 2 and stored["target"] == rtol
     assert stored["rtol"] == pytest.approx(second["rtol"], rel=1e-15)
-    assert stored["first"]["largest_estimate"] == pytest.approx(first["largest_estimate"])
+    assert stored["earlier"][0]["largest_estimate"] == pytest.approx(first["largest_estimate"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["top.h5"]   # no file left over
     with h5py.File(out) as f:       # the settings as asked; the rtol run at: accuracy_passes
         assert json.loads(f.attrs["analysis"])["accuracy"]["rtol"] == rtol
@@ -217,25 +217,28 @@ def test_target_global_refuses_the_compiled_kernel():
 
 
 def test_the_second_pass_rtol_is_bounded_and_says_so(tmp_path, monkeypatch):
-    """second_rtol: rtol (0.9 rtol / G)^(k / 2), at most MAX_TIGHTENING below rtol; a run
+    """next_rtol after one pass: rtol (0.9 rtol / G)^(k / 2), at most MAX_TIGHTENING below
+    rtol; a run
     whose second pass hits the bound ends with a warning (the bound lowered to 2 here: the
     pivot top's advice is 4.75 x tighter)."""
     from mecano_py import two_pass
     from mecano_py.solvers.adaptive import ACCUMULATION
 
     k = 3.0 - ACCUMULATION
-    rtol, bounded = two_pass.second_rtol(1e-3, 4e-3, None)
+    rtol, bounded = two_pass.next_rtol(1e-3, [{"rtol": 1e-3, "largest_estimate": 4e-3}], None)
     assert rtol == pytest.approx(1e-3 * (0.9e-3 / 4e-3) ** (k / 2), rel=1e-12)
     assert not bounded
-    assert two_pass.second_rtol(1e-3, 1.0, None) == (1e-6, True)
+    assert two_pass.next_rtol(1e-3, [{"rtol": 1e-3, "largest_estimate": 1.0}], None) == \
+        (1e-6, True)
     monkeypatch.setattr(two_pass, "MAX_TIGHTENING", 2.0)
     result = run(top_text("heavy_top", "{rtol: 1.0e-3, target: global}"), tmp_path / "t.h5")
     assert result.ok and result.passes[1]["rtol"] == 5e-4
     largest = result.passes[1]["largest_estimate"]
     assert largest > 1e-3          # measured 2.1e-3: not reached at the bound
-    from mecano_py.solvers.adaptive import rtol_for_global_error
-
-    again = rtol_for_global_error(5e-4, largest, target=0.9e-3)
+    # the rtol of one more pass: the power the two passes showed (advised_rtol)
+    first_largest = result.passes[0]["largest_estimate"]
+    s = np.log(largest / first_largest) / np.log(5e-4 / 1e-3)
+    again = 5e-4 * (0.9e-3 / largest) ** (1 / min(max(s, 0.3), 1.5))
     assert result.warnings == [
         f"global error target 0.001 not reached by the estimate: the second pass's largest "
         f"global error estimate is {largest / 1e-3:.3g} x the target, at rtol 0.0005, the "
